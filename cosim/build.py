@@ -1,0 +1,173 @@
+"""Build ModalCatenary.fmu and LumpedPantograph.fmu with pythonfmu's builder, offline.
+
+Each FMU carries its slave module (``modalcatenary_slave`` / ``lumpedpantograph_slave``, the module
+pythonfmu loads) and the whole core package it wraps (``fmu_catenary`` / ``fmu_pantograph``: the
+``*.py`` files and ``data/*.toml``, never ``__pycache__``), plus the ``pythonfmu`` package the
+builder embeds.  The host therefore needs only a Python with numpy and scipy.  All FMUs loaded by
+one process share one interpreter and one ``sys.modules``, so every shipped module name is unique
+across the two FMUs (the embedded ``pythonfmu`` is the same file in both).
+
+The builder runs in a subprocess: it imports the slave module and puts its folder on ``sys.path``,
+which must not leak into a process that loads the FMUs afterwards (pythonfmu would then find the
+build-time module in ``sys.modules`` instead of the FMU's own).
+
+``cached_fmus()`` builds on first use into ``~/.cache/modalcat/fmus/<hash>`` (``$XDG_CACHE_HOME`` is
+honoured), keyed by a hash of the shipped sources, this file and the pythonfmu version, and reuses
+that directory afterwards.  It builds into a temporary sibling directory and renames it into place
+(atomic), so concurrent runs never see half-written FMUs.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+__all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
+
+#: FMU name -> (core package shipped inside, slave module file inside that package)
+FMUS: dict[str, tuple[str, str]] = {
+    "ModalCatenary": ("fmu_catenary", "modalcatenary_slave.py"),
+    "LumpedPantograph": ("fmu_pantograph", "lumpedpantograph_slave.py"),
+}
+
+#: FMI capability flags passed to the builder (pythonfmu's --handle-state / --serialize-state)
+BUILD_OPTIONS = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+
+_BUILD_SCRIPT = r"""
+import json, sys
+from pythonfmu.builder import FmuBuilder
+jobs = json.loads(sys.argv[1])
+for job in jobs:
+    FmuBuilder.build_FMU(job["script"], dest=job["dest"], project_files=[job["package"]],
+                         **job["options"])
+"""
+
+
+class BuildError(RuntimeError):
+    """The FMU build failed; the message carries the builder's own error output."""
+
+
+def _package_dir(package: str) -> Path:
+    """Folder of a top-level package, found without importing it."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        raise BuildError(f"package {package!r} not found: cannot build its FMU")
+    return Path(list(spec.submodule_search_locations)[0])
+
+
+def _shipped_files(package: str) -> list[Path]:
+    """Files of a core package that go into its FMU (relative paths, sorted)."""
+    root = _package_dir(package)
+    files = [p for p in root.glob("*.py")] + [p for p in (root / "data").glob("*.toml")]
+    return sorted(p.relative_to(root) for p in files if p.is_file())
+
+
+def _pythonfmu_version() -> str:
+    return importlib.metadata.version("pythonfmu")
+
+
+def source_hash() -> str:
+    """Hex digest over everything that determines the FMUs: the shipped files of both packages,
+    this build script and the pythonfmu version."""
+    h = hashlib.sha256()
+    h.update(f"pythonfmu {_pythonfmu_version()}\n".encode())
+    h.update(Path(__file__).read_bytes())
+    for name, (package, _slave) in sorted(FMUS.items()):
+        root = _package_dir(package)
+        for rel in _shipped_files(package):
+            data = (root / rel).read_bytes()
+            h.update(f"\n{name}/{package}/{rel.as_posix()} {len(data)}\n".encode())
+            h.update(data)
+    return h.hexdigest()[:20]
+
+
+def _stage(package: str, slave: str, stage: Path) -> tuple[Path, Path]:
+    """Copy the slave and a clean copy of its package into stage; return (script, package dir)."""
+    src = _package_dir(package)
+    if not (src / slave).is_file():
+        raise BuildError(f"slave module {src / slave} not found")
+    stage.mkdir(parents=True)
+    pkg = stage / package
+    for rel in _shipped_files(package):
+        if rel.as_posix() == slave:
+            continue  # shipped once, at the top of resources/, where pythonfmu looks for it
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src / rel, pkg / rel)
+    script = stage / slave
+    shutil.copy2(src / slave, script)
+    return script, pkg
+
+
+def build_fmus(out_dir: str | os.PathLike, names: list[str] | None = None) -> dict[str, Path]:
+    """Build the FMUs (default: both) into out_dir; return {name: path of name.fmu}.
+
+    Raises BuildError with the builder's output if pythonfmu fails."""
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(FMUS) if names is None else list(names)
+    for name in names:
+        if name not in FMUS:
+            raise BuildError(f"unknown FMU {name!r} (known: {', '.join(FMUS)})")
+    with tempfile.TemporaryDirectory(prefix="modalcat_build_") as tmp:
+        jobs, result = [], {}
+        for name in names:
+            package, slave = FMUS[name]
+            script, pkg = _stage(package, slave, Path(tmp) / name)
+            dest = out / f"{name}.fmu"
+            jobs.append({"script": str(script), "dest": str(dest), "package": str(pkg),
+                         "options": BUILD_OPTIONS})
+            result[name] = dest
+        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+        proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(jobs)], cwd=tmp,
+                              env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
+            raise BuildError(f"pythonfmu failed to build {', '.join(names)}:\n{tail}")
+    for name, path in result.items():
+        if not path.is_file():
+            raise BuildError(f"pythonfmu did not write {path}")
+    return result
+
+
+def default_cache_dir() -> Path:
+    """~/.cache/modalcat/fmus (or $XDG_CACHE_HOME/modalcat/fmus)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "modalcat" / "fmus"
+
+
+def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
+    """Both FMUs from cache_dir/<source_hash()> (default base: default_cache_dir()), built on
+    first use.  Safe against concurrent callers: the build goes to a temporary sibling directory
+    that is renamed into place in one step; a caller that loses the race uses the winner's."""
+    base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    final = base / source_hash()
+    wanted = {name: final / f"{name}.fmu" for name in FMUS}
+    if all(p.is_file() for p in wanted.values()):
+        return wanted
+    base.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=base))
+    try:
+        build_fmus(tmp)
+        if final.exists() and not all(p.is_file() for p in wanted.values()):
+            shutil.rmtree(final, ignore_errors=True)  # incomplete (damaged by hand): replace it
+        try:
+            os.replace(tmp, final)
+        except OSError:
+            if not all(p.is_file() for p in wanted.values()):
+                raise  # not a lost race: a real failure
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return wanted
+
+
+if __name__ == "__main__":  # python -m cosim.build [OUT_DIR]
+    for _name, _path in build_fmus(sys.argv[1] if len(sys.argv) > 1 else ".").items():
+        print(_path)

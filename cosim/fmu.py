@@ -1,0 +1,552 @@
+"""One FMI 2.0 co-simulation FMU instance, through fmpy only (the "slave" of the master).
+
+:class:`FmuSlave` wraps ``fmpy.fmi2.FMU2Slave``: it reads the modelDescription
+(``fmpy.read_model_description``), extracts the FMU (``fmpy.extract``, cached per FMU file within
+the process), instantiates it with a logger callback that collects the slave's own log messages,
+and offers
+
+* a name → :class:`Variable` map (value reference, type Real/Integer/Boolean/String, causality,
+  variability, start) and :meth:`FmuSlave.check` to validate a variable's existence and causality;
+* scalar access by name, :meth:`FmuSlave.set` / :meth:`FmuSlave.get` (set-up, not for the loop);
+* the hot path: :meth:`FmuSlave.real_refs` precomputes a :class:`RealRefs` (ctypes value-reference
+  array and value buffer, both allocated once); :meth:`FmuSlave.set_reals` /
+  :meth:`FmuSlave.get_reals` then make exactly one FMI call each, with no dictionary look-up,
+  string work or allocation;
+* the lifecycle: ``setup_experiment``, ``enter_initialization_mode``,
+  ``exit_initialization_mode``, ``do_step``, ``terminate``, ``close`` (terminate + free instance +
+  release the extracted directory); usable as a context manager.
+
+Errors: every failure (fmpy exception, FMI status >= discard, missing shared library, bad model
+description) raises :class:`FmuError`, whose one-line message is::
+
+    NAME at t=T s: MESSAGE
+
+with ``MESSAGE`` the slave's own last log message emitted during the failing call (pythonfmu
+reports the Python exception of the slave there) or, if the slave logged nothing, fmpy's message.
+``T`` is the communication point of the failing ``do_step`` (or the current time for other calls).
+Problems found before there is an instance (file missing, not an FMU, unknown variable, wrong
+causality) have the form ``NAME (FILE): MESSAGE`` / ``NAME: variable 'v' ...``.
+
+After an FMI ``fatal`` status no further FMI function is called on that instance (FMI 2.0 §2.1.3);
+after ``error``/``discard`` only ``fmi2FreeInstance``.
+
+Extracted FMUs live under one temporary directory per process (``modalcat-fmus-*``), one
+sub-directory per FMU file (keyed by absolute path, size and modification time, so a rebuilt FMU
+is extracted afresh), shared by all instances of that FMU.  :func:`cleanup_extracted` removes it;
+it is registered with :mod:`atexit` (a process that leaves through ``os._exit`` must call it
+itself).
+"""
+
+from __future__ import annotations
+
+import atexit
+import collections
+import ctypes
+import difflib
+import os
+import re
+import shutil
+import tempfile
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["FmuError", "Variable", "RealRefs", "FmuSlave", "cleanup_extracted", "CAUSALITIES"]
+
+CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local", "independent")
+_TYPES = ("Real", "Integer", "Boolean", "String")
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class FmuError(RuntimeError):
+    """An FMU failed or was used wrongly.  One-line message naming the slave (and the time).
+
+    Attributes: ``slave`` (instance name), ``time`` (float or None), ``variable`` (or None),
+    ``status`` (FMI status of the failing call or None), ``detail`` (the message after the
+    prefix).
+    """
+
+    def __init__(self, message: str, *, slave: str | None = None, time: float | None = None,
+                 variable: str | None = None, status: int | None = None,
+                 detail: str | None = None):
+        message = " ".join(str(message).split())
+        super().__init__(message)
+        self.slave = slave
+        self.time = time
+        self.variable = variable
+        self.status = status
+        self.detail = detail if detail is not None else message
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One model variable of an FMU's modelDescription."""
+    name: str
+    vr: int
+    type: str            # "Real" | "Integer" | "Boolean" | "String" (Enumeration -> "Integer")
+    causality: str       # "parameter" | "calculatedParameter" | "input" | "output" | "local" | ...
+    variability: str     # "constant" | "fixed" | "tunable" | "discrete" | "continuous"
+    initial: str | None = None
+    start: str | None = None
+    description: str | None = None
+
+
+class RealRefs:
+    """Precomputed Real value references of one slave, with their value buffer.
+
+    ``names`` (tuple of str), ``vrs`` (numpy uint32), ``n``; ``values`` is a float64 numpy view of
+    the ctypes buffer passed to fmi2Get/SetReal.  Build with :meth:`FmuSlave.real_refs`.
+    """
+
+    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_values")
+
+    def __init__(self, names: Sequence[str], vrs: Sequence[int]):
+        self.names = tuple(names)
+        self.n = len(self.names)
+        self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
+        self._c_values = (ctypes.c_double * self.n)()
+        self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
+            np.zeros(0, dtype=np.uint32)
+        self.values = np.frombuffer(self._c_values, dtype=np.float64) if self.n else \
+            np.zeros(0, dtype=np.float64)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __repr__(self) -> str:
+        return f"RealRefs({list(self.names)!r})"
+
+
+# --------------------------------------------------------------------------- extraction cache
+
+_lock = threading.Lock()
+_root: str | None = None
+_extracted: dict[tuple[str, int, int], list] = {}   # key -> [directory, users]
+
+
+def _extract(path: str) -> tuple[tuple[str, int, int], str]:
+    """Extracted directory for the FMU file *path* (cached); counts one more user."""
+    from fmpy import extract
+
+    global _root
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns)
+    with _lock:
+        hit = _extracted.get(key)
+        if hit is not None and os.path.isdir(hit[0]):
+            hit[1] += 1
+            return key, hit[0]
+        if _root is None or not os.path.isdir(_root):
+            _root = tempfile.mkdtemp(prefix="modalcat-fmus-")
+        target = tempfile.mkdtemp(prefix=Path(path).stem + "-", dir=_root)
+        try:
+            extract(path, unzipdir=target)
+        except BaseException:
+            shutil.rmtree(target, ignore_errors=True)
+            raise
+        _extracted[key] = [target, 1]
+        return key, target
+
+
+def _release(key) -> None:
+    with _lock:
+        hit = _extracted.get(key)
+        if hit is not None and hit[1] > 0:
+            hit[1] -= 1   # the directory stays cached for the next instance of this FMU
+
+
+def cleanup_extracted() -> None:
+    """Remove the process's directory of extracted FMUs (all of it).  Call only when no FmuSlave
+    is open any more (registered with atexit)."""
+    global _root
+    with _lock:
+        root, _root = _root, None
+        _extracted.clear()
+    if root is not None:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+atexit.register(cleanup_extracted)
+
+
+# --------------------------------------------------------------------------- pythonfmu exit fix
+
+_hooked_libraries: set[str] = set()
+
+
+def _hook_pythonfmu_exit(library_path: str, dll) -> None:
+    """Work around the pythonfmu 0.7 binary's crash at process exit (DESIGN §4).
+
+    The binary keeps a static ``std::shared_ptr<PyState>``; exit() destroys it and then the
+    library destructor ``onLibraryUnload()`` assigns to it again (use after free, "corrupted
+    double-linked list", rc 134 in a few % of the processes).  Registering the library's own
+    ``finalizePythonInterpreter()`` (``pyState = nullptr``, idempotent) with ``__cxa_atexit``
+    after the library is loaded makes it run before that static destructor (exit handlers run
+    last-registered first), while the pointer is still valid.  The library is pinned
+    (RTLD_NODELETE) so that the hook stays mapped after fmpy's dlclose.  Linux only; a binary
+    without that symbol is left alone.  Once per library file per process.
+    """
+    if not os.name == "posix" or library_path in _hooked_libraries:
+        return
+    try:
+        fn = dll.finalizePythonInterpreter
+    except AttributeError:
+        return
+    try:
+        mode = os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY
+        ctypes.CDLL(library_path, mode=mode)          # pin: never unmapped before exit
+        libc = ctypes.CDLL(None)
+        hook = ctypes.cast(fn, ctypes.c_void_p)
+        if libc.__cxa_atexit(hook, None, None) == 0:
+            _hooked_libraries.add(library_path)
+    except (OSError, AttributeError):
+        pass
+
+
+# --------------------------------------------------------------------------- the slave
+
+_PYFMU_RE = re.compile(r"^\s*(?:Fatal py exception encountered|py exception encountered)?:?\s*"
+                       r"\[(\w+)\]\s*PyObject_CallMethod\s*(.*)$", re.S)
+
+
+def _clean_log(message: str) -> str:
+    """One line; pythonfmu's 'Fatal py exception encountered: [doStep] PyObject_CallMethod\\n
+    'msg'' becomes "'msg' (in doStep)"."""
+    m = _PYFMU_RE.match(message)
+    if m and m.group(2).strip():
+        message = f"{m.group(2).strip()} (in {m.group(1)})"
+    return " ".join(message.split())
+
+
+class FmuSlave:
+    """One instance of an FMI 2.0 co-simulation FMU (see the module docstring).
+
+    ``FmuSlave(path, name=None, logging_on=True)`` reads the model description, extracts the FMU
+    (cached) and instantiates it; ``name`` (default: the model identifier) is the instance name
+    used in every error message.  Raises FmuError if the file is not a usable FMI 2.0
+    co-simulation FMU.
+    """
+
+    def __init__(self, path: str | os.PathLike, name: str | None = None, *,
+                 logging_on: bool = True):
+        from fmpy import read_model_description
+
+        self.path = str(path)
+        self._fmu = None
+        self._component = None
+        self._key = None
+        self._state = "new"
+        self._t = 0.0
+        self._log: collections.deque = collections.deque(maxlen=200)
+        self._n_logged = 0        # messages received so far
+        self._n_seen = 0          # messages already used for an error
+        label = name or Path(self.path).stem
+        if not os.path.isfile(self.path):
+            raise FmuError(f"{label} ({self.path}): FMU file not found", slave=label)
+        try:
+            md = read_model_description(self.path, validate=True)
+        except Exception as exc:  # fmpy raises plain Exceptions / lxml / zipfile errors
+            raise FmuError(f"{label} ({self.path}): not a valid FMU: {exc}", slave=label) from None
+        if md.fmiVersion != "2.0":
+            raise FmuError(f"{label} ({self.path}): FMI version {md.fmiVersion}, "
+                           "only FMI 2.0 is supported", slave=label)
+        if md.coSimulation is None:
+            raise FmuError(f"{label} ({self.path}): not a co-simulation FMU", slave=label)
+        self.model_description = md
+        self.model_identifier = md.coSimulation.modelIdentifier
+        self.name = name or self.model_identifier
+        self.model_name = md.modelName
+        self.generation_tool = md.generationTool
+        self.guid = md.guid
+        self.can_instantiate_once = bool(md.coSimulation.canBeInstantiatedOnlyOncePerProcess)
+        variables: dict[str, Variable] = {}
+        for v in md.modelVariables:
+            vtype = "Integer" if v.type == "Enumeration" else v.type
+            variables[v.name] = Variable(
+                name=v.name, vr=int(v.valueReference), type=vtype,
+                causality=v.causality or "local", variability=v.variability or "continuous",
+                initial=v.initial, start=v.start, description=v.description)
+        self.variables = variables
+        self._instantiate(logging_on)
+
+    # ----------------------------------------------------------------------- lifecycle
+    def _instantiate(self, logging_on: bool) -> None:
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
+                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+
+        try:
+            self._key, unzipdir = _extract(self.path)
+        except Exception as exc:
+            raise FmuError(f"{self.name} ({self.path}): cannot extract the FMU: {exc}",
+                           slave=self.name) from None
+        self.unzip_dir = unzipdir
+
+        log, name_ = self._log, self.name
+
+        def logger(env, instance, status, category, message):   # called from C: never raise
+            try:
+                text = message.decode("utf-8", "replace") if isinstance(message, bytes) \
+                    else str(message)
+                log.append((int(status), text))
+                self._n_logged += 1
+            except Exception:
+                pass
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(callbacks))   # formats the variadic message
+        except Exception:
+            pass
+        self._callbacks = callbacks          # keep the C callbacks alive
+        self._logger = logger
+        try:
+            fmu = FMU2Slave(guid=self.guid, unzipDirectory=unzipdir,
+                            modelIdentifier=self.model_identifier, instanceName=name_)
+        except Exception as exc:
+            _release(self._key)
+            self._key = None
+            raise FmuError(f"{self.name} ({self.path}): cannot load the FMU binary: {exc}",
+                           slave=self.name) from None
+        self._fmu = fmu
+        from fmpy import platform as _platform, sharedLibraryExtension
+        library = os.path.abspath(os.path.join(unzipdir, "binaries", _platform,
+                                               self.model_identifier + sharedLibraryExtension))
+        _hook_pythonfmu_exit(library, fmu.dll)
+        try:
+            fmu.instantiate(callbacks=callbacks, loggingOn=bool(logging_on))
+        except Exception as exc:
+            self._state = "failed"
+            err = self._error(exc, 0.0)
+            self.close()
+            raise err from None
+        self._component = fmu.component
+        # bound fmpy wrappers of the C functions, looked up once (hot path)
+        self._c_set_real = fmu.fmi2SetReal
+        self._c_get_real = fmu.fmi2GetReal
+        self._c_do_step = fmu.fmi2DoStep
+        self._state = "instantiated"
+
+    def setup_experiment(self, start_time: float = 0.0, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self._call("setupExperiment", self._fmu.setupExperiment, tolerance=tolerance,
+                   startTime=float(start_time), stopTime=stop_time)
+        self._t = float(start_time)
+
+    def enter_initialization_mode(self) -> None:
+        self._call("enterInitializationMode", self._fmu.enterInitializationMode)
+        self._state = "initializing"
+
+    def exit_initialization_mode(self) -> None:
+        self._call("exitInitializationMode", self._fmu.exitInitializationMode)
+        self._state = "stepping"
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep(t, h).  Raises FmuError "NAME at t=T s: MESSAGE" on failure."""
+        try:
+            self._c_do_step(self._component, t, h, 1)
+        except Exception as exc:
+            raise self._error(exc, t) from None
+        self._t = t + h
+
+    def terminate(self) -> None:
+        if self._state == "stepping":
+            self._call("terminate", self._fmu.terminate)
+            self._state = "terminated"
+
+    def close(self) -> None:
+        """Terminate (if still running and healthy), free the instance, release the extracted
+        directory.  Idempotent; never raises for an instance that already failed."""
+        fmu, self._fmu = self._fmu, None
+        try:
+            if fmu is not None and self._component is not None:
+                if self._state == "stepping":
+                    try:
+                        fmu.terminate()
+                    except Exception:
+                        self._state = "failed"
+                if self._state != "fatal":
+                    try:
+                        fmu.freeInstance()      # fmi2FreeInstance + unload the library
+                    except Exception:
+                        pass
+            elif fmu is not None:
+                try:
+                    fmu.freeLibrary()
+                except Exception:
+                    pass
+        finally:
+            self._component = None
+            if self._state != "fatal":
+                self._state = "closed"
+            if self._key is not None:
+                _release(self._key)
+                self._key = None
+
+    def __enter__(self) -> "FmuSlave":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            if self._fmu is not None:
+                self.close()
+        except Exception:
+            pass
+
+    def __repr__(self) -> str:
+        return f"FmuSlave({self.name!r}, {self.path!r}, state={self._state})"
+
+    @property
+    def time(self) -> float:
+        """Current communication time [s] (end of the last successful step)."""
+        return self._t
+
+    @property
+    def log_messages(self) -> list[tuple[str, str]]:
+        """The slave's log messages received so far (the last 200): (status, message)."""
+        return [(_STATUS[s] if 0 <= s < len(_STATUS) else str(s), m) for s, m in self._log]
+
+    # ----------------------------------------------------------------------- variables
+    def check(self, variable: str, causality: str | Iterable[str] | None = None,
+              type: str | None = None) -> Variable:
+        """The Variable *variable*; FmuError if it does not exist, or its causality is not
+        *causality* (a name or several), or its type is not *type*."""
+        v = self.variables.get(variable)
+        if v is None:
+            close = difflib.get_close_matches(variable, list(self.variables), n=3)
+            hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+            want = f" (expected an {causality} variable)" if isinstance(causality, str) else ""
+            raise FmuError(f"{self.name}: variable {variable!r} not found in "
+                           f"{Path(self.path).name} (model {self.model_name}){want}{hint}",
+                           slave=self.name, variable=variable)
+        if causality is not None:
+            allowed = (causality,) if isinstance(causality, str) else tuple(causality)
+            if v.causality not in allowed:
+                raise FmuError(f"{self.name}: variable {variable!r} of {Path(self.path).name} "
+                               f"has causality {v.causality!r}, expected "
+                               + " or ".join(repr(a) for a in allowed),
+                               slave=self.name, variable=variable)
+        if type is not None and v.type != type:
+            raise FmuError(f"{self.name}: variable {variable!r} of {Path(self.path).name} is "
+                           f"{v.type}, expected {type}", slave=self.name, variable=variable)
+        return v
+
+    def has(self, variable: str, causality: str | None = None) -> bool:
+        v = self.variables.get(variable)
+        return v is not None and (causality is None or v.causality == causality)
+
+    def real_refs(self, names: Sequence[str]) -> RealRefs:
+        """Precompute the Real value references of *names* (FmuError if one is not Real)."""
+        vrs = [self.check(n, type="Real").vr for n in names]
+        return RealRefs(names, vrs)
+
+    def set_reals(self, refs, values) -> None:
+        """Set the Real variables *refs* (a RealRefs, or value references) to *values*."""
+        if type(refs) is not RealRefs:
+            refs = RealRefs([str(v) for v in refs], refs)
+        buf = refs.values
+        buf[:] = values
+        try:
+            self._c_set_real(self._component, refs._c_vrs, refs.n, refs._c_values)
+        except Exception as exc:
+            raise self._error(exc, self._t) from None
+
+    def get_reals(self, refs) -> np.ndarray:
+        """Values of the Real variables *refs*.  With a RealRefs the result is its buffer
+        (``refs.values``), overwritten by the next call: copy it to keep it."""
+        if type(refs) is not RealRefs:
+            refs = RealRefs([str(v) for v in refs], refs)
+        try:
+            self._c_get_real(self._component, refs._c_vrs, refs.n, refs._c_values)
+        except Exception as exc:
+            raise self._error(exc, self._t) from None
+        return refs.values
+
+    def set(self, name: str, value: Any) -> None:
+        """Set one variable by name (any type; for parameters and start values)."""
+        v = self.check(name)
+        if v.causality in ("output", "calculatedParameter", "independent") or \
+                v.variability == "constant":
+            raise FmuError(f"{self.name}: variable {name!r} of {Path(self.path).name} has "
+                           f"causality {v.causality!r} (variability {v.variability!r}), "
+                           "expected a parameter or an input: it cannot be set",
+                           slave=self.name, variable=name)
+        fmu = self._fmu
+        try:
+            if v.type == "Real":
+                fmu.setReal([v.vr], [float(value)])
+            elif v.type == "Integer":
+                if isinstance(value, bool) or int(value) != value:
+                    raise TypeError(f"{value!r} is not an integer")
+                fmu.setInteger([v.vr], [int(value)])
+            elif v.type == "Boolean":
+                if not isinstance(value, (bool, np.bool_)) and value not in (0, 1):
+                    raise TypeError(f"{value!r} is not a boolean")
+                fmu.setBoolean([v.vr], [bool(value)])
+            elif v.type == "String":
+                if not isinstance(value, str):
+                    raise TypeError(f"{value!r} is not a string")
+                fmu.setString([v.vr], [value])
+            else:
+                raise TypeError(f"unsupported type {v.type}")
+        except (TypeError, ValueError) as exc:
+            raise FmuError(f"{self.name}: cannot set {name!r} ({v.type}) to {value!r}: {exc}",
+                           slave=self.name, variable=name) from None
+        except Exception as exc:
+            raise self._error(exc, self._t, variable=name) from None
+
+    def get(self, name: str) -> Any:
+        """Value of one variable by name (float, int, bool or str)."""
+        v = self.check(name)
+        fmu = self._fmu
+        try:
+            if v.type == "Real":
+                return float(fmu.getReal([v.vr])[0])
+            if v.type == "Integer":
+                return int(fmu.getInteger([v.vr])[0])
+            if v.type == "Boolean":
+                return bool(fmu.getBoolean([v.vr])[0])
+            raw = fmu.getString([v.vr])[0]
+            return raw.decode("utf-8") if isinstance(raw, bytes) else str(raw)
+        except Exception as exc:
+            raise self._error(exc, self._t, variable=name) from None
+
+    # ----------------------------------------------------------------------- errors
+    def _call(self, what: str, fn, *args, **kwargs):
+        if self._fmu is None:
+            raise FmuError(f"{self.name} at t={self._t:.6f} s: {what} on a closed instance",
+                           slave=self.name, time=self._t)
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:
+            raise self._error(exc, self._t) from None
+
+    def _error(self, exc: Exception, t: float, variable: str | None = None) -> FmuError:
+        """Map an fmpy exception to FmuError, preferring the slave's own new log message."""
+        status = getattr(exc, "status", None)
+        if status == 4:
+            self._state = "fatal"
+        elif self._state != "fatal":
+            self._state = "failed"
+        detail = None
+        new = min(self._n_logged - self._n_seen, len(self._log))
+        if new > 0:
+            recent = list(self._log)[-new:]
+            bad = [m for s, m in recent if s >= 2]
+            detail = _clean_log((bad or [m for _, m in recent])[-1])
+        self._n_seen = self._n_logged
+        if not detail:
+            detail = " ".join(str(exc).split()) or type(exc).__name__
+        return FmuError(f"{self.name} at t={t:.6f} s: {detail}", slave=self.name, time=t,
+                        variable=variable, status=status, detail=detail)

@@ -1,0 +1,387 @@
+"""EN 50318 contact-force figures and acceptance checks (numpy/scipy only, no FMI).
+
+Definitions used here (and relied on by ``metrics.json``, see DESIGN.md §2):
+
+* The contact force is low-pass filtered with a zero-phase Butterworth filter: order 4
+  (``scipy.signal.butter(4, lowpass_hz, fs=1/dt, output="sos")``) applied forward and backward
+  with ``scipy.signal.sosfiltfilt`` (default odd-extension padding). The forward–backward pass
+  doubles the attenuation (|H|² of the order-4 design, i.e. −6 dB at ``lowpass_hz``) and
+  introduces no phase lag. The filter runs over the *whole* record so that the analysis window
+  is not disturbed by filter start-up transients; only afterwards are the samples restricted
+  to the analysis window ``start_m <= x <= end_m`` (x = pantograph position).
+* Mean ``Fm`` and standard deviation ``σ`` are taken over the windowed filtered samples, with
+  ``σ`` the population standard deviation (``ddof=0``). Statistical maximum / minimum are
+  ``Fm ± 3σ``. Actual maximum / minimum are the extremes of the windowed filtered force.
+* Loss of contact is the percentage of windowed samples whose *raw* (unfiltered) force is
+  ``<= 0`` (a penalty contact law gives exactly 0 N when the head leaves the wire). It is a
+  sample percentage, which equals the time percentage on the uniform grid required here.
+* Uplift at the support is the maximum over time and over the given supports of the
+  registration-arm uplift ``w(t) − w_static``, in mm.
+* A figure passes when ``low <= value <= high`` (inclusive, no rounding; NaN fails).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from scipy import signal
+
+__all__ = [
+    "ACCEPTANCE",
+    "FIGURES",
+    "FIGURE_LABELS",
+    "FIGURE_UNITS",
+    "lowpass_filter",
+    "contact_figures",
+    "uplift_max_mm",
+    "acceptance_rows",
+    "evaluate_acceptance",
+    "in_range",
+    "format_table",
+]
+
+#: The eight figures of a pantograph, in reporting order (keys of ``metrics.json``).
+FIGURES: tuple[str, ...] = (
+    "mean_N",
+    "std_N",
+    "stat_max_N",
+    "stat_min_N",
+    "max_N",
+    "min_N",
+    "uplift_max_mm",
+    "loss_of_contact_pct",
+)
+
+FIGURE_LABELS: dict[str, str] = {
+    "mean_N": "mean contact force Fm",
+    "std_N": "standard deviation sigma",
+    "stat_max_N": "statistical max Fm+3sigma",
+    "stat_min_N": "statistical min Fm-3sigma",
+    "max_N": "actual maximum",
+    "min_N": "actual minimum",
+    "uplift_max_mm": "max uplift at support",
+    "loss_of_contact_pct": "loss of contact",
+}
+
+FIGURE_UNITS: dict[str, str] = {
+    "mean_N": "N",
+    "std_N": "N",
+    "stat_max_N": "N",
+    "stat_min_N": "N",
+    "max_N": "N",
+    "min_N": "N",
+    "uplift_max_mm": "mm",
+    "loss_of_contact_pct": "%",
+}
+
+#: Acceptance ranges ``(low, high)`` per standard, speed [km/h] and figure (inclusive bounds).
+#: EN 50318:2002 reference-model ranges as printed in the seed's Table 3.
+ACCEPTANCE: dict[str, dict[int, dict[str, tuple[float, float]]]] = {
+    "EN 50318:2002": {
+        250: {
+            "mean_N": (110.0, 120.0),
+            "std_N": (26.0, 31.0),
+            "stat_max_N": (190.0, 210.0),
+            "stat_min_N": (20.0, 40.0),
+            "max_N": (175.0, 210.0),
+            "min_N": (50.0, 70.0),
+            "uplift_max_mm": (40.0, 55.0),
+            "loss_of_contact_pct": (0.0, 0.0),
+        },
+        300: {
+            "mean_N": (110.0, 120.0),
+            "std_N": (32.0, 40.0),
+            "stat_max_N": (210.0, 230.0),
+            "stat_min_N": (-5.0, 20.0),
+            "max_N": (190.0, 225.0),
+            "min_N": (30.0, 55.0),
+            "uplift_max_mm": (55.0, 65.0),
+            "loss_of_contact_pct": (0.0, 0.0),
+        },
+    },
+}
+
+_BUTTER_ORDER = 4
+_GRID_RTOL = 1e-6  # allowed relative spread of the time steps for a "uniform" grid
+
+
+def _as_1d(name: str, a) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.isfinite(arr))[0])
+        raise ValueError(f"{name} holds a non-finite value at sample {bad}: {arr[bad]!r}")
+    return arr
+
+
+def _sample_interval(t: np.ndarray) -> float:
+    """Return the step of a uniform, strictly increasing time grid, else raise ValueError."""
+    if t.size < 2:
+        raise ValueError(f"t needs at least 2 samples for a sample interval, got {t.size}")
+    d = np.diff(t)
+    dt = (t[-1] - t[0]) / (t.size - 1)
+    if not dt > 0 or np.any(d <= 0):
+        raise ValueError("t must be strictly increasing")
+    spread = float(np.max(np.abs(d - dt)))
+    if spread > _GRID_RTOL * dt:
+        raise ValueError(
+            f"t must be a uniform time grid: steps range {d.min():.6g}..{d.max():.6g} s "
+            f"around {dt:.6g} s (relative tolerance {_GRID_RTOL:g})"
+        )
+    return float(dt)
+
+
+def lowpass_filter(t, F, lowpass_hz: float = 20.0) -> np.ndarray:
+    """Zero-phase order-4 Butterworth low-pass of ``F`` sampled on the uniform grid ``t``.
+
+    ``scipy.signal.butter(4, lowpass_hz, fs=1/dt, output="sos")`` + ``sosfiltfilt``.
+    Raises ValueError if ``t`` is not uniform, ``lowpass_hz`` is not in (0, Nyquist) or the
+    record is too short for the filter's edge padding.
+    """
+    t = _as_1d("t", t)
+    F = _as_1d("F", F)
+    if F.shape != t.shape:
+        raise ValueError(f"F has {F.size} samples but t has {t.size}")
+    dt = _sample_interval(t)
+    fs = 1.0 / dt
+    nyquist = 0.5 * fs
+    try:
+        fc = float(lowpass_hz)
+    except (TypeError, ValueError):
+        raise ValueError(f"lowpass_hz must be a number, got {lowpass_hz!r}") from None
+    if not (fc > 0 and math.isfinite(fc)):
+        raise ValueError(f"lowpass_hz must be positive, got {lowpass_hz!r}")
+    if fc >= nyquist:
+        raise ValueError(
+            f"lowpass_hz = {fc:g} Hz must be below the Nyquist frequency {nyquist:g} Hz "
+            f"of the sampling interval {dt:g} s"
+        )
+    sos = signal.butter(_BUTTER_ORDER, fc, btype="low", fs=fs, output="sos")
+    padlen = 3 * (2 * len(sos) + 1)
+    if F.size <= padlen:
+        raise ValueError(
+            f"record too short for the {fc:g} Hz low-pass: {F.size} samples, "
+            f"need more than {padlen}"
+        )
+    return signal.sosfiltfilt(sos, F)
+
+
+def contact_figures(t, x, F, *, start_m: float, end_m: float, lowpass_hz: float = 20.0) -> dict:
+    """EN 50318 contact-force figures of one pantograph.
+
+    Parameters
+    ----------
+    t : array [s], uniform time grid (strictly increasing).
+    x : array [m], pantograph position at each sample.
+    F : array [N], raw contact force at each sample (upward on the wire positive).
+    start_m, end_m : analysis window on the position, inclusive: ``start_m <= x <= end_m``.
+    lowpass_hz : cut-off of the zero-phase order-4 Butterworth filter (applied to the whole
+        record before windowing); must be below the Nyquist frequency.
+
+    Returns
+    -------
+    dict with float values: ``mean_N``, ``std_N`` (ddof=0), ``stat_max_N`` (= mean + 3σ),
+    ``stat_min_N`` (= mean − 3σ), ``max_N``, ``min_N`` (filtered force in the window) and
+    ``loss_of_contact_pct`` (percentage of window samples whose raw force is ``<= 0``).
+
+    Raises
+    ------
+    ValueError for mismatched or non-finite arrays, a non-uniform time grid, a cut-off at or
+    above Nyquist, or a window that holds no samples.
+    """
+    t = _as_1d("t", t)
+    x = _as_1d("x", x)
+    F = _as_1d("F", F)
+    if not (x.shape == t.shape == F.shape):
+        raise ValueError(f"t, x and F must have equal lengths, got {t.size}, {x.size}, {F.size}")
+    start, end = float(start_m), float(end_m)
+    if not (math.isfinite(start) and math.isfinite(end)) or end < start:
+        raise ValueError(f"analysis window start_m = {start_m!r}, end_m = {end_m!r} is not a range")
+    window = (x >= start) & (x <= end)
+    n = int(np.count_nonzero(window))
+    if n == 0:
+        raise ValueError(
+            f"analysis window {start:g}..{end:g} m holds no samples "
+            f"(positions run {x.min():g}..{x.max():g} m)"
+        )
+    Ff = lowpass_filter(t, F, lowpass_hz)[window]
+    mean = float(np.mean(Ff))
+    std = float(np.std(Ff, ddof=0))
+    loss = 100.0 * np.count_nonzero(F[window] <= 0.0) / n
+    return {
+        "mean_N": mean,
+        "std_N": std,
+        "stat_max_N": mean + 3.0 * std,
+        "stat_min_N": mean - 3.0 * std,
+        "max_N": float(np.max(Ff)),
+        "min_N": float(np.min(Ff)),
+        "loss_of_contact_pct": float(loss),
+    }
+
+
+def uplift_max_mm(uplift_m, *, support_x=None, start_m=None, end_m=None, time_mask=None) -> float:
+    """Maximum support uplift [mm] over time and supports.
+
+    ``uplift_m`` is a (time × supports) array [m] of ``w(t) − w_static`` at the registration
+    arms (a 1-D array is taken as one support). The caller normally passes only the supports
+    inside the analysis section; alternatively give ``support_x`` [m] (one per column) with
+    ``start_m``/``end_m`` to keep the columns with ``start_m <= support_x <= end_m``.
+    ``time_mask`` (boolean, one per row) optionally restricts the time samples.
+    """
+    u = np.asarray(uplift_m, dtype=float)
+    if u.ndim == 1:
+        u = u[:, None]
+    if u.ndim != 2:
+        raise ValueError(f"uplift_m must be a (time x supports) array, got shape {u.shape}")
+    if time_mask is not None:
+        m = np.asarray(time_mask, dtype=bool)
+        if m.shape != (u.shape[0],):
+            raise ValueError(f"time_mask must have {u.shape[0]} entries, got shape {m.shape}")
+        u = u[m]
+    if support_x is not None:
+        sx = np.asarray(support_x, dtype=float)
+        if sx.shape != (u.shape[1],):
+            raise ValueError(f"support_x must have {u.shape[1]} entries, got shape {sx.shape}")
+        lo = -np.inf if start_m is None else float(start_m)
+        hi = np.inf if end_m is None else float(end_m)
+        u = u[:, (sx >= lo) & (sx <= hi)]
+    elif start_m is not None or end_m is not None:
+        raise ValueError("start_m/end_m need support_x to select supports")
+    if u.size == 0:
+        raise ValueError(f"no support uplift samples to evaluate (shape {u.shape})")
+    if not np.all(np.isfinite(u)):
+        raise ValueError("uplift_m holds non-finite values")
+    return float(np.max(u) * 1000.0)
+
+
+def in_range(value, low: float, high: float) -> bool:
+    """``low <= value <= high`` for a finite value (NaN/inf and non-numbers fail)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(v) and low <= v <= high
+
+
+def _ranges(standard: str, speed_kmh) -> tuple[int, dict[str, tuple[float, float]]]:
+    if standard not in ACCEPTANCE:
+        raise ValueError(
+            f"unknown acceptance standard {standard!r}; known: {', '.join(map(repr, ACCEPTANCE))}"
+        )
+    table = ACCEPTANCE[standard]
+    for speed, ranges in table.items():
+        try:
+            if float(speed_kmh) == float(speed):
+                return speed, ranges
+        except (TypeError, ValueError):
+            break
+    raise ValueError(
+        f"standard {standard!r} has no acceptance ranges for speed_kmh = {speed_kmh!r}; "
+        f"available: {', '.join(str(s) for s in table)} km/h"
+    )
+
+
+def acceptance_rows(figures: Mapping, standard: str, speed_kmh) -> list[dict]:
+    """Compare the eight figures with the ranges of ``standard`` at ``speed_kmh``.
+
+    Returns one ``{"figure", "value", "low", "high", "passed"}`` dict per figure, in
+    :data:`FIGURES` order. The whole passes when every row passes (see
+    :func:`evaluate_acceptance`). Raises ValueError naming an unknown standard, a speed
+    without ranges, or a missing figure.
+    """
+    _, ranges = _ranges(standard, speed_kmh)
+    rows = []
+    for key in FIGURES:
+        if key not in ranges:
+            continue
+        if key not in figures:
+            raise ValueError(f"figures lack {key!r} needed for {standard} acceptance")
+        low, high = ranges[key]
+        value = float(figures[key])
+        rows.append({"figure": key, "value": value, "low": float(low), "high": float(high),
+                     "passed": in_range(value, low, high)})
+    return rows
+
+
+def evaluate_acceptance(figures: Mapping, standard: str, speed_kmh) -> dict:
+    """The ``acceptance`` object of ``metrics.json``:
+    ``{"standard", "speed_kmh", "passed", "rows"}`` with ``passed = all(row["passed"])``."""
+    speed, _ = _ranges(standard, speed_kmh)
+    rows = acceptance_rows(figures, standard, speed_kmh)
+    return {"standard": standard, "speed_kmh": speed,
+            "passed": all(r["passed"] for r in rows), "rows": rows}
+
+
+def _fmt(v) -> str:
+    try:
+        return f"{float(v):.2f}"
+    except (TypeError, ValueError):
+        return str(v)
+
+
+def format_table(pantograph_figures, acceptance=None) -> str:
+    """Fixed-width text table of the figures for printing.
+
+    ``pantograph_figures``: one figures mapping or a sequence of them (each optionally with a
+    ``"name"``). ``acceptance``: ``None``, the :func:`evaluate_acceptance` dict or a list of
+    :func:`acceptance_rows`. With ranges, every pantograph's value is marked OK/FAIL against
+    them, and the overall verdict of ``acceptance`` (if a dict) closes the table.
+    """
+    if isinstance(pantograph_figures, Mapping):
+        pants = [pantograph_figures]
+    elif isinstance(pantograph_figures, Sequence) and not isinstance(pantograph_figures, str):
+        pants = list(pantograph_figures)
+    else:
+        raise ValueError("pantograph_figures must be a mapping or a sequence of mappings")
+    if not pants:
+        raise ValueError("pantograph_figures is empty")
+
+    rows = None
+    title = None
+    overall = None
+    if isinstance(acceptance, Mapping):
+        rows = acceptance.get("rows", [])
+        title = f"{acceptance.get('standard', '?')} at {acceptance.get('speed_kmh', '?')} km/h"
+        overall = acceptance.get("passed")
+    elif acceptance is not None:
+        rows = list(acceptance)
+    ranges = {r["figure"]: (float(r["low"]), float(r["high"])) for r in rows} if rows else {}
+
+    names = [str(p.get("name", f"pantograph {i + 1}")) for i, p in enumerate(pants)]
+    w_fig = max(len(FIGURE_LABELS[k]) for k in FIGURES)
+    w_val = max(10, *(len(n) for n in names))
+    has_ranges = bool(ranges)
+
+    header = f"{'figure':<{w_fig}}  {'unit':<4}"
+    for n in names:
+        header += f"  {n:>{w_val}}" + ("      " if has_ranges else "")
+    if has_ranges:
+        header += f"  {'range':>17}"
+    lines = []
+    if title:
+        lines.append(title)
+    lines += [header, "-" * len(header)]
+    for key in FIGURES:
+        line = f"{FIGURE_LABELS[key]:<{w_fig}}  {FIGURE_UNITS[key]:<4}"
+        for p in pants:
+            v = p.get(key)
+            line += f"  {_fmt(v) if v is not None else '-':>{w_val}}"
+            if has_ranges:
+                if key in ranges and v is not None:
+                    line += "  " + ("OK  " if in_range(v, *ranges[key]) else "FAIL")
+                else:
+                    line += "      "
+        if has_ranges:
+            rng = f"{_fmt(ranges[key][0])} .. {_fmt(ranges[key][1])}" if key in ranges else ""
+            line += f"  {rng:>17}"
+        lines.append(line.rstrip())
+    if rows:
+        n_ok = sum(1 for r in rows if r.get("passed"))
+        verdict = ("PASSED" if overall else "FAILED") if overall is not None else (
+            "PASSED" if n_ok == len(rows) else "FAILED")
+        lines.append("-" * len(header))
+        lines.append(f"acceptance: {verdict} ({n_ok}/{len(rows)} figures inside the ranges)")
+    return "\n".join(lines)

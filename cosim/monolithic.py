@@ -1,0 +1,97 @@
+"""Monolithic reference: the catenary and pantograph cores stepped together in one process,
+with the penalty contact solved implicitly at the end of every step (no FMI, no splitting error).
+This is the reference the co-simulation is compared with.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from fmu_catenary import CatenaryModel, load_catenary
+from fmu_pantograph import LumpedPantograph, load_pantograph
+
+from .results import RunResult, n_steps_for
+
+
+def builtin_pantograph(params: dict, speed_kmh: float):
+    """Reference pantograph with scenario overrides -> (PantographParams, contact stiffness [N/m])."""
+    over = dict(params)
+    k_c = float(over.pop("contact_stiffness", 50e3))
+    return load_pantograph(None).replace(speed_kmh=speed_kmh, **over), k_c
+
+
+def solve_penalty(y_free, comp, w_free, C, k_c):
+    """End-of-step contact forces F >= 0 of penalty springs k_c between heads and wire.
+
+    Head k: y = y_free + comp*F (comp < 0); wire: w = w_free + C @ F. F = k_c max(0, y - w).
+    Solved exactly by an active-set loop (the matrix is an M-matrix-like SPD system).
+    """
+    n = len(y_free)
+    if n == 1:
+        F = (y_free[0] - w_free[0]) / (1.0 / k_c[0] + C[0, 0] - comp[0])
+        return np.array([max(F, 0.0)])
+    active = np.ones(n, dtype=bool)
+    F = np.zeros(n)
+    for _ in range(4 * n + 2):
+        F[:] = 0.0
+        a = np.nonzero(active)[0]
+        if len(a):
+            A = C[np.ix_(a, a)] - np.diag(comp[a]) + np.diag(1.0 / k_c[a])
+            F[a] = np.linalg.solve(A, y_free[a] - w_free[a])
+        gap = y_free + comp * F - (w_free + C @ F)
+        new = (F > 0) | (~active & (gap > 0))
+        if np.array_equal(new, active) and np.all(F >= 0):
+            return np.maximum(F, 0.0)
+        active = new
+    return np.maximum(F, 0.0)
+
+
+def run_monolithic(scenario, progress=None) -> RunResult:
+    """Run a scenario with the cores directly. ``progress(fraction)`` is called now and then."""
+    sim = scenario.simulation
+    cat = load_catenary(scenario.catenary_file)
+    t_setup = time.perf_counter()
+    model = CatenaryModel(cat, sim.f_cutoff_hz, n_pantographs=len(scenario.pantographs))
+    setup_s = time.perf_counter() - t_setup
+    v = sim.speed_mps
+    h = sim.macro_step_s
+    x0 = np.array([p.x0_m for p in scenario.pantographs], dtype=float)
+    pants, k_c = [], []
+    for p in scenario.pantographs:
+        params, kc = builtin_pantograph(p.params, sim.speed_kmh)
+        pants.append(LumpedPantograph(params))
+        k_c.append(kc)
+    k_c = np.array(k_c)
+    # start pressed against the wire at static equilibrium (fixed point of wire and pantograph)
+    F = np.zeros(len(pants))
+    for _ in range(20):
+        model.set_static_contact(x0, F)
+        w, _ = model.contact_height(x0)
+        F_new = np.array([pt.set_static(wk, kc) for pt, wk, kc in zip(pants, w, k_c)])
+        if np.allclose(F_new, F, rtol=1e-12, atol=1e-12):
+            break
+        F = F_new
+    n = n_steps_for(scenario, model.section_end_m)
+    res = RunResult.allocate(n + 1, [p.name for p in scenario.pantographs], model)
+    res.record(0, 0.0, x0, F, w, [pt.y_head for pt in pants], model.support_uplift(), model.n_slack)
+    wall0 = time.perf_counter()
+    every = max(1, n // 100)
+    for i in range(1, n + 1):
+        t = i * h
+        x = x0 + v * t
+        pred = [pt.predict(h) for pt in pants]
+        y_free = np.array([p[0] for p in pred])
+        comp = np.array([p[1] for p in pred])
+        F = model.step(h, x, contact=lambda wf, C: solve_penalty(y_free, comp, wf, C, k_c))
+        for pt, Fk in zip(pants, F):
+            pt.step(h, Fk)
+        w, _ = model.contact_height(x)
+        res.record(i, t, x, F, w, [pt.y_head for pt in pants], model.support_uplift(), model.n_slack)
+        if progress and i % every == 0:
+            progress(i / n)
+    wall = time.perf_counter() - wall0
+    res.run.update(wall_s=wall, setup_s=setup_s, simulated_s=n * h,
+                   real_time_factor=n * h / wall if wall > 0 else float("inf"),
+                   macro_step_s=h, macro_steps=n, master="monolithic")
+    return res

@@ -1,0 +1,267 @@
+"""Result files of a run: ``metrics.json``, ``timeseries.csv`` and ``report.png``.
+
+No FMI here. ``metrics.json`` follows DESIGN.md §2 exactly; every file is written atomically
+(temporary file in the target directory, flushed and fsync'ed, then ``os.replace``), so a reader
+never sees a half-written result and a failed write leaves no file behind.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from .metrics import FIGURE_LABELS, FIGURE_UNITS, FIGURES, in_range
+
+__all__ = ["write_metrics_json", "write_timeseries_csv", "write_report_png"]
+
+_PANTOGRAPH_KEYS = ("name",) + FIGURES
+_ACCEPTANCE_KEYS = ("standard", "speed_kmh", "passed", "rows")
+_ROW_KEYS = ("figure", "value", "low", "high", "passed")
+
+
+# --------------------------------------------------------------------------- helpers
+
+def _atomic_write_bytes(path, data: bytes) -> None:
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
+                               suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the usual file mode
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _plain(obj, where: str):
+    """Convert numpy scalars/arrays to JSON builtins; reject non-finite floats."""
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v, f"{where}.{k}") for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        if not math.isfinite(v):
+            raise ValueError(f"metrics value {where} is not finite: {v!r}")
+        return v
+    if obj is None or isinstance(obj, str):
+        return obj
+    raise ValueError(f"metrics value {where} has unsupported type {type(obj).__name__}")
+
+
+def _exact_keys(d, keys: Sequence[str], where: str) -> dict:
+    if not isinstance(d, Mapping):
+        raise ValueError(f"{where} must be a mapping, got {type(d).__name__}")
+    missing = [k for k in keys if k not in d]
+    extra = [k for k in d if k not in keys]
+    if missing:
+        raise ValueError(f"{where} lacks {', '.join(missing)}")
+    if extra:
+        raise ValueError(f"{where} has unknown keys {', '.join(map(str, extra))}")
+    return {k: d[k] for k in keys}
+
+
+# --------------------------------------------------------------------------- metrics.json
+
+def write_metrics_json(path, pantographs, acceptance, run) -> None:
+    """Write ``metrics.json`` per DESIGN.md §2.
+
+    ``pantographs``: sequence of mappings with exactly ``name`` and the eight figures
+    (:data:`cosim.metrics.FIGURES`). ``acceptance``: ``None`` (key omitted) or the mapping
+    ``{"standard", "speed_kmh", "passed", "rows": [{"figure", "value", "low", "high",
+    "passed"}]}`` (:func:`cosim.metrics.evaluate_acceptance`). ``run``: mapping written as given
+    (``wall_s``, ``simulated_s``, ``real_time_factor``, ``macro_step_s``, ``macro_steps``,
+    ``modes_contact_wire``, ``modes_messenger``, ``master``). numpy scalars are converted;
+    missing/unknown keys or non-finite numbers raise ValueError before anything is written.
+    """
+    if isinstance(pantographs, Mapping) or not isinstance(pantographs, Sequence):
+        raise ValueError("pantographs must be a sequence of mappings")
+    if not pantographs:
+        raise ValueError("pantographs is empty")
+    pants = []
+    for i, p in enumerate(pantographs):
+        entry = _exact_keys(p, _PANTOGRAPH_KEYS, f"pantographs[{i}]")
+        if not isinstance(entry["name"], str):
+            raise ValueError(f"pantographs[{i}].name must be a string")
+        pants.append(_plain(entry, f"pantographs[{i}]"))
+    doc = {"pantographs": pants}
+    if acceptance is not None:
+        acc = _exact_keys(acceptance, _ACCEPTANCE_KEYS, "acceptance")
+        acc["rows"] = [_exact_keys(r, _ROW_KEYS, f"acceptance.rows[{i}]")
+                       for i, r in enumerate(acc["rows"])]
+        speed = float(acc["speed_kmh"])
+        acc["speed_kmh"] = int(speed) if speed.is_integer() else speed
+        doc["acceptance"] = _plain(acc, "acceptance")
+    if not isinstance(run, Mapping):
+        raise ValueError("run must be a mapping")
+    doc["run"] = _plain(dict(run), "run")
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+# --------------------------------------------------------------------------- timeseries.csv
+
+def write_timeseries_csv(path, columns: Mapping[str, np.ndarray]) -> None:
+    """Write a CSV with the header ``name1,name2,...`` (names as given, carrying their units,
+    e.g. ``t_s,x_1_m,F_1_N``) and one row per sample (``%.12g``). Columns must be 1-D and of
+    equal length; names must not contain commas, quotes or line breaks. Atomic."""
+    if not isinstance(columns, Mapping) or not columns:
+        raise ValueError("columns must be a non-empty mapping name -> 1-D array")
+    names, arrays = [], []
+    n = None
+    for name, a in columns.items():
+        if not isinstance(name, str) or not name or any(c in name for c in ',"\r\n'):
+            raise ValueError(f"column name {name!r} must be a non-empty string without , \" or newline")
+        arr = np.asarray(a, dtype=float)
+        if arr.ndim != 1:
+            raise ValueError(f"column {name!r} must be 1-D, got shape {arr.shape}")
+        if n is None:
+            n = arr.size
+        elif arr.size != n:
+            raise ValueError(f"column {name!r} has {arr.size} samples, expected {n}")
+        names.append(name)
+        arrays.append(arr)
+    buf = io.StringIO()
+    buf.write(",".join(names) + "\n")
+    if n:
+        np.savetxt(buf, np.column_stack(arrays), fmt="%.12g", delimiter=",")
+    _atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
+
+
+# --------------------------------------------------------------------------- report.png
+
+def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=None,
+                     uplift_m=None, acceptance=None, title=None, dpi: int = 110) -> None:
+    """Write a one-figure report, one column per pantograph.
+
+    ``pantographs``: sequence of mappings with
+      * ``name`` (str), ``x_m`` (position [m] per sample), ``F_N`` (raw contact force [N]);
+      * optional ``F_filtered_N`` (low-pass force [N]), ``w_m`` (contact-wire height at the
+        contact point [m]) and ``figures`` (the eight figures, for the table).
+    ``support_x`` / ``dropper_x``: positions [m] drawn as solid grey / dotted vertical lines.
+    ``window_m``: ``(start_m, end_m)`` analysis window, shaded. ``uplift_m``: optional
+    (time × supports) support uplift [m] on the same samples, drawn in mm against each
+    pantograph's position. ``acceptance``: the :func:`cosim.metrics.evaluate_acceptance` dict
+    or None; panel 3 shows each pantograph's figures, ranges and OK/FAIL in green/red cells.
+
+    matplotlib is optional for the package: RuntimeError if it is not installed. Uses the Agg
+    canvas directly (no pyplot, no global backend switch). Atomic.
+    """
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:  # pragma: no cover - exercised only without matplotlib
+        raise RuntimeError(f"report.png needs matplotlib, which is not importable: {exc}") from exc
+
+    if isinstance(pantographs, Mapping) or not isinstance(pantographs, Sequence) or not pantographs:
+        raise ValueError("pantographs must be a non-empty sequence of mappings")
+    ranges = {}
+    if acceptance is not None:
+        ranges = {r["figure"]: (float(r["low"]), float(r["high"])) for r in acceptance["rows"]}
+    up = None
+    if uplift_m is not None:
+        up = np.asarray(uplift_m, dtype=float)
+        if up.ndim == 1:
+            up = up[:, None]
+
+    ncol = len(pantographs)
+    fig = Figure(figsize=(7.0 * ncol, 11.0), dpi=dpi)
+    FigureCanvasAgg(fig)
+    gs = fig.add_gridspec(3, ncol, height_ratios=[1.0, 1.0, 0.95])
+    if title:
+        fig.suptitle(title)
+
+    for j, p in enumerate(pantographs):
+        name = str(p.get("name", f"pantograph {j + 1}"))
+        x = np.asarray(p["x_m"], dtype=float)
+        F = np.asarray(p["F_N"], dtype=float)
+        ax1 = fig.add_subplot(gs[0, j])
+        ax2 = fig.add_subplot(gs[1, j], sharex=ax1)
+        for ax in (ax1, ax2):
+            if window_m is not None:
+                ax.axvspan(float(window_m[0]), float(window_m[1]), color="tab:blue", alpha=0.10,
+                           lw=0, label="analysis window" if ax is ax1 else None)
+            for k, sx in enumerate(np.asarray(support_x, dtype=float)):
+                ax.axvline(sx, color="0.55", lw=0.9, ls="-",
+                           label="support" if (k == 0 and ax is ax1) else None)
+            for k, dx in enumerate(np.asarray(dropper_x, dtype=float)):
+                ax.axvline(dx, color="0.7", lw=0.6, ls=":",
+                           label="dropper" if (k == 0 and ax is ax1) else None)
+        ax1.plot(x, F, color="tab:blue", alpha=0.35, lw=0.6, label="raw")
+        if p.get("F_filtered_N") is not None:
+            ax1.plot(x, np.asarray(p["F_filtered_N"], dtype=float), color="navy", lw=1.1,
+                     label="filtered")
+        ax1.set_ylabel("contact force [N]")
+        ax1.set_title(name)
+        ax1.legend(loc="upper right", fontsize=7, ncol=3)
+        ax1.grid(alpha=0.2)
+
+        if p.get("w_m") is not None:
+            ax2.plot(x, 1000.0 * np.asarray(p["w_m"], dtype=float), color="tab:green", lw=1.0,
+                     label="contact-wire height at contact point")
+        if up is not None and up.shape[0] == x.size:
+            for k in range(up.shape[1]):
+                ax2.plot(x, 1000.0 * up[:, k], color="tab:red", lw=0.7, alpha=0.7,
+                         label="support uplift (vs pantograph position)" if k == 0 else None)
+        ax2.set_xlabel("pantograph position [m]")
+        ax2.set_ylabel("height / uplift [mm]")
+        if ax2.get_legend_handles_labels()[0]:
+            ax2.legend(loc="upper right", fontsize=7)
+        ax2.grid(alpha=0.2)
+
+        ax3 = fig.add_subplot(gs[2, j])
+        ax3.axis("off")
+        figs = p.get("figures")
+        if figs is None:
+            ax3.text(0.5, 0.5, "no figures", ha="center", va="center")
+            continue
+        cells, colours = [], []
+        for key in FIGURES:
+            v = figs.get(key)
+            val = "-" if v is None else f"{float(v):.2f}"
+            if key in ranges:
+                lo, hi = ranges[key]
+                ok = v is not None and in_range(v, lo, hi)
+                cells.append([FIGURE_LABELS[key], FIGURE_UNITS[key], val, f"{lo:g} .. {hi:g}",
+                              "OK" if ok else "FAIL"])
+                c = "#c8f0c8" if ok else "#f5c0c0"
+                colours.append(["white", "white", c, "white", c])
+            else:
+                cells.append([FIGURE_LABELS[key], FIGURE_UNITS[key], val, "", ""])
+                colours.append(["white"] * 5)
+        table = ax3.table(cellText=cells, cellColours=colours,
+                          colLabels=["figure", "unit", "value", "range", "result"],
+                          loc="center", cellLoc="center",
+                          colWidths=[0.38, 0.08, 0.16, 0.22, 0.12])
+        table.auto_set_font_size(False)
+        table.set_fontsize(8)
+        table.scale(1.0, 1.35)
+        if acceptance is not None:
+            ax3.set_title(f"{acceptance.get('standard', '')} at "
+                          f"{acceptance.get('speed_kmh', '')} km/h", fontsize=9)
+
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97) if title else None)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    _atomic_write_bytes(path, buf.getvalue())

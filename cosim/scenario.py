@@ -1,0 +1,523 @@
+"""Scenario files: what to simulate, how, and what to report.
+
+A scenario is a TOML file, read with :mod:`tomllib` and validated once, here, into frozen
+dataclasses.  Every problem raises :class:`cosim.errors.InputError` whose one-line message names the
+file, the dotted key and the offending value.  Unknown tables and keys are errors, not ignored.
+This module is pure Python: no numpy, no FMI.
+
+File format (all keys; units in the key names)::
+
+    [simulation]
+    speed_kmh    = 250.0        # required, > 0            train speed [km/h]
+    macro_step_s = 0.5e-3       # default 0.5e-3, > 0      co-simulation communication step [s]
+    f_cutoff_hz  = 60.0         # default 60, > 0          highest catenary mode kept [Hz]
+    duration_s   = 2.0          # optional, > 0            default: until the first pantograph
+                                #                          reaches the end of the section
+    master       = "jacobi"     # "jacobi" | "gauss-seidel"
+
+    [catenary]                  # optional table
+    file = "my_catenary.toml"   # relative to the scenario file; omit the table (or write
+                                # "builtin") for the built-in EN 50318:2002 catenary
+
+    [[pantograph]]              # 1 to 4 tables; numbered from 1 in error messages
+    name = "P1"                 # default "P<k>"; unique; letters, digits, _ . -
+    fmu  = "builtin"            # "builtin" or a path to an FMU, relative to the scenario file
+    x0_m = 0.0                  # start position along the section [m]
+    [pantograph.params]         # overrides of the built-in pantograph parameters (SI units):
+    F_static = 120.0            # m1 k1 c1 m2 k2 c2 m3 k3 c3 F_static c_aero contact_stiffness
+    [pantograph.mapping]        # only for third-party FMUs (see below)
+
+    [analysis]                  # statistics window and filter
+    start_m = 240.0             # [m] section coordinate where the window starts
+    end_m = 360.0               # [m] where it ends, > start_m
+    lowpass_hz = 20.0           # [Hz] low-pass of the contact force before the statistics, > 0
+
+    [acceptance]                # optional table
+    standard = "EN 50318:2002"  # compare with the ranges of this standard
+
+    [output]
+    dir = "results/NAME"        # relative to the current working directory
+
+Third-party pantograph FMUs (``fmu`` a path) describe their variables in ``[pantograph.mapping]``:
+
+- ``mode = "force_in"``: the FMU takes the contact force and returns the head displacement;
+  ``force`` names its force *input*, ``displacement`` its head-displacement *output*.
+- ``mode = "displacement_in"``: the FMU takes the wire height and returns the force;
+  ``displacement`` names its wire-height *input*, ``force`` its contact-force *output*.
+- ``position`` (optional): name of an FMU output giving x [m]; otherwise x = x0_m + v·t.
+- ``parameters`` (optional table): FMU variable name → value, set before initialisation.
+
+Only the shape of the mapping is checked here; whether the variables exist with the right
+causality is checked against the FMU's modelDescription by the FMU loader.  An ``fmu`` path without
+a mapping means an FMU following the ``LumpedPantograph.fmu`` contract (DESIGN §2); ``params``
+overrides apply to it as to the built-in one.  ``params`` together with ``mapping`` is an error
+(third-party parameters go in ``mapping.parameters``).
+
+Choices made here (documented defaults):
+
+- ``[analysis]`` missing (or its ``start_m``/``end_m`` missing) with the built-in catenary: the
+  window is 240–360 m, spans 5–6 of the 10-span 0–600 m EN 50318:2002 section (DESIGN §3), and
+  ``lowpass_hz`` 20.  With a ``[catenary] file`` the window must be given: that default is only
+  meaningful for the built-in section.
+- ``[output] dir`` missing: ``results/<scenario file stem>``.  Output directories, given or default,
+  are relative to the current working directory of the run (not to the scenario file), so that
+  the shipped ``scenarios/*.toml`` write into the git-ignored ``results/`` of the checkout.
+- ``[acceptance] standard = "EN 50318:2002"`` requires one pantograph and a speed of 250 or 300 km/h:
+  the standard's reference ranges exist only for that case.
+- Every pantograph must start at or before ``analysis.start_m`` (otherwise its statistics would
+  cover only part of the window), and when ``duration_s`` is given every pantograph must reach
+  ``analysis.end_m`` within it (x0_m + v·duration_s ≥ end_m).
+
+Checks that need the catenary (speed below the wave speed, window inside the section) cannot be
+made here; the caller makes them once the catenary is loaded, with :func:`check_against_catenary`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+
+__all__ = [
+    "Simulation", "Pantograph", "Analysis", "Acceptance", "Output", "Scenario",
+    "load_scenario", "check_against_catenary",
+    "PANTOGRAPH_PARAM_KEYS", "KNOWN_STANDARDS", "MASTERS", "MAPPING_MODES",
+    "DEFAULT_ANALYSIS_START_M", "DEFAULT_ANALYSIS_END_M", "DEFAULT_LOWPASS_HZ", "MAX_PANTOGRAPHS",
+]
+
+MAX_PANTOGRAPHS = 4
+MASTERS = ("jacobi", "gauss-seidel")
+MAPPING_MODES = ("force_in", "displacement_in")
+#: Overridable parameters of the built-in pantograph (SI units).  Masses, stiffnesses and dampings
+#: must be >= 0 (m1 and contact_stiffness > 0); the pantograph core makes the full check.
+PANTOGRAPH_PARAM_KEYS = ("m1", "k1", "c1", "m2", "k2", "c2", "m3", "k3", "c3",
+                         "F_static", "c_aero", "contact_stiffness")
+_NONNEGATIVE_PARAMS = ("m2", "m3", "k1", "k2", "k3", "c1", "c2", "c3")
+_POSITIVE_PARAMS = ("m1", "contact_stiffness")
+#: Standards with acceptance ranges, and the cases those ranges are defined for.
+KNOWN_STANDARDS = {"EN 50318:2002": {"speeds_kmh": (250.0, 300.0), "n_pantographs": 1}}
+DEFAULT_ANALYSIS_START_M = 240.0   # spans 5-6 of the built-in 10 x 60 m section (DESIGN §3)
+DEFAULT_ANALYSIS_END_M = 360.0
+DEFAULT_LOWPASS_HZ = 20.0
+DEFAULT_MACRO_STEP_S = 0.5e-3
+DEFAULT_F_CUTOFF_HZ = 60.0
+BUILTIN = "builtin"
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+
+_TOP_KEYS = ("simulation", "catenary", "pantograph", "analysis", "acceptance", "output")
+_SIMULATION_KEYS = ("speed_kmh", "macro_step_s", "f_cutoff_hz", "duration_s", "master")
+_CATENARY_KEYS = ("file",)
+_PANTOGRAPH_KEYS = ("name", "fmu", "x0_m", "params", "mapping")
+_MAPPING_KEYS = ("mode", "force", "displacement", "position", "parameters")
+_ANALYSIS_KEYS = ("start_m", "end_m", "lowpass_hz")
+_ACCEPTANCE_KEYS = ("standard",)
+_OUTPUT_KEYS = ("dir",)
+
+
+# --------------------------------------------------------------------------- dataclasses
+
+@dataclass(frozen=True)
+class Simulation:
+    """``[simulation]``.  ``duration_s = None``: run until the first pantograph reaches the end of
+    the catenary section, nothing more (the caller computes it from the catenary).
+
+    Note: whether ``speed_mps`` is below the catenary's wave speed cannot be checked here; the
+    caller checks it (:func:`check_against_catenary`) once the catenary is loaded.
+    """
+    speed_kmh: float
+    macro_step_s: float = DEFAULT_MACRO_STEP_S
+    f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ
+    duration_s: float | None = None
+    master: str = "jacobi"
+
+    @property
+    def speed_mps(self) -> float:
+        """Train speed [m/s]."""
+        return self.speed_kmh / 3.6
+
+
+@dataclass(frozen=True)
+class Pantograph:
+    """One ``[[pantograph]]``.  ``fmu`` is ``"builtin"`` or an absolute path (resolved relative to
+    the scenario file).  ``params`` overrides built-in parameters (keys in
+    :data:`PANTOGRAPH_PARAM_KEYS`).  ``mapping`` (third-party FMUs only) is ``None`` or a dict with
+    keys ``mode``, ``force``, ``displacement``, ``position`` (str or None) and ``parameters``
+    (dict, possibly empty)."""
+    name: str
+    fmu: str = BUILTIN
+    x0_m: float = 0.0
+    params: dict[str, float] = field(default_factory=dict)
+    mapping: dict[str, Any] | None = None
+
+    @property
+    def is_builtin(self) -> bool:
+        return self.fmu == BUILTIN
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """``[analysis]``: the statistics window [start_m, end_m] (section coordinates, m) and the
+    low-pass cut-off [Hz] applied to the contact force first."""
+    start_m: float
+    end_m: float
+    lowpass_hz: float = DEFAULT_LOWPASS_HZ
+
+
+@dataclass(frozen=True)
+class Acceptance:
+    """``[acceptance]``: ``standard`` is None (no acceptance check) or a key of KNOWN_STANDARDS."""
+    standard: str | None = None
+
+
+@dataclass(frozen=True)
+class Output:
+    """``[output]``: ``dir`` as written (default ``results/<scenario stem>``), relative to the
+    current working directory of the run."""
+    dir: str
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.  ``path`` is the absolute path of the scenario file;
+    ``catenary_file`` an absolute path or None for the built-in EN 50318:2002 catenary."""
+    path: Path
+    simulation: Simulation
+    catenary_file: str | None
+    pantographs: list[Pantograph]
+    analysis: Analysis
+    acceptance: Acceptance
+    output: Output
+
+    @property
+    def speed_mps(self) -> float:
+        """Train speed [m/s] (the wave-speed check is the caller's, see check_against_catenary)."""
+        return self.simulation.speed_mps
+
+
+# --------------------------------------------------------------------------- reader helpers
+
+_REQUIRED = object()
+
+
+class _Reader:
+    def __init__(self, file: str, directory: Path):
+        self.file = file
+        self.dir = directory
+
+    def error(self, key: str | None, value: Any = ..., reason: str = "invalid value") -> InputError:
+        if value is ...:
+            return InputError.at(self.file, key, reason=reason)
+        return InputError.at(self.file, key, value, reason)
+
+    def keys(self, table: dict, allowed: tuple[str, ...], prefix: str) -> None:
+        for key, value in table.items():
+            if key not in allowed:
+                raise self.error(prefix + key, value,
+                                 "unknown key (allowed: " + ", ".join(allowed) + ")")
+
+    def table(self, parent: dict, key: str, prefix: str, header: str) -> dict | None:
+        if key not in parent:
+            return None
+        value = parent[key]
+        if not isinstance(value, dict):
+            raise self.error(prefix + key, value, f"must be a table {header}")
+        return value
+
+    def number(self, table: dict, key: str, prefix: str, default: Any = _REQUIRED, *,
+               positive: bool = False, nonnegative: bool = False) -> Any:
+        name = prefix + key
+        if key not in table:
+            if default is _REQUIRED:
+                raise self.error(name, reason="missing (required)")
+            return default
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(name, value, "must be a number")
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise self.error(name, value, "must be a finite number")
+        if positive and number <= 0.0:
+            raise self.error(name, value, "must be > 0")
+        if nonnegative and number < 0.0:
+            raise self.error(name, value, "must be >= 0")
+        return number
+
+    def string(self, table: dict, key: str, prefix: str, default: Any = _REQUIRED, *,
+               choices: tuple[str, ...] | None = None) -> Any:
+        name = prefix + key
+        if key not in table:
+            if default is _REQUIRED:
+                raise self.error(name, reason="missing (required)")
+            return default
+        value = table[key]
+        if not isinstance(value, str):
+            raise self.error(name, value, "must be a string")
+        if choices is not None and value not in choices:
+            raise self.error(name, value, "must be one of " + ", ".join(f'"{c}"' for c in choices))
+        if not value.strip():
+            raise self.error(name, value, "must not be empty")
+        return value
+
+    def existing_path(self, key: str, value: str) -> str:
+        path = Path(value).expanduser()
+        if not path.is_absolute():
+            path = self.dir / path
+        path = path.resolve()
+        if not path.exists():
+            raise self.error(key, value, f"file not found: {path}")
+        return str(path)
+
+
+# --------------------------------------------------------------------------- loader
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file; raise InputError on any problem (see module doc)."""
+    file = str(path)
+    abs_path = Path(path).expanduser().resolve()
+    try:
+        with open(abs_path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError.at(file, reason="scenario file not found") from None
+    except IsADirectoryError:
+        raise InputError.at(file, reason="is a directory, not a scenario file") from None
+    except PermissionError:
+        raise InputError.at(file, reason="scenario file not readable (permission denied)") from None
+    except UnicodeDecodeError as exc:
+        raise InputError.at(file, reason=f"not UTF-8 text: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError.at(file, reason=f"TOML syntax error: {exc}") from None
+    except OSError as exc:
+        raise InputError.at(file, reason=f"cannot read scenario file: {exc.strerror or exc}") from None
+
+    r = _Reader(file, abs_path.parent)
+    r.keys(data, _TOP_KEYS, "")
+
+    simulation = _simulation(r, data)
+    catenary_file = _catenary(r, data)
+    pantographs = _pantographs(r, data)
+    analysis = _analysis(r, data, simulation, catenary_file)
+    acceptance = _acceptance(r, data, simulation, pantographs)
+    output = _output(r, data, abs_path)
+
+    for k, p in enumerate(pantographs, start=1):
+        key = f"[[pantograph]][{k}].x0_m"
+        if p.x0_m > analysis.start_m:
+            raise r.error(key, p.x0_m, f"starts after analysis.start_m = {analysis.start_m!r}; "
+                          "the pantograph would miss part of the analysis window")
+        if simulation.duration_s is not None:
+            reach = p.x0_m + simulation.speed_mps * simulation.duration_s
+            if reach < analysis.end_m:
+                raise r.error("simulation.duration_s", simulation.duration_s,
+                              f"too short: pantograph {p.name!r} reaches only x = {reach:.6g} m, "
+                              f"before analysis.end_m = {analysis.end_m!r}")
+
+    return Scenario(path=abs_path, simulation=simulation, catenary_file=catenary_file,
+                    pantographs=pantographs, analysis=analysis, acceptance=acceptance,
+                    output=output)
+
+
+def _simulation(r: _Reader, data: dict) -> Simulation:
+    t = r.table(data, "simulation", "", "[simulation]")
+    if t is None:
+        raise r.error("simulation", reason="missing table [simulation] (speed_kmh is required)")
+    p = "simulation."
+    r.keys(t, _SIMULATION_KEYS, p)
+    return Simulation(
+        speed_kmh=r.number(t, "speed_kmh", p, positive=True),
+        macro_step_s=r.number(t, "macro_step_s", p, DEFAULT_MACRO_STEP_S, positive=True),
+        f_cutoff_hz=r.number(t, "f_cutoff_hz", p, DEFAULT_F_CUTOFF_HZ, positive=True),
+        duration_s=r.number(t, "duration_s", p, None, positive=True),
+        master=r.string(t, "master", p, "jacobi", choices=MASTERS),
+    )
+
+
+def _catenary(r: _Reader, data: dict) -> str | None:
+    t = r.table(data, "catenary", "", "[catenary]")
+    if t is None:
+        return None
+    r.keys(t, _CATENARY_KEYS, "catenary.")
+    value = r.string(t, "file", "catenary.", None)
+    if value is None or value == BUILTIN:
+        return None
+    return r.existing_path("catenary.file", value)
+
+
+def _pantographs(r: _Reader, data: dict) -> list[Pantograph]:
+    raw = data.get("pantograph", [])
+    if not isinstance(raw, list) or not all(isinstance(e, dict) for e in raw):
+        raise r.error("[[pantograph]]", raw,
+                      "must be an array of tables, written [[pantograph]] (double brackets)")
+    if not 1 <= len(raw) <= MAX_PANTOGRAPHS:
+        raise r.error("[[pantograph]]", len(raw),
+                      f"{len(raw)} [[pantograph]] tables; 1 to {MAX_PANTOGRAPHS} are supported")
+    result: list[Pantograph] = []
+    seen: dict[str, int] = {}
+    for k, t in enumerate(raw, start=1):
+        p = f"[[pantograph]][{k}]."
+        r.keys(t, _PANTOGRAPH_KEYS, p)
+        name = r.string(t, "name", p, f"P{k}")
+        if not _NAME_RE.match(name):
+            raise r.error(p + "name", name,
+                          "use letters, digits, '_', '.', '-' (it names output columns)")
+        if name in seen:
+            raise r.error(p + "name", name, f"duplicate of [[pantograph]][{seen[name]}].name")
+        seen[name] = k
+
+        fmu_value = r.string(t, "fmu", p, BUILTIN)
+        fmu = BUILTIN if fmu_value == BUILTIN else r.existing_path(p + "fmu", fmu_value)
+        x0_m = r.number(t, "x0_m", p, 0.0)
+
+        params_t = r.table(t, "params", p, f"[pantograph.params] (in {p[:-1]})")
+        mapping_t = r.table(t, "mapping", p, f"[pantograph.mapping] (in {p[:-1]})")
+        if mapping_t is not None and fmu == BUILTIN:
+            raise r.error(p + "mapping", mapping_t,
+                          'only for third-party FMUs; the pantograph has fmu = "builtin"')
+        if mapping_t is not None and params_t is not None:
+            raise r.error(p + "params", params_t, "not used with a [pantograph.mapping] "
+                          "third-party FMU; put its parameters in mapping.parameters")
+        params = _params(r, params_t, p + "params.") if params_t is not None else {}
+        mapping = _mapping(r, mapping_t, p + "mapping.") if mapping_t is not None else None
+        result.append(Pantograph(name=name, fmu=fmu, x0_m=x0_m, params=params, mapping=mapping))
+    return result
+
+
+def _params(r: _Reader, t: dict, p: str) -> dict[str, float]:
+    r.keys(t, PANTOGRAPH_PARAM_KEYS, p)
+    out: dict[str, float] = {}
+    for key in t:
+        out[key] = r.number(t, key, p, positive=key in _POSITIVE_PARAMS,
+                            nonnegative=key in _NONNEGATIVE_PARAMS)
+    return out
+
+
+def _mapping(r: _Reader, t: dict, p: str) -> dict[str, Any]:
+    r.keys(t, _MAPPING_KEYS, p)
+    mode = r.string(t, "mode", p, choices=MAPPING_MODES)
+    force = r.string(t, "force", p)
+    displacement = r.string(t, "displacement", p)
+    position = r.string(t, "position", p, None)
+    names = {"force": force, "displacement": displacement}
+    if position is not None:
+        names["position"] = position
+    seen: dict[str, str] = {}
+    for key, name in names.items():
+        if name in seen:
+            raise r.error(p + key, name, f"same FMU variable as {p}{seen[name]}")
+        seen[name] = key
+    parameters: dict[str, Any] = {}
+    pt = r.table(t, "parameters", p, "(FMU variable name = value)")
+    for name, value in (pt or {}).items():
+        key = f"{p}parameters.{name}"
+        if isinstance(value, float) and not math.isfinite(value):
+            raise r.error(key, value, "must be a finite number")
+        if not isinstance(value, (bool, int, float, str)):
+            raise r.error(key, value, "must be a number, boolean or string")
+        if not name.strip():
+            raise r.error(key, value, "empty FMU variable name")
+        if name in seen:
+            raise r.error(key, value, f"{name!r} is mapped as {p}{seen[name]}, not a parameter")
+        parameters[name] = value
+    return {"mode": mode, "force": force, "displacement": displacement,
+            "position": position, "parameters": parameters}
+
+
+def _analysis(r: _Reader, data: dict, sim: Simulation, catenary_file: str | None) -> Analysis:
+    t = r.table(data, "analysis", "", "[analysis]") or {}
+    p = "analysis."
+    r.keys(t, _ANALYSIS_KEYS, p)
+    if catenary_file is None:
+        start = r.number(t, "start_m", p, DEFAULT_ANALYSIS_START_M)
+        end = r.number(t, "end_m", p, DEFAULT_ANALYSIS_END_M)
+    else:
+        why = ("missing; required with a [catenary] file (the 240-360 m default is for the "
+               "built-in section)")
+        for key in ("start_m", "end_m"):
+            if key not in t:
+                raise r.error(p + key, reason=why)
+        start = r.number(t, "start_m", p)
+        end = r.number(t, "end_m", p)
+    if end <= start:
+        raise r.error(p + "end_m", t.get("end_m", end),
+                      f"must be > analysis.start_m = {start!r}")
+    lowpass = r.number(t, "lowpass_hz", p, DEFAULT_LOWPASS_HZ, positive=True)
+    nyquist = 0.5 / sim.macro_step_s
+    if lowpass >= nyquist:
+        raise r.error(p + "lowpass_hz", t.get("lowpass_hz", lowpass),
+                      f"must be below the Nyquist frequency 0.5/simulation.macro_step_s = "
+                      f"{nyquist:.6g} Hz")
+    return Analysis(start_m=start, end_m=end, lowpass_hz=lowpass)
+
+
+def _acceptance(r: _Reader, data: dict, sim: Simulation,
+                pantographs: list[Pantograph]) -> Acceptance:
+    t = r.table(data, "acceptance", "", "[acceptance]")
+    if t is None:
+        return Acceptance(None)
+    p = "acceptance."
+    r.keys(t, _ACCEPTANCE_KEYS, p)
+    standard = r.string(t, "standard", p, None)
+    if standard is None:
+        return Acceptance(None)
+    if standard not in KNOWN_STANDARDS:
+        raise r.error(p + "standard", standard, "unknown standard (known: "
+                      + ", ".join(f'"{s}"' for s in KNOWN_STANDARDS) + ")")
+    case = KNOWN_STANDARDS[standard]
+    if not any(abs(sim.speed_kmh - s) < 1e-9 for s in case["speeds_kmh"]):
+        raise r.error("simulation.speed_kmh", sim.speed_kmh,
+                      f'{standard} gives acceptance ranges only at '
+                      + " and ".join(f"{s:g}" for s in case["speeds_kmh"])
+                      + " km/h; remove [acceptance] for other speeds")
+    if len(pantographs) != case["n_pantographs"]:
+        raise r.error(p + "standard", standard,
+                      f"its ranges are for {case['n_pantographs']} pantograph, the scenario has "
+                      f"{len(pantographs)}; remove [acceptance]")
+    return Acceptance(standard)
+
+
+def _output(r: _Reader, data: dict, abs_path: Path) -> Output:
+    t = r.table(data, "output", "", "[output]") or {}
+    r.keys(t, _OUTPUT_KEYS, "output.")
+    directory = r.string(t, "dir", "output.", f"results/{abs_path.stem}")
+    target = Path(directory).expanduser()
+    if target.exists() and not target.is_dir():
+        raise r.error("output.dir", directory, "exists and is not a directory")
+    return Output(dir=directory)
+
+
+# --------------------------------------------------------------------------- catenary checks
+
+def check_against_catenary(scenario: Scenario, *, wave_speed_mps: float,
+                           section_start_m: float, section_end_m: float) -> None:
+    """Checks that need the catenary, made by the caller once it is loaded.
+
+    Raises InputError (naming the scenario file) if the speed is not below the contact wire's wave
+    speed, if the analysis window is not inside [section_start_m, section_end_m], or if a
+    pantograph starts outside the section.
+    """
+    file = str(scenario.path)
+    sim = scenario.simulation
+    if sim.speed_mps >= wave_speed_mps:
+        raise InputError.at(file, "simulation.speed_kmh", sim.speed_kmh,
+                            f"not below the contact-wire wave speed {wave_speed_mps:.6g} m/s "
+                            f"({wave_speed_mps * 3.6:.6g} km/h)")
+    a = scenario.analysis
+    if a.start_m < section_start_m:
+        raise InputError.at(file, "analysis.start_m", a.start_m,
+                            f"before the section start {section_start_m:.6g} m")
+    if a.end_m > section_end_m:
+        raise InputError.at(file, "analysis.end_m", a.end_m,
+                            f"after the section end {section_end_m:.6g} m")
+    for k, p in enumerate(scenario.pantographs, start=1):
+        if not section_start_m <= p.x0_m < section_end_m:
+            raise InputError.at(file, f"[[pantograph]][{k}].x0_m", p.x0_m,
+                                f"outside the section [{section_start_m:.6g}, "
+                                f"{section_end_m:.6g}) m")

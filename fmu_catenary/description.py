@@ -1,0 +1,229 @@
+"""Catenary description: TOML file -> validated dataclasses (SI units throughout).
+
+The file has the tables ``[section]``, ``[contact_wire]``, ``[messenger]``, ``[droppers]``,
+``[registration_arms]``, ``[supports]`` and optionally ``[[stitch_wire]]`` (see
+``data/en50318_2002.toml`` for every key with its unit). Unknown tables or keys are an error.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+BUILTIN_CATENARY = Path(__file__).with_name("data") / "en50318_2002.toml"
+COMPRESSION_MODES = ("buckling", "none", "linear")
+
+
+class CatenaryInputError(ValueError):
+    """Bad catenary input; the message is one line naming file, key and value."""
+
+    @classmethod
+    def at(cls, file, key, value, reason):
+        return cls(f"{file}: {key} = {value!r}: {reason}")
+
+
+@dataclass(frozen=True)
+class Section:
+    n_spans: int
+    span_length_m: float
+    extra_spans: int = 1          # contact-wire spans added beyond each end of the section
+    encumbrance_m: float = 1.2    # messenger height above the contact wire at the supports [m]
+    stagger_m: float = 0.2        # +- stagger at the registration arms [m] (Eq. 14)
+    presag_per_span: float = 0.0  # mid-span presag / span length [-]
+    gravity_mps2: float = 9.81
+
+
+@dataclass(frozen=True)
+class Wire:
+    mass_kg_per_m: float
+    tension_N: float
+    EI_Nm2: float
+    damping_alpha_per_s: float = 0.0  # Rayleigh modal damping c_i = alpha + beta * omega_i^2 [1/s]
+    damping_beta_s: float = 0.0
+
+    @property
+    def wave_speed_mps(self) -> float:
+        return math.sqrt(self.tension_N / self.mass_kg_per_m)
+
+
+@dataclass(frozen=True)
+class Droppers:
+    positions_m: tuple           # dropper positions within each span, from the span's first support [m]
+    stiffness_N_per_m: float
+    damping_Ns_per_m: float = 0.0
+    mass_kg: float = 0.0         # whole dropper; half lumped on each clamp
+    clamp_mass_contact_kg: float = 0.0
+    clamp_mass_messenger_kg: float = 0.0
+    compression: str = "buckling"  # "buckling" | "none" (slack at zero tension) | "linear"
+    bending_stiffness_Nm2: float = 0.5  # dropper EI for the Euler buckling force pi^2 EI / L^2
+
+
+@dataclass(frozen=True)
+class RegistrationArms:
+    mass_kg: float = 0.0
+    mass_fraction: float = 1.0 / 3.0
+    length_m: float = 1.0
+    stiffness_N_per_m: float | None = None  # None = Eq. 14
+
+
+@dataclass(frozen=True)
+class Supports:
+    messenger_stiffness_N_per_m: float = 1.0e7
+    messenger_damping_Ns_per_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class StitchWire:
+    """A stitch wire hung from the messenger around a support (seed §3.3)."""
+    length_m: float               # total length, centred on the support [m]
+    mass_kg_per_m: float
+    tension_N: float
+    EI_Nm2: float = 0.0
+    dropper_positions_m: tuple = ()   # positions relative to the support, droppers hung from it [m]
+    connection_stiffness_N_per_m: float = 1.0e6  # k_st of the two end connections to the messenger
+
+
+@dataclass(frozen=True)
+class Catenary:
+    section: Section
+    contact_wire: Wire
+    messenger: Wire
+    droppers: Droppers
+    registration_arms: RegistrationArms
+    supports: Supports
+    stitch_wires: tuple = ()
+    source: str = "<built-in>"
+
+    @property
+    def support_x(self):
+        """Support positions in section coordinates [m] (0 = first support)."""
+        s = self.section
+        return [i * s.span_length_m for i in range(s.n_spans + 1)]
+
+    @property
+    def section_length_m(self) -> float:
+        return self.section.n_spans * self.section.span_length_m
+
+    def registration_arm_stiffness(self) -> float:
+        """Eq. 14 (or the file's override) [N/m]."""
+        ra, s = self.registration_arms, self.section
+        if ra.stiffness_N_per_m is not None:
+            return ra.stiffness_N_per_m
+        T = self.contact_wire.tension_N
+        return 2 * T * (s.stagger_m / (ra.length_m * s.span_length_m) + 1 / s.span_length_m)
+
+
+_TABLES = {"section": Section, "contact_wire": Wire, "messenger": Wire, "droppers": Droppers,
+           "registration_arms": RegistrationArms, "supports": Supports}
+# keys that must be > 0, >= 0, or in [0, 1)
+_POSITIVE = {"n_spans", "span_length_m", "mass_kg_per_m", "tension_N", "stiffness_N_per_m",
+             "length_m", "gravity_mps2", "messenger_stiffness_N_per_m",
+             "connection_stiffness_N_per_m"}
+
+
+def _build(cls, table: dict, where: str, file: str):
+    names = {f.name: f for f in fields(cls)}
+    if not isinstance(table, dict):
+        raise CatenaryInputError.at(file, where, table, "must be a table")
+    for key in table:
+        if key not in names:
+            raise CatenaryInputError.at(file, f"{where}.{key}", table[key], "unknown key")
+    missing = [n for n, f in names.items()
+               if f.default is f.default_factory and n not in table
+               and f.default.__class__.__name__ == "_MISSING_TYPE"]
+    if missing:
+        raise CatenaryInputError.at(file, f"{where}.{missing[0]}", None, "required key missing")
+    kw = {}
+    for key, value in table.items():
+        name = f"{where}.{key}"
+        if key in ("positions_m", "dropper_positions_m"):
+            if not isinstance(value, list) or not all(_is_number(v) for v in value):
+                raise CatenaryInputError.at(file, name, value, "must be a list of numbers [m]")
+            if not all(math.isfinite(v) for v in value):
+                raise CatenaryInputError.at(file, name, value, "must be finite")
+            kw[key] = tuple(float(v) for v in value)
+        elif key == "compression":
+            if value not in COMPRESSION_MODES:
+                raise CatenaryInputError.at(file, name, value, f"must be one of {COMPRESSION_MODES}")
+            kw[key] = value
+        elif key in ("n_spans", "extra_spans"):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise CatenaryInputError.at(file, name, value, "must be a non-negative integer")
+            kw[key] = value
+        else:
+            if not _is_number(value):
+                raise CatenaryInputError.at(file, name, value, "must be a number")
+            value = float(value)
+            if not math.isfinite(value):
+                raise CatenaryInputError.at(file, name, value, "must be finite")
+            if key in _POSITIVE and value <= 0:
+                raise CatenaryInputError.at(file, name, value, "must be > 0")
+            if value < 0 and key != "presag_per_span":
+                raise CatenaryInputError.at(file, name, value, "must be >= 0")
+            kw[key] = value
+    return cls(**kw)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def load_catenary(path=None) -> Catenary:
+    """Read and validate a catenary TOML file; ``None`` or ``""`` = built-in EN 50318:2002."""
+    path = Path(path) if path else BUILTIN_CATENARY
+    file = str(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CatenaryInputError(f"{file}: catenary file does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CatenaryInputError(f"{file}: cannot read catenary file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CatenaryInputError(f"{file}: invalid TOML: {exc}") from None
+    return catenary_from_dict(data, file)
+
+
+def catenary_from_dict(data: dict, file: str = "<dict>") -> Catenary:
+    """Validate a parsed catenary description (same layout as the TOML file)."""
+    for key in data:
+        if key not in _TABLES and key != "stitch_wire":
+            raise CatenaryInputError.at(file, key, data[key], "unknown table")
+    parts = {}
+    for key, cls in _TABLES.items():
+        if key not in data and key not in ("registration_arms", "supports"):
+            raise CatenaryInputError.at(file, key, None, "required table missing")
+        parts[key] = _build(cls, data.get(key, {}), key, file)
+    stitch = data.get("stitch_wire", [])
+    if not isinstance(stitch, list):
+        raise CatenaryInputError.at(file, "stitch_wire", stitch, "must be an array of tables [[stitch_wire]]")
+    parts["stitch_wires"] = tuple(_build(StitchWire, t, f"stitch_wire[{i}]", file)
+                                  for i, t in enumerate(stitch))
+    cat = Catenary(**parts, source=file)
+    _check_geometry(cat, file)
+    return cat
+
+
+def _check_geometry(cat: Catenary, file: str) -> None:
+    s, d = cat.section, cat.droppers
+    if s.n_spans < 1:
+        raise CatenaryInputError.at(file, "section.n_spans", s.n_spans, "must be >= 1")
+    pos = d.positions_m
+    if list(pos) != sorted(pos) or len(set(pos)) != len(pos):
+        raise CatenaryInputError.at(file, "droppers.positions_m", list(pos), "must be strictly increasing")
+    if pos and (pos[0] <= 0 or pos[-1] >= s.span_length_m):
+        raise CatenaryInputError.at(file, "droppers.positions_m", list(pos),
+                                    f"must lie strictly inside the span (0, {s.span_length_m})")
+    if not 0 <= cat.registration_arms.mass_fraction <= 1:
+        raise CatenaryInputError.at(file, "registration_arms.mass_fraction",
+                                    cat.registration_arms.mass_fraction, "must be within [0, 1]")
+    if abs(s.presag_per_span) > 0.01:
+        raise CatenaryInputError.at(file, "section.presag_per_span", s.presag_per_span,
+                                    "must be within +-0.01 (1/100 of the span)")
+    for i, st in enumerate(cat.stitch_wires):
+        if st.length_m >= s.span_length_m:
+            raise CatenaryInputError.at(file, f"stitch_wire[{i}].length_m", st.length_m,
+                                        "must be shorter than a span")
+        if any(abs(p) >= st.length_m / 2 for p in st.dropper_positions_m):
+            raise CatenaryInputError.at(file, f"stitch_wire[{i}].dropper_positions_m",
+                                        list(st.dropper_positions_m), "must lie within the stitch wire")

@@ -1,0 +1,398 @@
+"""Modal catenary core (numpy/scipy only; no FMI).
+
+Model (seed §2-§6). Contact wire and messenger are clamped-clamped tensioned beams described by
+their analytic modes up to the cutoff (``modes.BeamModes``); the contact wire runs over the section
+plus ``extra_spans`` at each end, the messenger over the section. Discrete elements couple them:
+
+- droppers: springs between messenger and contact wire, pre-tensioned by the dead loads T0 of
+  Eqs. 18-19 so the contact wire takes its design profile (presag included); in compression they
+  follow the configured law: ``linear``, ``none`` (slack at zero tension) or ``buckling`` (linear
+  down to -F_b = -pi^2 EI_d / L^2, then constant -F_b: seed §3.1, Fig. 3);
+- registration arms: springs of Eq. 14 stiffness with 1/3 of the arm mass on the contact wire;
+- masts: stiff springs holding the messenger at the interior supports (its ends are clamped);
+- lumped clamp and dropper masses.
+
+Numerics. With every dropper linear the catenary is linear: M q'' + C q' + K q = f with M, K the
+wire modal matrices plus the low-rank element terms. Its generalized eigenproblem is solved once,
+so the linear catenary is a set of independent oscillators eta_i (classical damping: the diagonal
+of the projected damping). Each time step integrates them exactly for forces linear in time over
+the step (first-order hold), which is unconditionally stable. The moving contact forces enter
+through the eigenmode shapes along the contact wire, tabulated on a grid and interpolated by cubic
+Hermite (values and slopes). A dropper at its compression limit adds a corrective force pair; the
+set of such droppers is found by an active-set iteration on the END-of-step state, so the dropper
+states always agree with the state they produce (no energy pumping).
+
+Coordinates: ``x`` is along the section [m] (0 = first support). Heights are upward positive,
+relative to the nominal contact-wire height; ``contact_height`` includes the static profile.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+from .description import Catenary, CatenaryInputError
+from .modes import BeamModes
+
+TABLE_DX_M = 0.2  # grid spacing of the contact-wire shape tables [m] (cubic Hermite: error ~(k dx)^4/384)
+
+
+class CatenaryModel:
+    """The catenary of ``cat`` with modes up to ``f_cutoff_hz``, serving ``n_pantographs`` (1-4)."""
+
+    def __init__(self, cat: Catenary, f_cutoff_hz: float = 60.0, n_pantographs: int = 1):
+        if not (isinstance(n_pantographs, int) and 1 <= n_pantographs <= 4):
+            raise CatenaryInputError(f"n_pantographs = {n_pantographs!r}: must be an integer 1-4")
+        if not (math.isfinite(f_cutoff_hz) and f_cutoff_hz > 0):
+            raise CatenaryInputError(f"f_cutoff_hz = {f_cutoff_hz!r}: must be finite and > 0 Hz")
+        self.cat, self.f_cutoff_hz, self.n_pantographs = cat, float(f_cutoff_hz), n_pantographs
+        s, cw, mw = cat.section, cat.contact_wire, cat.messenger
+        L = s.span_length_m
+        self.offset = s.extra_spans * L                       # section x -> contact-wire coordinate
+        self.section_start_m, self.section_end_m = 0.0, cat.section_length_m
+        self.wave_speed_mps = cw.wave_speed_mps
+        self.contact = BeamModes(cat.section_length_m + 2 * self.offset, cw.tension_N, cw.EI_Nm2,
+                                 cw.mass_kg_per_m, f_cutoff_hz)
+        self.messenger = BeamModes(cat.section_length_m, mw.tension_N, mw.EI_Nm2,
+                                   mw.mass_kg_per_m, f_cutoff_hz)
+        self.n_modes_contact, self.n_modes_messenger = self.contact.n, self.messenger.n
+        self.support_x = np.array(cat.support_x, dtype=float)
+        self.dropper_x = np.array([i * L + p for i in range(s.n_spans) for p in cat.droppers.positions_m])
+        self._assemble()
+        self._static()
+        self._eigen()
+        self._tables()
+        self._coef_cache = {}
+        self.reset()
+
+    # ------------------------------------------------------------------ assembly
+    def _pc(self, x):
+        """Contact-wire modal shapes at section positions x: (nc, len(x))."""
+        return self.contact.shapes_at(np.asarray(x, dtype=float) + self.offset)
+
+    def _assemble(self):
+        """Element vectors U (n, L) with stiffness k, damping c and mass m per element."""
+        cat, nc, nm = self.cat, self.contact.n, self.messenger.n
+        self.n = nc + nm
+        d, ra, sp = cat.droppers, cat.registration_arms, cat.supports
+        cols, k, c, m, kinds = [], [], [], [], []
+
+        def add(vec, kk, cc, mm, kind):
+            cols.append(vec); k.append(kk); c.append(cc); m.append(mm); kinds.append(kind)
+
+        zc, zm = np.zeros(nc), np.zeros(nm)
+        Pa = self._pc(self.support_x)
+        for j in range(len(self.support_x)):        # registration arms on the contact wire
+            add(np.concatenate([Pa[:, j], zm]), cat.registration_arm_stiffness(), 0.0,
+                ra.mass_fraction * ra.mass_kg, "arm")
+        Pm_sup = self.messenger.shapes_at(self.support_x[1:-1])
+        for j in range(Pm_sup.shape[1]):             # masts (messenger ends are clamped)
+            add(np.concatenate([zc, Pm_sup[:, j]]), sp.messenger_stiffness_N_per_m,
+                sp.messenger_damping_Ns_per_m, 0.0, "mast")
+        Pd_c, Pd_m = self._pc(self.dropper_x), self.messenger.shapes_at(self.dropper_x)
+        for j in range(len(self.dropper_x)):         # droppers: elongation = w_m - w_c
+            add(np.concatenate([-Pd_c[:, j], Pd_m[:, j]]), d.stiffness_N_per_m, d.damping_Ns_per_m,
+                0.0, "dropper")
+        m_cc, m_cm = d.clamp_mass_contact_kg + d.mass_kg / 2, d.clamp_mass_messenger_kg + d.mass_kg / 2
+        for j in range(len(self.dropper_x)):         # lumped clamp + half-dropper masses
+            if m_cc > 0:
+                add(np.concatenate([Pd_c[:, j], zm]), 0.0, 0.0, m_cc, "clamp")
+            if m_cm > 0:
+                add(np.concatenate([zc, Pd_m[:, j]]), 0.0, 0.0, m_cm, "clamp")
+        self.U = np.array(cols).T
+        self.el_k, self.el_c, self.el_m = np.array(k), np.array(c), np.array(m)
+        kinds = np.array(kinds)
+        self.i_arm = np.nonzero(kinds == "arm")[0]
+        self.i_drop = np.nonzero(kinds == "dropper")[0]
+        self.i_mast = np.nonzero(kinds == "mast")[0]
+        self._Pd_c, self._Pd_m = Pd_c, Pd_m
+
+    def _wire_integral(self, modes: BeamModes, lo, hi):
+        """Integral of each mode shape over [lo, hi] (wire coordinates) [m per modal unit]."""
+        a, b, c, l = modes.a, modes.b, modes.coef, modes.l
+
+        def prim(x):
+            return (c[:, 0] * np.sin(a * x) / a - c[:, 1] * np.cos(a * x) / a
+                    - c[:, 2] * np.exp(-b * x) / b + c[:, 3] * np.exp(-b * (l - x)) / b)
+        return prim(hi) - prim(lo)
+
+    def _static(self):
+        """Dead-load initialisation (Eqs. 18-19) and the static state of both wires."""
+        cat, s, d = self.cat, self.cat.section, self.cat.droppers
+        g, cw, mw = s.gravity_mps2, cat.contact_wire, cat.messenger
+        nc = self.contact.n
+        # contact wire: stiffness = modal + registration arms; gravity over the section only (seed §9)
+        k_arm = cat.registration_arm_stiffness()
+        Pa = self.U[:nc, self.i_arm]
+        Kc = np.diag(self.contact.omega ** 2) + k_arm * Pa @ Pa.T
+        m_cc = d.clamp_mass_contact_kg + d.mass_kg / 2
+        fg = (-g * cw.mass_kg_per_m * self._wire_integral(self.contact, self.offset, self.offset + cat.section_length_m)
+              - g * m_cc * self._Pd_c.sum(axis=1))
+        Kc_fac = scipy.linalg.cho_factor(Kc)
+        flex = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, self._Pd_c)      # Eq. 18 (inverse)
+        y_g = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, fg)
+        self.design_height = self.design_profile(self.dropper_x)
+        self.T0 = np.linalg.solve(flex, self.design_height - y_g)               # Eq. 19
+        self.q_static_c = scipy.linalg.cho_solve(Kc_fac, fg + self._Pd_c @ self.T0)
+        # messenger: gravity, clamp weights and the dead loads pulling down; masts as stiff springs
+        m_cm = d.clamp_mass_messenger_kg + d.mass_kg / 2
+        Pms = self.U[nc:, self.i_mast]
+        Km = np.diag(self.messenger.omega ** 2) + cat.supports.messenger_stiffness_N_per_m * Pms @ Pms.T
+        fm = (-g * mw.mass_kg_per_m * self._wire_integral(self.messenger, 0.0, cat.section_length_m)
+              - self._Pd_m @ (self.T0 + g * m_cm))
+        self.q_static_m = np.linalg.solve(Km, fm)
+        self.weight_contact_N = g * (cw.mass_kg_per_m * cat.section_length_m + m_cc * len(self.dropper_x))
+        self.arm_reactions_N = -k_arm * (Pa.T @ self.q_static_c)
+        w_c = self._Pd_c.T @ self.q_static_c
+        w_m = self._Pd_m.T @ self.q_static_m
+        self.dropper_length_m = s.encumbrance_m + w_m - w_c
+        bad = np.nonzero(self.dropper_length_m <= 0.05)[0]
+        if len(bad):
+            j = bad[0]
+            raise CatenaryInputError(
+                f"{cat.source}: droppers at x = {self.dropper_x[j]:.2f} m: static length "
+                f"{self.dropper_length_m[j]:.3f} m <= 0.05 m (messenger sag exceeds section.encumbrance_m = "
+                f"{s.encumbrance_m})")
+        if d.compression == "linear":
+            self.F_buckle = np.full(len(self.T0), np.inf)
+        elif d.compression == "none":
+            self.F_buckle = np.zeros(len(self.T0))
+        else:
+            self.F_buckle = math.pi ** 2 * d.bending_stiffness_Nm2 / self.dropper_length_m ** 2
+
+    def design_profile(self, x):
+        """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
+        s = self.cat.section
+        u = np.mod(np.asarray(x, dtype=float), s.span_length_m) / s.span_length_m
+        return -s.presag_per_span * s.span_length_m * 4 * u * (1 - u)
+
+    def _eigen(self):
+        """Eigenmodes of the linear catenary (all droppers linear), mass-normalised."""
+        U, nc = self.U, self.contact.n
+        omega2 = np.concatenate([self.contact.omega, self.messenger.omega]) ** 2
+        K = np.diag(omega2) + (U * self.el_k) @ U.T
+        M = np.eye(self.n) + (U * self.el_m) @ U.T
+        lam, Phi = scipy.linalg.eigh(K, M, overwrite_a=True, overwrite_b=True, check_finite=False)
+        cw, mw = self.cat.contact_wire, self.cat.messenger
+        c_wire = np.concatenate([cw.damping_alpha_per_s + cw.damping_beta_s * self.contact.omega ** 2,
+                                 mw.damping_alpha_per_s + mw.damping_beta_s * self.messenger.omega ** 2])
+        UP = U.T @ Phi                                          # element deformation per eigenmode
+        self.eig_omega = np.sqrt(np.maximum(lam, 0.0))
+        self.eig_c = (c_wire[:, None] * Phi ** 2).sum(axis=0) + (self.el_c[:, None] * UP ** 2).sum(axis=0)
+        self.B_drop = np.ascontiguousarray(UP[self.i_drop])     # (n_droppers, n)
+        self.B_arm = np.ascontiguousarray(UP[self.i_arm])       # (n_arms, n)
+        self.c_drop = self.el_c[self.i_drop]
+        self._Phi_c = Phi[:nc]
+
+    def _tables(self):
+        """Eigenmode shapes and slopes along the contact wire, and the static profile, on a grid."""
+        l = self.contact.l
+        self.grid_dx = l / max(1, round(l / TABLE_DX_M))
+        xg = np.arange(0.0, l + 0.5 * self.grid_dx, self.grid_dx)
+        S, dS = self.contact.shapes_at(xg), self.contact.slopes_at(xg)
+        self._tab = np.empty((len(xg), 2, self.n))           # rows: value, slope*dx
+        self._tab[:, 0, :] = S.T @ self._Phi_c
+        self._tab[:, 1, :] = (dS.T @ self._Phi_c) * self.grid_dx
+        self._tab_static = np.stack([S.T @ self.q_static_c, (dS.T @ self.q_static_c) * self.grid_dx], axis=1)
+        self._grid_n = len(xg)
+
+    def _hermite(self, xw):
+        """(row index g, 4 Hermite weights) at wire coordinate xw."""
+        u = xw / self.grid_dx
+        g = min(max(int(u), 0), self._grid_n - 2)
+        t = u - g
+        t2, t3 = t * t, t * t * t
+        return g, np.array([2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2])
+
+    def _check_x(self, x):
+        xw = float(x) + self.offset
+        if not (math.isfinite(xw) and 0.0 <= xw <= self.contact.l):
+            raise ValueError(f"x = {x!r} m: outside the contact wire "
+                             f"[{-self.offset:g}, {self.contact.l - self.offset:g}] m")
+        return xw
+
+    def shape_at(self, x) -> np.ndarray:
+        """Contact-wire height per eigenmode coordinate at section position x: (n,)."""
+        g, h = self._hermite(self._check_x(x))
+        return h @ self._tab[g:g + 2].reshape(4, self.n)
+
+    def static_height(self, x) -> float:
+        """Static contact-wire height at section position x [m] (design profile + sag)."""
+        g, h = self._hermite(self._check_x(x))
+        return float(h @ self._tab_static[g:g + 2].reshape(4))
+
+    # ------------------------------------------------------------------ time stepping
+    def reset(self):
+        """Back to the static equilibrium at t = 0 with no contact force."""
+        self.time = 0.0
+        self._X = np.zeros((3, self.n))      # eta, deta, modal force at the start of the step
+        self.g_slack = np.zeros(len(self.i_drop))
+        self._limit = self.T0 + self.F_buckle                # tension margin above the limit [N]
+        self._tol = -1e-9 * (1.0 + np.abs(self.T0))
+        self._at_cache = (None, None, None)
+
+    eta = property(lambda self: self._X[0], doc="eigen-coordinates of the motion about the static state")
+    deta = property(lambda self: self._X[1], doc="their rates")
+
+    def _at(self, x):
+        """(shapes P (n_p, n), static heights (n_p,)) at positions x, cached for the last x."""
+        key = x.tobytes()
+        if self._at_cache[0] != key:
+            self._at_cache = (key, np.array([self.shape_at(xk) for xk in x]),
+                              np.array([self.static_height(xk) for xk in x]))
+        return self._at_cache[1], self._at_cache[2]
+
+    def _coefficients(self, dt):
+        """Exact first-order-hold step of every eigen-oscillator for this dt: (Cf (2, 3, n), b1, d1)
+        with [eta, deta](end) = Cf . [eta, deta, f_start] (end forces excluded) + [b1, d1] f_end."""
+        hit = self._coef_cache.get(dt)
+        if hit is None:
+            n = self.n
+            A = np.zeros((n, 4, 4))
+            A[:, 0, 1] = 1.0
+            A[:, 1, 0] = -self.eig_omega ** 2
+            A[:, 1, 1] = -self.eig_c
+            A[:, 1, 2] = 1.0
+            A[:, 2, 3] = 1.0 / dt
+            E = scipy.linalg.expm(A * dt)     # x1 = Phi x0 + G0 f0 + G1 (f1 - f0)
+            Cf = np.empty((2, 3, n))
+            Cf[0, 0], Cf[0, 1], Cf[0, 2] = E[:, 0, 0], E[:, 0, 1], E[:, 0, 2] - E[:, 0, 3]
+            Cf[1, 0], Cf[1, 1], Cf[1, 2] = E[:, 1, 0], E[:, 1, 1], E[:, 1, 2] - E[:, 1, 3]
+            hit = (Cf, np.ascontiguousarray(E[:, 0, 3]), np.ascontiguousarray(E[:, 1, 3]))
+            if len(self._coef_cache) > 8:
+                self._coef_cache.clear()
+            self._coef_cache[dt] = hit
+        return hit
+
+    def step(self, dt, x, F=None, contact=None):
+        """Advance by dt [s]; returns the end-of-step contact forces [N].
+
+        x: end-of-step contact positions [m] (one per pantograph). F: end-of-step upward forces
+        on the contact wire [N]. Instead of F, ``contact(w_free, C) -> F`` may solve the forces
+        implicitly, given that the end-of-step contact heights are w_free + C @ F (monolithic
+        coupling). Forces vary linearly over the step from their previous values.
+        """
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt = {dt!r} s: must be finite and > 0")
+        Cf, b1, d1 = self._coefficients(dt)
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        P, ws = self._at(x)
+        free = np.einsum("ijn,jn->in", Cf, self._X)          # [eta, deta] with end forces excluded
+        B, k = self.B_drop, self.cat.droppers.stiffness_N_per_m
+        resolve = None
+        if contact is None:
+            F = np.asarray(F, dtype=float).reshape(len(x))
+            m0 = self._limit + k * (B @ (free[0] + b1 * (F @ P)))
+        else:
+            Pb1 = P * b1
+            both = B @ np.vstack([free[0], Pb1]).T               # one pass over B
+            margin_free, Cdp = self._limit + k * both[:, 0], k * both[:, 1:]
+            Cpp = Pb1 @ P.T
+            w_free = P @ free[0] + ws
+
+            def resolve(f_slack):
+                """Contact forces and dropper margins given the slack correction force."""
+                Fc = np.asarray(contact(w_free + Pb1 @ f_slack, Cpp), dtype=float)
+                return Fc, margin_free + Cdp @ Fc
+            F, m0 = resolve(np.zeros(self.n))
+        S, g, F = self._active_set(m0, b1, F, resolve)
+        fP = F @ P
+        if len(S):
+            fP = fP - g @ B[S]
+        free[0] += b1 * fP
+        free[1] += d1 * fP
+        self._X[0], self._X[1], self._X[2] = free[0], free[1], fP
+        self.g_slack = np.zeros(len(self.i_drop))
+        self.g_slack[S] = g
+        self.time += dt
+        return F
+
+    def _active_set(self, m0, b1, F, resolve):
+        """Droppers at their compression limit at the END of the step and their corrective
+        tensions g >= 0 (so that their tension is exactly the limit), by active-set iteration.
+        m0: tension margins above the limit without correction [N]. ``resolve(f_slack)`` (or None)
+        re-solves the contact forces for a slack correction force. Returns (S, g, F)."""
+        S, g = np.zeros(0, dtype=int), np.zeros(0)
+        viol = np.nonzero(m0 < self._tol)[0]
+        if len(viol) == 0:
+            return S, g, F
+        B, k = self.B_drop, self.cat.droppers.stiffness_N_per_m
+        for _ in range(60):
+            S = np.union1d(S[g > 0], viol).astype(int)
+            BS = B[S]
+            A = k * ((BS * b1) @ BS.T) - np.eye(len(S))
+            g = np.linalg.solve(A, m0[S])                        # margin_S(g) = -g
+            if resolve is not None:
+                F, m0 = resolve(-(g @ BS))
+                g = np.linalg.solve(A, m0[S])
+            margin = m0 - k * (B @ (b1 * (g @ BS)))
+            viol = np.setdiff1d(np.nonzero(margin < self._tol)[0], S)
+            if len(viol) == 0 and np.all(g > 0):
+                return S, g, F
+        raise RuntimeError(f"t = {self.time:.6f} s: dropper active set did not converge")
+
+    def set_static_contact(self, x, F):
+        """Static equilibrium (droppers linear) with constant upward forces F [N] at positions x [m]:
+        the state a pantograph pressed against the wire starts from (no start-up transient)."""
+        P = np.array([self.shape_at(xk) for xk in np.atleast_1d(x)])
+        f = P.T @ np.asarray(F, dtype=float).reshape(len(P))
+        self._X = np.stack([f / self.eig_omega ** 2, np.zeros(self.n), f])
+        self.g_slack = np.zeros(len(self.i_drop))
+
+    # ------------------------------------------------------------------ outputs
+    def contact_height(self, x):
+        """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""
+        P, ws = self._at(np.atleast_1d(np.asarray(x, dtype=float)))
+        return P @ self._X[0] + ws, P @ self._X[1]
+
+    def support_uplift(self):
+        """Dynamic uplift of the contact wire at every registration arm [m] (w - w_static)."""
+        return self.B_arm @ self.eta
+
+    def dropper_forces(self):
+        """Tension in every dropper [N] (positive = tension)."""
+        e = self.B_drop @ self.eta
+        T = self.T0 + self.cat.droppers.stiffness_N_per_m * e
+        if np.any(self.c_drop):
+            T = T + self.c_drop * (self.B_drop @ self.deta)
+        return T + self.g_slack
+
+    @property
+    def n_slack(self) -> int:
+        return int(np.count_nonzero(self.g_slack))
+
+    def static_response(self, x, F):
+        """Static height change [m] at section positions x under constant upward forces F [N] at
+        x (all droppers linear)."""
+        P = np.array([self.shape_at(xk) for xk in np.atleast_1d(x)])
+        lam = self.eig_omega ** 2
+        return P @ ((P.T @ np.asarray(F, dtype=float)) / lam)
+
+    def energy(self):
+        """Mechanical energy of the motion about the static state [J]: kinetic + potential of the
+        linear catenary, minus 1/2 k (e - e*)^2 for every dropper compressed beyond its limit
+        e* = -(T0 + F_b)/k (its actual potential grows linearly there, not quadratically)."""
+        k = self.cat.droppers.stiffness_N_per_m
+        e = self.B_drop @ self.eta
+        beyond = np.minimum(e + (self.T0 + self.F_buckle) / k, 0.0)
+        return 0.5 * float(self.deta @ self.deta + (self.eig_omega ** 2 * self.eta) @ self.eta
+                           - k * beyond @ beyond)
+
+    def get_state(self) -> dict:
+        """JSON-serialisable state; ``set_state`` restores it exactly."""
+        return {"time": self.time, "eta": self.eta.tolist(), "deta": self.deta.tolist(),
+                "f0": self._X[2].tolist(), "g_slack": self.g_slack.tolist()}
+
+    def set_state(self, state: dict) -> None:
+        n = self.n
+        arrs = {}
+        for key, size in (("eta", n), ("deta", n), ("f0", n), ("g_slack", len(self.i_drop))):
+            a = np.array(state[key], dtype=float)
+            if a.shape != (size,):
+                raise ValueError(f"state[{key!r}]: expected {size} values, got {a.shape}")
+            arrs[key] = a
+        self.time = float(state["time"])
+        self._X = np.stack([arrs["eta"], arrs["deta"], arrs["f0"]])
+        self.g_slack = arrs["g_slack"]
