@@ -427,19 +427,21 @@ class FmuSlave:
             close = difflib.get_close_matches(variable, list(self.variables), n=3)
             hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
             want = f" (expected an {causality} variable)" if isinstance(causality, str) else ""
-            raise FmuError(f"{self.name}: variable {variable!r} not found in "
-                           f"{Path(self.path).name} (model {self.model_name}){want}{hint}",
-                           slave=self.name, variable=variable)
+            detail = (f"variable {variable!r} not found in {Path(self.path).name} "
+                      f"(model {self.model_name}){want}{hint}")
+            raise FmuError(f"{self.name}: {detail}", slave=self.name, variable=variable,
+                           detail=detail)
         if causality is not None:
             allowed = (causality,) if isinstance(causality, str) else tuple(causality)
             if v.causality not in allowed:
-                raise FmuError(f"{self.name}: variable {variable!r} of {Path(self.path).name} "
-                               f"has causality {v.causality!r}, expected "
-                               + " or ".join(repr(a) for a in allowed),
-                               slave=self.name, variable=variable)
+                detail = (f"variable {variable!r} of {Path(self.path).name} has causality "
+                          f"{v.causality!r}, expected " + " or ".join(repr(a) for a in allowed))
+                raise FmuError(f"{self.name}: {detail}", slave=self.name, variable=variable,
+                               detail=detail)
         if type is not None and v.type != type:
-            raise FmuError(f"{self.name}: variable {variable!r} of {Path(self.path).name} is "
-                           f"{v.type}, expected {type}", slave=self.name, variable=variable)
+            detail = f"variable {variable!r} of {Path(self.path).name} is {v.type}, expected {type}"
+            raise FmuError(f"{self.name}: {detail}", slave=self.name, variable=variable,
+                           detail=detail)
         return v
 
     def has(self, variable: str, causality: str | None = None) -> bool:

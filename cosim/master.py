@@ -141,14 +141,17 @@ class ContactLaw(Expr):
 
 
 class Position(Expr):
-    """Prescribed position ``x = x0 + v·t`` [m] (no sources)."""
+    """Prescribed position ``x = x0 + v·(t + lead)`` [m] (no sources).
 
-    def __init__(self, x0: float, v: float, name: str = "x"):
-        self.x0, self.v, self.name = float(x0), float(v), name
+    ``lead = 0``: the position at the communication point t_n; ``lead = h``: at the end of the
+    step (what a pantograph stepped before the catenary in Gauss–Seidel order reports)."""
+
+    def __init__(self, x0: float, v: float, name: str = "x", lead: float = 0.0):
+        self.x0, self.v, self.name, self.lead = float(x0), float(v), name, float(lead)
         self.sources = ()
 
     def __call__(self, t):
-        return self.x0 + self.v * t
+        return self.x0 + self.v * (t + self.lead)
 
 
 # --------------------------------------------------------------------------- observers
@@ -204,6 +207,15 @@ class Recorder:
         self._tbuf = np.zeros(max(int(cap), 1))
         self._rows = 0
 
+    def reserve(self, rows: int) -> None:
+        """Make room for at least *rows* rows in total (avoids growing during the run)."""
+        if rows > self._tbuf.shape[0]:
+            buf = np.zeros((int(rows), self._buf.shape[1]))
+            buf[: self._rows] = self._buf[: self._rows]
+            tbuf = np.zeros(int(rows))
+            tbuf[: self._rows] = self._tbuf[: self._rows]
+            self._buf, self._tbuf = buf, tbuf
+
     def observe(self, n: int, t: float, values: np.ndarray) -> None:
         k = self._rows
         if k >= self._tbuf.shape[0]:
@@ -219,12 +231,7 @@ class Recorder:
         self._rows = k + 1
 
     def _grow(self) -> None:
-        n = max(2 * self._tbuf.shape[0], 16)
-        buf = np.zeros((n, self._buf.shape[1]))
-        buf[: self._rows] = self._buf[: self._rows]
-        tbuf = np.zeros(n)
-        tbuf[: self._rows] = self._tbuf[: self._rows]
-        self._buf, self._tbuf = buf, tbuf
+        self.reserve(max(2 * self._tbuf.shape[0], 16))
 
     # results
     @property
@@ -586,3 +593,408 @@ class Master:
                     first = self._wrap(exc, s, self.time)
         if first is not None:
             raise first
+
+
+# --------------------------------------------------------------------------- scenario runner
+
+#: Reference force of the second static probe of a force-input pantograph [N].
+_PROBE_FORCE_N = 100.0
+#: Variables of the LumpedPantograph.fmu contract (DESIGN §2) the runner uses.
+_LP_PARAMETERS = ("m1", "k1", "c1", "m2", "k2", "c2", "m3", "k3", "c3", "F_static", "speed_kmh",
+                  "x0", "contact_stiffness", "internal_contact")
+_LP_INPUTS = ("w_wire", "F_contact_in")
+_LP_OUTPUTS = ("x", "y_head", "v_head", "F_contact")
+_CAT_PARAMETERS = ("catenary_file", "f_cutoff_hz", "n_pantographs")
+
+
+@dataclass
+class CosimResult:
+    """Time series of a co-simulated scenario (one column per pantograph, scenario order).
+
+    ``t`` (n,) [s]; ``x``, ``F``, ``w``, ``y_head`` (n, P): position [m], contact force [N]
+    (>= 0, pressing), contact-wire height at the contact point [m], head height [m] (NaN for a
+    displacement-in pantograph that does not report it); ``uplift_max`` (n,) [m]: the catenary's
+    largest registration-arm uplift at each sample (None if the FMU has no ``uplift_max``
+    output); ``names``: pantograph names; ``info``: run information (see run_scenario_cosim).
+    """
+    names: list[str]
+    t: np.ndarray
+    x: np.ndarray
+    F: np.ndarray
+    w: np.ndarray
+    y_head: np.ndarray
+    uplift_max: np.ndarray | None
+    info: dict
+
+    def pantograph(self, k: int) -> dict[str, np.ndarray]:
+        """The series of pantograph k (0-based): t, x, F, w, y_head."""
+        return {"t": self.t, "x": self.x[:, k], "F": self.F[:, k], "w": self.w[:, k],
+                "y_head": self.y_head[:, k]}
+
+
+@dataclass
+class _Pant:
+    name: str
+    k: int                      # 1-based contact index on the catenary
+    key: str                    # "[[pantograph]][k]"
+    slave: Any
+    kind: str                   # "internal" | "force_in" | "displacement_in"
+    parameters: dict            # name -> value set before initialisation (also on probes)
+    force: str = ""             # FMU variable of the contact force (input or output)
+    disp: str = ""              # FMU variable of the head height (force_in) / wire height input
+    position: str | None = None  # FMU output giving x, or None: x = x0 + v t by the master
+    x0: float = 0.0
+    k_c: float = DEFAULT_CONTACT_STIFFNESS
+    F_static: float = 0.0       # static contact force for the catenary's initial state [N]
+    a: float = 0.0              # force_in: static head height at zero force [m]
+    b: float = 0.0              # force_in: static compliance -dy/dF [m/N]
+    static_init: str = ""
+
+
+def _input_error(file: str, key: str, value: Any, reason: str):
+    from .errors import InputError
+    return InputError.at(file, key, value, reason)
+
+
+def _fmu_path(fmus: Mapping, name: str) -> str:
+    for key in (name, {"ModalCatenary": "catenary", "LumpedPantograph": "pantograph"}[name]):
+        if key in fmus and fmus[key]:
+            return str(fmus[key])
+    raise ValueError(f"fmus: no {name!r} entry (give the path of {name}.fmu, e.g. from "
+                     "cosim.build.cached_fmus())")
+
+
+def _open(path: str, name: str, file: str, key: str, value: Any):
+    """FmuSlave for a user-given FMU; InputError (scenario file, key) if it cannot be loaded."""
+    from .fmu import FmuSlave
+    try:
+        return FmuSlave(path, name)
+    except FmuError as err:
+        raise _input_error(file, key, value, f"cannot load the FMU: {err}") from None
+
+
+def _probe(p: _Pant, inp: str, value: float, out: str) -> float:
+    """Static output *out* of a fresh instance of p's FMU initialised with input *inp* = value."""
+    from .fmu import FmuSlave
+    s = FmuSlave(p.slave.path, f"{p.name}~static-probe")
+    try:
+        for var, val in p.parameters.items():
+            s.set(var, val)
+        s.setup_experiment(0.0, None)
+        s.enter_initialization_mode()
+        s.set(inp, float(value))
+        s.exit_initialization_mode()
+        return float(s.get(out))
+    finally:
+        s.close()
+
+
+def _static_state(p: _Pant) -> None:
+    """Static contact force of pantograph p against a wire at height 0 (and, for force_in, the
+    linear law y_static(F) = a − b·F), from probe instances of its FMU."""
+    once = bool(getattr(p.slave, "can_instantiate_once", False))
+    if p.kind == "internal":
+        if once:
+            p.F_static, p.static_init = float(p.parameters.get("F_static", 0.0)), "parameter"
+        else:
+            p.F_static, p.static_init = _probe(p, "w_wire", 0.0, "F_contact"), "probe"
+    elif p.kind == "displacement_in":
+        if once:
+            p.F_static, p.static_init = 0.0, "none"
+        else:
+            p.F_static, p.static_init = _probe(p, p.disp, 0.0, p.force), "probe"
+    else:   # force_in: y(F) from two probes, then F = k_c (y(F) - w) solved for w = 0
+        if once:
+            p.a, p.b, p.F_static, p.static_init = 0.0, 0.0, 0.0, "none"
+            return
+        y0 = _probe(p, p.force, 0.0, p.disp)
+        y1 = _probe(p, p.force, _PROBE_FORCE_N, p.disp)
+        p.a, p.b = y0, (y0 - y1) / _PROBE_FORCE_N
+        p.F_static, p.static_init = _force_in_static(p, 0.0), "probe"
+
+
+def _force_in_static(p: _Pant, w: float) -> float:
+    """Static contact force of a linear force-input pantograph pressed against a wire at w."""
+    denominator = 1.0 + p.k_c * p.b
+    if not denominator > 0:
+        return max(0.0, p.k_c * (p.a - w))
+    return max(0.0, p.k_c * (p.a - w) / denominator)
+
+
+def _setup_pantograph(k: int, p, scenario, fmus: Mapping, slave_names: set) -> _Pant:
+    file = str(scenario.path)
+    key = f"[[pantograph]][{k}]"
+    sim = scenario.simulation
+    if p.mapping is None:
+        if p.is_builtin:
+            from .fmu import FmuSlave
+            slave = FmuSlave(_fmu_path(fmus, "LumpedPantograph"), p.name)
+        else:
+            slave = _open(p.fmu, p.name, file, f"{key}.fmu", p.fmu)
+        try:
+            for var in _LP_PARAMETERS:
+                slave.check(var, "parameter")
+            for var in _LP_INPUTS:
+                slave.check(var, "input")
+            for var in _LP_OUTPUTS:
+                slave.check(var, "output")
+        except FmuError as err:
+            slave.close()
+            if p.is_builtin:
+                raise
+            raise _input_error(file, f"{key}.fmu", p.fmu,
+                               f"not a LumpedPantograph.fmu-contract FMU ({err.detail}); a "
+                               "third-party FMU needs a [pantograph.mapping]") from None
+        parameters = {"speed_kmh": sim.speed_kmh, "x0": p.x0_m, "internal_contact": True}
+        parameters.update(p.params)
+        pant = _Pant(name=p.name, k=k, key=key, slave=slave, kind="internal",
+                     parameters=parameters, force="F_contact", disp="y_head", position="x",
+                     x0=p.x0_m, k_c=float(p.params.get("contact_stiffness",
+                                                       DEFAULT_CONTACT_STIFFNESS)))
+        for var, value in parameters.items():
+            try:
+                slave.set(var, value)
+            except FmuError as err:
+                slave.close()
+                if var in p.params:
+                    raise _input_error(file, f"{key}.params.{var}", value, err.detail) from None
+                raise
+        return pant
+
+    m = p.mapping
+    slave = _open(p.fmu, p.name, file, f"{key}.fmu", p.fmu)
+    mode = m["mode"]
+    roles = ({"force": "input", "displacement": "output"} if mode == "force_in"
+             else {"force": "output", "displacement": "input"})
+    if m.get("position"):
+        roles["position"] = "output"
+    try:
+        for role, causality in roles.items():
+            name = m[role]
+            try:
+                slave.check(name, causality, type="Real")
+            except FmuError as err:
+                what = {"force": "contact force", "displacement": "head displacement"
+                        if mode == "force_in" else "wire height", "position": "position x"}[role]
+                raise _input_error(file, f"{key}.mapping.{role}", name,
+                                   f"{err.detail} (mode {mode!r}: the {what} is the FMU's "
+                                   f"{causality})") from None
+        parameters = dict(m.get("parameters") or {})
+        for name, value in parameters.items():
+            try:
+                slave.check(name, ("parameter", "input"))
+                slave.set(name, value)
+            except FmuError as err:
+                raise _input_error(file, f"{key}.mapping.parameters.{name}", value,
+                                   err.detail) from None
+    except BaseException:
+        slave.close()
+        raise
+    return _Pant(name=p.name, k=k, key=key, slave=slave, kind=mode, parameters=parameters,
+                 force=m["force"], disp=m["displacement"], position=m.get("position") or None,
+                 x0=p.x0_m)
+
+
+def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
+                       ordering: str | None = None) -> CosimResult:
+    """Co-simulate a :class:`cosim.scenario.Scenario` through its FMUs and return the series.
+
+    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (e.g. cosim.build.cached_fmus();
+    "catenary"/"pantograph" are accepted as keys too).  ``progress(done, total)`` is called every
+    ~1 % of the macro steps.  ``ordering`` overrides ``scenario.simulation.master``.
+
+    System: one ModalCatenary instance (parameters catenary_file, f_cutoff_hz, n_pantographs)
+    and one instance per ``[[pantograph]]``; pantograph k uses the catenary's x_k, F_k, w_k.
+
+    * built-in (or an FMU following the LumpedPantograph.fmu contract): parameters from
+      ``[pantograph.params]`` plus speed_kmh, x0 and internal_contact = true; plain connections
+      pant.x → cat.x_k, pant.F_contact → cat.F_k, cat.w_k → pant.w_wire.
+    * third party, mode "force_in": the master's contact law F = k_c·max(0, y_head − w_k)
+      (k_c = 50 kN/m) from the FMU's displacement output and cat.w_k, set on the FMU's force
+      input and on cat.F_k each macro step.
+    * third party, mode "displacement_in": plain connections cat.w_k → displacement input, force
+      output → cat.F_k.
+    * third party positions: the mapped ``position`` output → cat.x_k, otherwise the master's
+      x = x0 + v·t (t = the communication point t_n; t_n+1 in Gauss–Seidel, where the pantographs
+      step before the catenary, as the built-in pantograph reports it).
+    Heights of every pantograph FMU are in the catenary's frame (relative to the nominal
+    contact-wire height, upward positive), as DESIGN §2 states.
+
+    Orderings: "jacobi"; "gauss-seidel" steps the pantographs first (in scenario order), then the
+    catenary, which thus gets the end-of-step positions and forces.
+
+    Initialisation (no start-up spike): the static contact force of each pantograph against a
+    wire at height 0 is found from throw-away *probe* instances of its FMU (built-in: exit
+    initialisation with w_wire = 0 and read F_contact; displacement_in: likewise with its wire
+    height input; force_in: head height at 0 N and at 100 N, which gives its linear static law
+    y = a − b·F and F = k_c (a − w)/(1 + k_c b)).  The catenary leaves initialisation first, with
+    x_k = x0 and F_k = that force, and reports w_k; each pantograph then leaves initialisation
+    pressed against that w_k (a force-input one with the force of its static law at w_k).  An
+    FMU that can be instantiated only once per process is not probed (the built-in contract's
+    F_static parameter, or 0 N, is used; a start-up transient follows).
+
+    Duration: ``simulation.duration_s``, else until the leading pantograph (largest x0) reaches
+    the end of the section: the catenary FMU's output ``section_end`` [m] if it has one, else
+    DEFAULT_SECTION_END_M = 600 m (the EN 50318:2002 reference section).  Steps:
+    ceil(duration / macro_step_s).  If the catenary FMU has outputs ``section_start``,
+    ``section_end`` and ``wave_speed`` [m/s], cosim.scenario.check_against_catenary is applied.
+
+    ``info``: wall_s (the stepping loop), init_s (loading + initialisation), simulated_s,
+    real_time_factor (simulated_s / wall_s: > 1 is faster than real time), macro_step_s,
+    macro_steps, master, modes_contact_wire / modes_messenger (the catenary FMU's outputs
+    ``n_modes_contact`` / ``n_modes_messenger``, None if it has none), section_end_m,
+    section_end_source ("fmu" | "default" | "duration"), pantographs (per pantograph: kind,
+    static_init, F_static_N), fmus (paths).
+
+    Errors: a problem with a user-given FMU or mapping raises cosim.errors.InputError naming the
+    scenario file, the key (``[[pantograph]][k].mapping.force`` …) and the variable; a failing
+    slave during the run raises FmuError "NAME at t=T s: MESSAGE".  Every instance is freed.
+    """
+    from .fmu import FmuSlave
+
+    t_start = _time.perf_counter()
+    sim = scenario.simulation
+    file = str(scenario.path)
+    ordering = ordering or sim.master
+    if ordering not in ORDERINGS:
+        raise ValueError(f"ordering = {ordering!r}: must be one of {', '.join(ORDERINGS)}")
+    h = float(sim.macro_step_s)
+    v = float(sim.speed_mps)
+    names = [p.name for p in scenario.pantographs]
+    cat_name = "catenary"
+    while cat_name in names:
+        cat_name += "_"
+    gs = ordering == "gauss-seidel"
+    opened: list = []
+    try:
+        cat = FmuSlave(_fmu_path(fmus, "ModalCatenary"), cat_name)
+        opened.append(cat)
+        n_p = len(scenario.pantographs)
+        for var in _CAT_PARAMETERS:
+            cat.check(var, "parameter")
+        for k in range(1, n_p + 1):
+            cat.check(f"x_{k}", "input")
+            cat.check(f"F_{k}", "input")
+            cat.check(f"w_{k}", "output")
+        cat.set("catenary_file", scenario.catenary_file or "")
+        cat.set("f_cutoff_hz", float(sim.f_cutoff_hz))
+        cat.set("n_pantographs", n_p)
+
+        pants: list[_Pant] = []
+        for k, p in enumerate(scenario.pantographs, start=1):
+            pant = _setup_pantograph(k, p, scenario, fmus, set(names))
+            opened.append(pant.slave)
+            pants.append(pant)
+        for pant in pants:
+            _static_state(pant)
+
+        connections, computed, init = [], [], {}
+        signals, sig_names = [], []
+        for pant in pants:
+            k, pn = pant.k, pant.name
+            w_k = (cat_name, f"w_{k}")
+            init[(cat_name, f"x_{k}")] = pant.x0
+            init[(cat_name, f"F_{k}")] = pant.F_static
+            if pant.kind == "internal":
+                connections += [(pn, "x", cat_name, f"x_{k}"),
+                                (pn, "F_contact", cat_name, f"F_{k}"),
+                                (cat_name, f"w_{k}", pn, "w_wire")]
+                x_sig, f_sig, y_sig = (pn, "x"), (pn, "F_contact"), (pn, "y_head")
+            else:
+                if pant.position:
+                    connections.append((pn, pant.position, cat_name, f"x_{k}"))
+                    x_sig = (pn, pant.position)
+                else:
+                    computed.append((Position(pant.x0, v, name=f"x_{k}", lead=h if gs else 0.0),
+                                     [(cat_name, f"x_{k}")]))
+                    x_sig = Position(pant.x0, v, name=f"x_{k}")
+                if pant.kind == "force_in":
+                    law = ContactLaw((pn, pant.disp), w_k, k_c=pant.k_c, name=f"F_{k}")
+                    computed.append((law, [(pn, pant.force), (cat_name, f"F_{k}")]))
+                    init[(pn, pant.force)] = (lambda master, pant=pant, w_k=w_k:
+                                              _force_in_static(pant, master.value(*w_k)))
+                    f_sig, y_sig = law, (pn, pant.disp)
+                else:
+                    connections += [(cat_name, f"w_{k}", pn, pant.disp),
+                                    (pn, pant.force, cat_name, f"F_{k}")]
+                    f_sig, y_sig = (pn, pant.force), None
+            for kind, sig in (("x", x_sig), ("F", f_sig), ("w", w_k), ("y", y_sig)):
+                if sig is not None:
+                    signals.append(sig)
+                    sig_names.append(f"{kind}_{k}")
+        has_uplift = cat.has("uplift_max", "output")
+        if has_uplift:
+            signals.append((cat_name, "uplift_max"))
+            sig_names.append("uplift_max")
+        rec = Recorder(signals, sig_names)
+
+        section_end, source = DEFAULT_SECTION_END_M, "default"
+        planned = None
+        if sim.duration_s is not None:
+            planned = max(1, math.ceil(float(sim.duration_s) / h - 1e-9))
+        slaves = [cat] + [pant.slave for pant in pants]
+        order = [pant.name for pant in pants] + [cat_name] if gs else None
+        master = Master(slaves, h, connections=connections, computed=computed,
+                        ordering=ordering, order=order, observers=[rec], progress=progress)
+        master.initialize(planned_steps=planned, init_values=init,
+                          init_order=[cat_name] + [pant.name for pant in pants])
+
+        extra = {name: cat.get(name) for name in ("section_start", "section_end", "wave_speed",
+                                                  "n_modes_contact", "n_modes_messenger")
+                 if cat.has(name, "output") or cat.has(name, "calculatedParameter")}
+        if "section_end" in extra:
+            section_end, source = float(extra["section_end"]), "fmu"
+        if {"section_start", "section_end", "wave_speed"} <= set(extra):
+            from .scenario import check_against_catenary
+            check_against_catenary(scenario, wave_speed_mps=float(extra["wave_speed"]),
+                                   section_start_m=float(extra["section_start"]),
+                                   section_end_m=float(extra["section_end"]))
+        if planned is None:
+            lead_x0 = max(pant.x0 for pant in pants)
+            duration = (section_end - lead_x0) / v
+            if not duration > 0:
+                raise _input_error(file, "[[pantograph]]", [p.x0_m for p in pants],
+                                   f"no pantograph starts before the section end "
+                                   f"{section_end:.6g} m")
+            planned = max(1, math.ceil(duration / h - 1e-9))
+        else:
+            source = "duration"
+        rec.reserve(planned + 1)
+        init_s = _time.perf_counter() - t_start
+
+        t0 = _time.perf_counter()
+        master.run(planned)
+        wall = _time.perf_counter() - t0
+        master.terminate()
+
+        data = rec.as_dict()
+        n_rows = rec.t.shape[0]
+        nan = np.full(n_rows, np.nan)
+
+        def cols(prefix):
+            return np.column_stack([data.get(f"{prefix}_{pant.k}", nan) for pant in pants])
+
+        simulated = master.time
+        info = {
+            "wall_s": wall, "init_s": init_s, "simulated_s": simulated,
+            "real_time_factor": simulated / wall if wall > 0 else math.inf,
+            "macro_step_s": h, "macro_steps": master.n, "master": ordering,
+            "modes_contact_wire": _int_or_none(extra.get("n_modes_contact")),
+            "modes_messenger": _int_or_none(extra.get("n_modes_messenger")),
+            "section_end_m": section_end, "section_end_source": source,
+            "pantographs": [{"name": pant.name, "kind": pant.kind,
+                             "static_init": pant.static_init, "F_static_N": pant.F_static}
+                            for pant in pants],
+            "fmus": {s.name: s.path for s in slaves},
+        }
+        return CosimResult(names=[pant.name for pant in pants], t=rec.t.copy(), x=cols("x"),
+                           F=cols("F"), w=cols("w"), y_head=cols("y"),
+                           uplift_max=data["uplift_max"].copy() if has_uplift else None,
+                           info=info)
+    finally:
+        for s in reversed(opened):
+            s.close()
+
+
+def _int_or_none(value):
+    return None if value is None else int(value)

@@ -191,10 +191,12 @@ class CatenaryModel:
         self.grid_dx = l / max(1, round(l / TABLE_DX_M))
         xg = np.arange(0.0, l + 0.5 * self.grid_dx, self.grid_dx)
         S, dS = self.contact.shapes_at(xg), self.contact.slopes_at(xg)
-        self._tab = np.empty((len(xg), 2, self.n))           # rows: value, slope*dx
-        self._tab[:, 0, :] = S.T @ self._Phi_c
-        self._tab[:, 1, :] = (dS.T @ self._Phi_c) * self.grid_dx
-        self._tab_static = np.stack([S.T @ self.q_static_c, (dS.T @ self.q_static_c) * self.grid_dx], axis=1)
+        # rows: value, slope*dx; columns: the eigenmodes, then the static profile
+        self._tab = np.empty((len(xg), 2, self.n + 1))
+        self._tab[:, 0, :self.n] = S.T @ self._Phi_c
+        self._tab[:, 1, :self.n] = (dS.T @ self._Phi_c) * self.grid_dx
+        self._tab[:, 0, self.n] = S.T @ self.q_static_c
+        self._tab[:, 1, self.n] = (dS.T @ self.q_static_c) * self.grid_dx
         self._grid_n = len(xg)
 
     def _hermite(self, xw):
@@ -212,15 +214,18 @@ class CatenaryModel:
                              f"[{-self.offset:g}, {self.contact.l - self.offset:g}] m")
         return xw
 
+    def _shape_ext(self, x) -> np.ndarray:
+        """(n + 1,): contact-wire height per eigen-coordinate at x, then the static height."""
+        g, h = self._hermite(self._check_x(x))
+        return h @ self._tab[g:g + 2].reshape(4, self.n + 1)
+
     def shape_at(self, x) -> np.ndarray:
         """Contact-wire height per eigenmode coordinate at section position x: (n,)."""
-        g, h = self._hermite(self._check_x(x))
-        return h @ self._tab[g:g + 2].reshape(4, self.n)
+        return self._shape_ext(x)[:self.n]
 
     def static_height(self, x) -> float:
         """Static contact-wire height at section position x [m] (design profile + sag)."""
-        g, h = self._hermite(self._check_x(x))
-        return float(h @ self._tab_static[g:g + 2].reshape(4))
+        return float(self._shape_ext(x)[self.n])
 
     # ------------------------------------------------------------------ time stepping
     def reset(self):
@@ -239,8 +244,8 @@ class CatenaryModel:
         """(shapes P (n_p, n), static heights (n_p,)) at positions x, cached for the last x."""
         key = x.tobytes()
         if self._at_cache[0] != key:
-            self._at_cache = (key, np.array([self.shape_at(xk) for xk in x]),
-                              np.array([self.static_height(xk) for xk in x]))
+            ext = np.array([self._shape_ext(xk) for xk in x])
+            self._at_cache = (key, ext[:, :self.n], ext[:, self.n])
         return self._at_cache[1], self._at_cache[2]
 
     def _coefficients(self, dt):
@@ -281,22 +286,23 @@ class CatenaryModel:
         P, ws = self._at(x)
         free = np.einsum("ijn,jn->in", Cf, self._X)          # [eta, deta] with end forces excluded
         B, k = self.B_drop, self.cat.droppers.stiffness_N_per_m
-        resolve = None
         if contact is None:
             F = np.asarray(F, dtype=float).reshape(len(x))
-            m0 = self._limit + k * (B @ (free[0] + b1 * (F @ P)))
         else:
             Pb1 = P * b1
-            both = B @ np.vstack([free[0], Pb1]).T               # one pass over B
-            margin_free, Cdp = self._limit + k * both[:, 0], k * both[:, 1:]
             Cpp = Pb1 @ P.T
             w_free = P @ free[0] + ws
+            F = np.asarray(contact(w_free, Cpp), dtype=float)
+        m0 = self._limit + k * (B @ (free[0] + b1 * (F @ P)))    # dropper margins, no slack
+        resolve = None
+        if contact is not None and np.any(m0 < self._tol):
+            Cdp = k * (B @ Pb1.T)
+            margin_free = m0 - Cdp @ F
 
             def resolve(f_slack):
                 """Contact forces and dropper margins given the slack correction force."""
                 Fc = np.asarray(contact(w_free + Pb1 @ f_slack, Cpp), dtype=float)
                 return Fc, margin_free + Cdp @ Fc
-            F, m0 = resolve(np.zeros(self.n))
         S, g, F = self._active_set(m0, b1, F, resolve)
         fP = F @ P
         if len(S):

@@ -191,6 +191,7 @@ class LumpedPantograph:
         self._v = np.zeros(n)
         self._F = 0.0
         self._a = self._accel(self._y, self._v, self._F)
+        self._predicted = None  # (dt, y_free, g) of the last predict(), valid until the state changes
         self.time = 0.0  # [s], sum of the steps taken
 
     # --- properties -----------------------------------------------------------------------
@@ -233,6 +234,7 @@ class LumpedPantograph:
         v1 = (2.0 / dt) * dy - self._v
         a1 = (4.0 / dt**2) * dy - (4.0 / dt) * self._v - self._a
         self._y, self._v, self._a, self._F = y1, v1, a1, float(F)
+        self._predicted = None
         self.time += dt
 
     # --- public API -----------------------------------------------------------------------
@@ -247,6 +249,7 @@ class LumpedPantograph:
         """(head height at the end of a step of dt with F_contact = 0 [m], head_compliance [m/N]);
         the state is unchanged. The step is linear: y_head(F) = y_free + compliance * F."""
         y_free, g = self._free(float(dt))
+        self._predicted = (float(dt), y_free, g)
         return float(y_free[0]), float(g[0])
 
     def step(self, dt: float, F_contact: float) -> None:
@@ -255,7 +258,8 @@ class LumpedPantograph:
         F = float(F_contact)
         if not math.isfinite(F):
             raise ValueError(f"F_contact = {F_contact!r}: must be finite")
-        y_free, g = self._free(float(dt))
+        pred = self._predicted
+        y_free, g = pred[1:] if pred is not None and pred[0] == float(dt) else self._free(float(dt))
         self._finish(float(dt), y_free + F * g, F)
 
     def step_internal(self, dt: float, w_wire: float, k_contact: float) -> float:
@@ -290,6 +294,7 @@ class LumpedPantograph:
             y, F = np.linalg.solve(self.K, self._f_up), 0.0
         n = self.n_stages
         self._y, self._v, self._a, self._F = y, np.zeros(n), np.zeros(n), max(float(F), 0.0)
+        self._predicted = None
         return self._F
 
     def get_state(self) -> dict:
@@ -314,4 +319,5 @@ class LumpedPantograph:
         F = float(state.get("F_contact", 0.0))
         self._y, self._v, self._F = arrays["y"], arrays["v"], F
         self._a = arrays["a"] if "a" in arrays else self._accel(self._y, self._v, F)
+        self._predicted = None
         self.time = float(state.get("time", 0.0))

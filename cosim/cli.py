@@ -1,0 +1,93 @@
+"""``modalcat`` command line: run scenarios, build the FMUs."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from fmu_catenary import CatenaryInputError
+from fmu_pantograph import PantographInputError
+
+from .errors import InputError
+
+BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
+
+
+def _run(args) -> int:
+    from . import metrics
+    from .run import Progress, check_scenario, compare, evaluate, format_comparison, write_outputs
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    check_scenario(scenario)
+    out = Path(args.out) if args.out else Path(scenario.output.dir)
+    if out.exists() and not out.is_dir():
+        raise InputError.at(str(args.out or scenario.path), "--out" if args.out else "output.dir",
+                            str(out), "exists and is not a directory")
+    results = {}
+    if args.monolithic or args.compare_monolithic:
+        from .monolithic import run_monolithic
+        bar = Progress("monolithic")
+        results["monolithic"] = run_monolithic(scenario, progress=bar)
+        bar.done()
+    if not args.monolithic:
+        from .master import run_scenario_cosim
+        bar = Progress("co-simulation")
+        results["cosim"] = run_scenario_cosim(scenario, progress=bar)
+        bar.done()
+    main = results["monolithic" if args.monolithic else "cosim"]
+    figures, acceptance = evaluate(main, scenario)
+    if args.compare_monolithic:
+        mono_figs, _ = evaluate(results["monolithic"], scenario)
+        rows = compare(figures, mono_figs)
+        main.run["compare_monolithic"] = rows
+        main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
+    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot)
+    print(metrics.format_table(figures, acceptance))
+    if args.compare_monolithic:
+        print(format_comparison(main.run["compare_monolithic"]))
+    r = main.run
+    print(f"{r['master']}: {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
+          f"({r['real_time_factor']:.1f}x real time), {r['macro_steps']} steps of "
+          f"{r['macro_step_s'] * 1e3:g} ms; results in {out}")
+    return 0
+
+
+def _build(args) -> int:
+    from .build import build_fmus
+    paths = build_fmus(Path(args.out))
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="modalcat", description="Modal pantograph-catenary "
+                                     "dynamics: FMI co-simulation and EN 50318 validation.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="run a scenario file and report the EN 50318 figures")
+    p.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    p.add_argument("--out", help="output directory (default: the scenario's [output] dir)")
+    p.add_argument("--monolithic", action="store_true",
+                   help="step the physics cores directly (the reference), no FMUs")
+    p.add_argument("--compare-monolithic", action="store_true",
+                   help="also run the monolithic reference and report the co-simulation error")
+    p.add_argument("--no-plot", action="store_true", help="do not write report.png")
+    p.set_defaults(func=_run)
+    b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
+    b.add_argument("--out", default=".", help="output directory (default: .)")
+    b.set_defaults(func=_build)
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except BAD_INPUT as exc:
+        print(f"modalcat: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("modalcat: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

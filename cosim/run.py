@@ -1,0 +1,128 @@
+"""From a scenario to its results: run (co-simulation or monolithic), evaluate, write the outputs.
+
+Outputs go to a temporary sibling directory that replaces the output directory only when every
+file is written, so a failed run never leaves something that looks like a result.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fmu_catenary import load_catenary
+
+from . import metrics, report
+from .scenario import check_against_catenary
+
+
+def check_scenario(scenario):
+    """Checks that need the catenary description (wave speed, section bounds); raises InputError."""
+    cat = load_catenary(scenario.catenary_file)
+    check_against_catenary(scenario, wave_speed_mps=cat.contact_wire.wave_speed_mps,
+                           section_start_m=0.0, section_end_m=cat.section_length_m)
+    return cat
+
+
+def evaluate(result, scenario):
+    """EN 50318 figures per pantograph and the acceptance verdict (None without a standard)."""
+    a = scenario.analysis
+    figures = []
+    for k, name in enumerate(result.names):
+        fig = metrics.contact_figures(result.t, result.x[:, k], result.F[:, k],
+                                      start_m=a.start_m, end_m=a.end_m, lowpass_hz=a.lowpass_hz)
+        in_window = (result.x[:, k] >= a.start_m) & (result.x[:, k] <= a.end_m)
+        fig["uplift_max_mm"] = metrics.uplift_max_mm(result.uplift, support_x=result.support_x,
+                                                     start_m=a.start_m, end_m=a.end_m,
+                                                     time_mask=in_window if len(result.names) > 1 else None)
+        figures.append({"name": name, **{key: fig[key] for key in metrics.FIGURES}})
+    acceptance = None
+    if scenario.acceptance.standard:
+        acceptance = metrics.evaluate_acceptance(figures[0], scenario.acceptance.standard,
+                                                 scenario.simulation.speed_kmh)
+    return figures, acceptance
+
+
+def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True):
+    """metrics.json, timeseries.csv and report.png, replacing ``out_dir`` atomically."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    try:
+        report.write_metrics_json(tmp / "metrics.json", figures, acceptance, result.run)
+        cols = {"t_s": result.t}
+        for k in range(len(result.names)):
+            i = k + 1
+            cols.update({f"x_{i}_m": result.x[:, k], f"F_{i}_N": result.F[:, k],
+                         f"w_{i}_m": result.w[:, k], f"y_head_{i}_m": result.y_head[:, k]})
+        cols["uplift_max_m"] = result.uplift.max(axis=1)
+        cols["n_slack"] = result.n_slack.astype(float)
+        report.write_timeseries_csv(tmp / "timeseries.csv", cols)
+        if plot:
+            a = scenario.analysis
+            pants = [{"name": n, "x_m": result.x[:, k], "F_N": result.F[:, k],
+                      "F_filtered_N": metrics.lowpass_filter(result.t, result.F[:, k], a.lowpass_hz),
+                      "w_m": result.w[:, k], "figures": figures[k]}
+                     for k, n in enumerate(result.names)]
+            report.write_report_png(tmp / "report.png", pants, support_x=result.support_x,
+                                    dropper_x=result.dropper_x, window_m=(a.start_m, a.end_m),
+                                    uplift_m=result.uplift, acceptance=acceptance,
+                                    title=f"{scenario.path.name}: {result.run.get('master')}")
+        old = None
+        if out_dir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
+            os.replace(out_dir, old / out_dir.name)
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+class Progress:
+    """A one-line progress bar on stderr (only on a terminal, and only after 2 s)."""
+
+    def __init__(self, label, stream=sys.stderr):
+        self.label, self.stream, self.t0 = label, stream, time.perf_counter()
+        self.enabled = hasattr(stream, "isatty") and stream.isatty()
+        self.shown = False
+
+    def __call__(self, fraction):
+        if not self.enabled or time.perf_counter() - self.t0 < 2.0:
+            return
+        n = int(30 * fraction)
+        self.stream.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {100 * fraction:5.1f} %")
+        self.stream.flush()
+        self.shown = True
+
+    def done(self):
+        if self.shown:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def compare(cosim_figs, mono_figs):
+    """Co-simulation error against the monolithic reference, per pantograph and figure."""
+    rows = []
+    for c, m in zip(cosim_figs, mono_figs):
+        for key in ("mean_N", "std_N", "max_N", "min_N", "stat_max_N", "stat_min_N", "uplift_max_mm"):
+            diff = c[key] - m[key]
+            rel = diff / abs(m[key]) if m[key] else float("nan")
+            rows.append({"pantograph": c["name"], "figure": key, "cosim": c[key], "monolithic": m[key],
+                         "difference": diff, "relative": rel})
+    return rows
+
+
+def format_comparison(rows):
+    lines = ["co-simulation against the monolithic reference",
+             f"{'pantograph':12s} {'figure':16s} {'cosim':>10s} {'monolithic':>11s} {'diff':>9s} {'rel %':>8s}"]
+    for r in rows:
+        lines.append(f"{r['pantograph']:12s} {r['figure']:16s} {r['cosim']:10.3f} {r['monolithic']:11.3f} "
+                     f"{r['difference']:9.3f} {100 * r['relative']:8.3f}")
+    return "\n".join(lines)

@@ -1,0 +1,268 @@
+"""ModalCatenary.fmu: FMI 2.0 co-simulation slave around the fmu_catenary core (pythonfmu).
+
+Thin adapter: registers the DESIGN.md §2 variables, copies inputs in, steps the core, copies
+outputs out.  The modal basis is built in exit_initialization_mode, after the master set the
+parameters; the catenary then starts in static equilibrium under the forces F_k set before
+exitInitializationMode (CatenaryModel.set_static_contact: with F_k = 0 that is the dead-load state).
+do_step(t, h) takes the current inputs x_k, F_k as their values at the END of the step t + h.
+
+Errors (what pythonfmu 0.7.0 can signal without corrupting the instance):
+- bad parameter at exit_initialization_mode: the message (naming variable and value) is logged
+  with status error, then an exception is raised; fmi2ExitInitializationMode returns fmi2Fatal.
+- bad input, step size <= 0, communication point != the FMU's own time: logged with status error,
+  do_step returns False, fmi2DoStep returns fmi2Discard; the state is unchanged.
+
+Two defects of the pythonfmu 0.7.0 binary are worked around here (see docs/fmu_host.md; the same
+code is in fmu_pantograph/lumpedpantograph_slave.py, because the two FMUs may share no module):
+- handle_py_exception() drops its references to the instance, the class and the log queue when a
+  Python exception reaches it, without forgetting them, and fmi2FreeInstance drops them again
+  (double free).  _raise_to_host() adds those three references before raising.
+- The binary's static std::shared_ptr<PyState> is destroyed by exit() and then assigned again by
+  the library destructor onLibraryUnload() (use after free: "corrupted double-linked list" at
+  exit).  The library cannot be unloaded before exit (it has STB_GNU_UNIQUE symbols, so glibc
+  marks it NODELETE).  _hook_exit() registers the library's own finalizePythonInterpreter() with
+  __cxa_atexit after the library is loaded, so it runs before that static destructor and resets
+  the pointer while it is still valid.
+"""
+from __future__ import annotations
+
+import ctypes as _ctypes
+import math
+import os
+import sys
+import traceback
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+from fmu_catenary import CatenaryModel, load_catenary
+
+N_MAX = 4  # contact points served by one instance
+_STATE_KEY = "~modalcatenary core"  # not an identifier: never an attribute or variable name
+_EXIT_HOOKED: set = set()  # binaries of this FMU whose exit hook is registered (per process)
+
+
+def _hook_exit(model_identifier: str) -> None:
+    """Register finalizePythonInterpreter() of every loaded copy of this FMU's binary with
+    __cxa_atexit, once per copy; pin the copy (RTLD_NODELETE) so the hook stays valid."""
+    if not sys.platform.startswith("linux"):
+        return
+    suffix = f"/{model_identifier}.so"
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {line.split(None, 5)[-1].strip() for line in fh if line.rstrip().endswith(suffix)}
+        libc = _ctypes.CDLL(None)
+        for path in sorted(paths - _EXIT_HOOKED):
+            lib = _ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY)
+            hook = _ctypes.cast(lib.finalizePythonInterpreter, _ctypes.c_void_p)
+            libc.__cxa_atexit(hook, None, None)
+            _EXIT_HOOKED.add(path)
+    except (OSError, AttributeError):
+        pass  # not the pythonfmu 0.7 binary layout: nothing to hook
+
+
+def _describe(exc: BaseException) -> str:
+    """One line: exception type, message and the innermost source line."""
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" ({tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
+    return f"{type(exc).__name__}: {exc}{where}"
+
+
+class _HostError(RuntimeError):
+    """Raised to the pythonfmu binary after the message was logged."""
+
+
+class ModalCatenary(Fmi2Slave):
+    """Modal catenary (contact wire + messenger, droppers, registration arms) for 1-4 pantographs."""
+
+    author = "modalcat"
+    description = ("Modal pantograph-catenary model: contact wire and messenger as tensioned "
+                   "beams in modal coordinates, droppers with a compression limit; heights "
+                   "relative to the nominal contact-wire height, upward positive")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.catenary_file = ""
+        self.f_cutoff_hz = 60.0
+        self.n_pantographs = 1
+        for k in range(1, N_MAX + 1):
+            setattr(self, f"x_{k}", 0.0)
+            setattr(self, f"F_{k}", 0.0)
+            setattr(self, f"w_{k}", 0.0)
+            setattr(self, f"v_{k}", 0.0)
+        self.uplift_max = 0.0
+        self.n_slack = 0
+        self._model = None
+        self._built_with = None
+        self._time = 0.0
+
+        self.register_variable(String(
+            "catenary_file", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description="path of a catenary TOML file (relative: to the host's working "
+                        "directory); empty = built-in EN 50318:2002 reference catenary [-]"))
+        self.register_variable(Real(
+            "f_cutoff_hz", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description="highest natural frequency of the wire modes kept [Hz]"))
+        self.register_variable(Integer(
+            "n_pantographs", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description=f"number of contact points k = 1..n served, 1-{N_MAX} [-]"))
+        for k in range(1, N_MAX + 1):
+            self.register_variable(Real(
+                f"x_{k}", causality=Fmi2Causality.input,
+                description=f"position of pantograph {k} along the section at the end of the "
+                            f"step [m]"))
+            self.register_variable(Real(
+                f"F_{k}", causality=Fmi2Causality.input,
+                description=f"contact force of pantograph {k} on the contact wire at the end of "
+                            f"the step, upward positive [N]"))
+        for k in range(1, N_MAX + 1):
+            self.register_variable(Real(
+                f"w_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                description=f"contact-wire height at x_{k} relative to the nominal height "
+                            f"(static sag included), upward positive [m]"))
+            self.register_variable(Real(
+                f"v_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                description=f"vertical velocity of the contact wire at x_{k}, upward positive "
+                            f"[m/s]"))
+        self.register_variable(Real(
+            "uplift_max", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+            description="largest uplift of the contact wire over its static height at the "
+                        "registration arms, now [m]"))
+        self.register_variable(Integer(
+            "n_slack", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+            variability=Fmi2Variability.discrete,
+            description="number of droppers at their compression limit, now [-]"))
+        _hook_exit(self.modelName)
+
+    # --- FMI plumbing ---------------------------------------------------------------------
+    def _log_error(self, msg: str) -> None:
+        # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format
+        self.log(f"{self.instance_name}: {msg}".replace("%", "%%"), Fmi2Status.error)
+
+    def _raise_to_host(self, msg: str):
+        """Log msg, then raise to the binary, which answers fmi2Fatal (see module docstring)."""
+        self._log_error(msg)
+        for obj in (self, type(self), self.log_queue):
+            _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(obj))
+        raise _HostError(msg.replace("%", "%%"))
+
+    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
+        try:
+            self._time = float(start_time)
+        except Exception as exc:  # never let an exception reach the binary unprepared
+            self._raise_to_host(f"setup_experiment: start_time = {start_time!r}: {exc}")
+
+    def exit_initialization_mode(self):
+        try:
+            msg = self._check_parameters() or self._check_inputs()
+            if msg is None:
+                self._build()
+                self._model.set_static_contact(self._x(), self._F())
+                self._outputs()
+        except Exception as exc:
+            msg = f"exit_initialization_mode: {_describe(exc)}"
+        if msg is not None:
+            self._raise_to_host(msg)
+
+    def _check_parameters(self) -> str | None:
+        n = self.n_pantographs
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= N_MAX:
+            return f"parameter n_pantographs = {n!r}: must be an integer 1-{N_MAX}"
+        f = self.f_cutoff_hz
+        if not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
+            return f"parameter f_cutoff_hz = {f!r}: must be finite and > 0 Hz"
+        if not isinstance(self.catenary_file, str):
+            return f"parameter catenary_file = {self.catenary_file!r}: must be a string"
+        return None
+
+    def _build(self) -> None:
+        """(Re)build the modal model for the current parameters; raises on a bad catenary."""
+        key = (self.catenary_file, float(self.f_cutoff_hz), int(self.n_pantographs))
+        if self._model is not None and self._built_with == key:
+            return
+        try:
+            cat = load_catenary(self.catenary_file or None)
+            model = CatenaryModel(cat, key[1], key[2])
+        except ValueError as exc:  # CatenaryInputError names file, key and value
+            raise ValueError(f"parameter catenary_file = {self.catenary_file!r}: {exc}") from None
+        self._model, self._built_with = model, key
+
+    def _x(self) -> list[float]:
+        return [float(getattr(self, f"x_{k}")) for k in range(1, self.n_pantographs + 1)]
+
+    def _F(self) -> list[float]:
+        return [float(getattr(self, f"F_{k}")) for k in range(1, self.n_pantographs + 1)]
+
+    def _check_inputs(self) -> str | None:
+        for k in range(1, N_MAX + 1):
+            for name in (f"x_{k}", f"F_{k}"):
+                v = getattr(self, name)
+                if not math.isfinite(v):
+                    return f"input {name} = {v!r}: must be finite"
+        return None
+
+    def _outputs(self) -> None:
+        model = self._model
+        w, v = model.contact_height(self._x())
+        for k in range(1, N_MAX + 1):
+            on = k <= len(w)
+            setattr(self, f"w_{k}", float(w[k - 1]) if on else 0.0)
+            setattr(self, f"v_{k}", float(v[k - 1]) if on else 0.0)
+        uplift = model.support_uplift()
+        self.uplift_max = float(max(uplift)) if len(uplift) else 0.0
+        self.n_slack = int(model.n_slack)
+
+    def do_step(self, current_time, step_size):
+        try:
+            msg = self._check_step(current_time, step_size)
+            if msg is None:
+                t, dt = float(current_time), float(step_size)
+                self._model.step(dt, self._x(), self._F())
+                self._time = t + dt
+                self._outputs()
+                return True
+        except Exception as exc:  # a core failure must not reach the binary as an exception
+            msg = f"do_step at t = {current_time!r} s: {_describe(exc)}"
+        self._log_error(msg)
+        return False
+
+    def _check_step(self, t, dt) -> str | None:
+        if self._model is None:
+            return "do_step called before exit_initialization_mode succeeded"
+        if not (math.isfinite(dt) and dt > 0):
+            return f"step size communicationStepSize = {dt!r}: must be finite and > 0 s"
+        tol = 1e-9 * max(1.0, abs(self._time))
+        if not (math.isfinite(t) and abs(t - self._time) <= tol):
+            return (f"communication point currentCommunicationPoint = {t!r} s does not match "
+                    f"the FMU time {self._time!r} s")
+        return self._check_inputs()
+
+    # --- FMU state ------------------------------------------------------------------------
+    def _get_fmu_state(self):
+        try:
+            state = super()._get_fmu_state()
+            state[_STATE_KEY] = {
+                "core": None if self._model is None else self._model.get_state(),
+                "time": self._time}
+            return state
+        except Exception as exc:
+            self._raise_to_host(f"fmi2GetFMUstate: {_describe(exc)}")
+
+    def _set_fmu_state(self, state):
+        try:
+            state = dict(state)
+            extra = state.pop(_STATE_KEY, None)
+            if not isinstance(extra, dict):
+                raise ValueError("not a ModalCatenary state")
+            super()._set_fmu_state(state)
+            self._time = float(extra["time"])
+            if extra["core"] is None:
+                self._model = None
+            else:
+                msg = self._check_parameters()
+                if msg is not None:
+                    raise ValueError(msg)
+                self._build()
+                self._model.set_state(extra["core"])
+        except Exception as exc:
+            self._raise_to_host(f"fmi2SetFMUstate: {_describe(exc)}")

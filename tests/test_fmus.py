@@ -1,0 +1,641 @@
+"""ModalCatenary.fmu and LumpedPantograph.fmu driven through fmpy (FMI 2.0 co-simulation).
+
+The FMUs are built once per module (cosim.build.build_fmus) and driven with
+fmpy.fmi2.FMU2Slave directly, with a logger callback that keeps the slave's messages.  Where the
+catenary is not the point, a short 3-span catenary with modes to 20 Hz keeps the tests fast.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import tomllib
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.validation import validate_fmu
+
+from cosim.build import FMUS, build_fmus, cached_fmus, source_hash
+from fmu_catenary import BUILTIN_CATENARY, CatenaryModel, load_catenary
+from fmu_pantograph import LumpedPantograph as PantographCore
+from fmu_pantograph import load_pantograph
+
+ROOT = Path(__file__).resolve().parents[1]
+F_CUT = 20.0      # Hz: modes kept in the fast tests
+DT = 1e-3         # s: communication step
+V = 250 / 3.6     # m/s
+FMI_DISCARD, FMI_FATAL = 2, 4
+
+
+# --------------------------------------------------------------------------- helpers
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def _dump_toml(doc: dict) -> str:
+    """TOML text of {table: {key: scalar or list}} and {table: [ {..}, .. ]} (arrays of tables)."""
+    out = []
+    for table, body in doc.items():
+        for entry in (body if isinstance(body, list) else [body]):
+            out.append(f"[[{table}]]" if isinstance(body, list) else f"[{table}]")
+            out += [f"{k} = {_toml_value(v)}" for k, v in entry.items()]
+            out.append("")
+    return "\n".join(out)
+
+
+def write_catenary(path: Path, n_spans=3, **changes) -> Path:
+    """The built-in catenary with n_spans spans and {"table.key": value} changes, as a file."""
+    doc = tomllib.loads(Path(BUILTIN_CATENARY).read_text())
+    doc["section"]["n_spans"] = n_spans
+    for dotted, value in changes.items():
+        table, key = dotted.split(".")
+        doc[table][key] = value
+    path.write_text(_dump_toml(doc))
+    return path
+
+
+class Fmu:
+    """An extracted FMU: directory, model description, name -> variable."""
+
+    def __init__(self, fmu_path: Path):
+        self.path = fmu_path
+        self.dir = extract(str(fmu_path))
+        self.md = read_model_description(self.dir)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.identifier = self.md.coSimulation.modelIdentifier
+
+
+class Slave:
+    """One instance through fmpy.fmi2.FMU2Slave; messages holds the slave's (status, text)."""
+
+    def __init__(self, fmu: Fmu, name: str, params: dict | None = None, inputs: dict | None = None,
+                 start_time: float = 0.0):
+        self.fmu, self.name = fmu, name
+        self.messages: list[tuple[int, str]] = []
+
+        def logger(env, instance, status, category, message):
+            self.messages.append((int(status), message.decode("utf-8", "replace")))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb, self._logger = cb, logger
+        self.s = FMU2Slave(guid=fmu.md.guid, unzipDirectory=fmu.dir,
+                           modelIdentifier=fmu.identifier, instanceName=name)
+        self.s.instantiate(callbacks=cb, loggingOn=True)
+        self.t = start_time
+        self.freed = False
+        self.set(**(params or {}))
+        self.s.setupExperiment(startTime=start_time)
+        self.s.enterInitializationMode()
+        self.set(**(inputs or {}))
+
+    def set(self, **values):
+        for name, value in values.items():
+            v = self.fmu.vars[name]
+            vr = [v.valueReference]
+            {"Real": lambda: self.s.setReal(vr, [float(value)]),
+             "Integer": lambda: self.s.setInteger(vr, [int(value)]),
+             "Boolean": lambda: self.s.setBoolean(vr, [bool(value)]),
+             "String": lambda: self.s.setString(vr, [str(value)])}[v.type]()
+
+    def get(self, *names) -> list:
+        out = []
+        for name in names:
+            v = self.fmu.vars[name]
+            vr = [v.valueReference]
+            out.append({"Real": self.s.getReal, "Integer": self.s.getInteger,
+                        "Boolean": self.s.getBoolean}[v.type](vr)[0])
+        return out
+
+    def init(self):
+        self.s.exitInitializationMode()
+        return self
+
+    def step(self, h=DT, **inputs):
+        self.set(**inputs)
+        self.s.doStep(self.t, h)
+        self.t += h
+
+    def errors(self) -> str:
+        return " | ".join(m for s, m in self.messages if s == 3)
+
+    def free(self):
+        if not self.freed:
+            self.s.freeInstance()
+            self.freed = True
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    return build_fmus(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="module")
+def cat_fmu(built):
+    return Fmu(built["ModalCatenary"])
+
+
+@pytest.fixture(scope="module")
+def pan_fmu(built):
+    return Fmu(built["LumpedPantograph"])
+
+
+@pytest.fixture(scope="module")
+def short_cat(tmp_path_factory):
+    """3 spans, 0.5 permille presag (design height != 0 between the supports)."""
+    return write_catenary(tmp_path_factory.mktemp("cat") / "short.toml",
+                          **{"section.presag_per_span": 0.0005})
+
+
+@pytest.fixture(scope="module")
+def damped_cat(tmp_path_factory):
+    """3 spans with strong mass-proportional damping (c = 10/s: the lowest mode, 0.83 Hz, is
+    nearly critically damped, every mode decays at least like exp(-5 t))."""
+    return write_catenary(tmp_path_factory.mktemp("cat") / "damped.toml",
+                          **{"contact_wire.damping_alpha_per_s": 10.0,
+                             "messenger.damping_alpha_per_s": 10.0})
+
+
+def _close(a, b, rtol=1e-12):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(1e-300, float(np.max(np.abs(b))))
+    np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * scale)
+
+
+# --------------------------------------------------------------------------- packaging
+
+def test_both_fmus_validate(built):
+    for name, path in built.items():
+        assert validate_fmu(str(path)) == [], name
+
+
+def test_fmu_contents_self_contained_and_unique(built):
+    names = {}
+    for name, path in built.items():
+        with zipfile.ZipFile(path) as z:
+            files = z.namelist()
+            assert not [f for f in files if "__pycache__" in f or f.endswith(".pyc")], name
+            res = [f[len("resources/"):] for f in files if f.startswith("resources/")]
+            package, slave = FMUS[name]
+            assert slave in res and z.read("resources/slavemodule.txt").decode() == slave[:-3]
+            assert f"{package}/__init__.py" in res and f"{package}/data/en50318_2002.toml" in res
+            assert f"{package}/{slave}" not in res          # the slave module only once
+            pyfmu = {f: z.read("resources/" + f) for f in res if f.startswith("pythonfmu/")}
+            names[name] = ({f[:-3].replace("/", ".") for f in res
+                            if f.endswith(".py") and not f.startswith("pythonfmu/")}, pyfmu)
+        md = read_model_description(str(path))
+        assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+        for v in md.modelVariables:
+            assert v.description and v.description.rstrip().endswith("]"), (name, v.name)
+    (cat_mods, cat_pyfmu), (pan_mods, pan_pyfmu) = names["ModalCatenary"], names["LumpedPantograph"]
+    assert not cat_mods & pan_mods, cat_mods & pan_mods
+    assert {m.split(".")[0] for m in cat_mods} == {"modalcatenary_slave", "fmu_catenary"}
+    assert {m.split(".")[0] for m in pan_mods} == {"lumpedpantograph_slave", "fmu_pantograph"}
+    assert cat_pyfmu == pan_pyfmu     # the one shared package is byte-identical
+
+
+def test_contract_variables(cat_fmu, pan_fmu):
+    def spec(fmu):
+        return {n: (v.type, v.causality) for n, v in fmu.vars.items()}
+    cat = spec(cat_fmu)
+    assert cat["catenary_file"] == ("String", "parameter")
+    assert cat["f_cutoff_hz"] == ("Real", "parameter")
+    assert cat["n_pantographs"] == ("Integer", "parameter")
+    assert cat["n_slack"] == ("Integer", "output") and cat["uplift_max"] == ("Real", "output")
+    for k in range(1, 5):
+        assert cat[f"x_{k}"] == cat[f"F_{k}"] == ("Real", "input")
+        assert cat[f"w_{k}"] == cat[f"v_{k}"] == ("Real", "output")
+    pan = spec(pan_fmu)
+    for p in "m1 k1 c1 m2 k2 c2 m3 k3 c3 F_static c_aero speed_kmh x0 contact_stiffness".split():
+        assert pan[p] == ("Real", "parameter"), p
+    assert pan["internal_contact"] == ("Boolean", "parameter")
+    assert pan["w_wire"] == pan["F_contact_in"] == ("Real", "input")
+    for o in ("x", "y_head", "v_head", "F_contact"):
+        assert pan[o] == ("Real", "output")
+    assert float(pan_fmu.vars["contact_stiffness"].start) == 50e3
+
+
+# --------------------------------------------------------------------------- FMU == core
+
+PAN_PARAMS = dict(m1=8.1, k1=5000.0, c1=12.0, m2=14.0, k2=60.0, c2=80.0, F_static=110.0,
+                  c_aero=0.002, speed_kmh=250.0, x0=12.5, contact_stiffness=60e3)
+
+
+def _wire(i):
+    t = i * DT
+    return 0.01 * math.sin(2 * math.pi * 3.0 * t) + 0.002 * math.sin(2 * math.pi * 17.0 * t)
+
+
+@pytest.mark.parametrize("internal", [True, False])
+def test_pantograph_fmu_equals_core(pan_fmu, internal):
+    fmu = Slave(pan_fmu, "pan", params=dict(PAN_PARAMS, internal_contact=internal),
+                inputs={"w_wire": _wire(0)}).init()
+    core_params = {k: v for k, v in PAN_PARAMS.items() if k not in ("x0", "contact_stiffness")}
+    core = PantographCore(load_pantograph(None).replace(**core_params))
+    kc = PAN_PARAMS["contact_stiffness"]
+    core.set_static(w_wire=_wire(0), k_contact=kc)
+    assert core.F_contact > 100
+    names = ("x", "y_head", "v_head", "F_contact")
+    got, want = [fmu.get(*names)], [[12.5, core.y_head, core.v_head, core.F_contact]]
+    for i in range(1, 401):
+        F_in = 110.0 + 30.0 * math.sin(0.05 * i)
+        fmu.step(w_wire=_wire(i), F_contact_in=F_in)
+        if internal:
+            core.step_internal(DT, _wire(i), kc)
+        else:
+            core.step(DT, F_in)
+        got.append(fmu.get(*names))
+        want.append([12.5 + V * i * DT, core.y_head, core.v_head, core.F_contact])
+    fmu.free()
+    got, want = np.array(got), np.array(want)
+    for j, name in enumerate(names):
+        _close(got[:, j], want[:, j])
+    assert np.ptp(want[:, 3]) > 10     # the force really varies
+
+
+def test_pantograph_starts_static_against_the_wire(pan_fmu):
+    """No start-up spike: pressed against the wire at w_wire, the head stays put with its
+    static force (internal contact, wire held still)."""
+    w0 = 0.004
+    fmu = Slave(pan_fmu, "pan", params={"internal_contact": True}, inputs={"w_wire": w0}).init()
+    y0, F0 = fmu.get("y_head", "F_contact")
+    assert F0 == PantographCore(load_pantograph(None)).set_static(w0, 50e3)   # ~118 N
+    assert y0 - w0 == pytest.approx(F0 / 50e3, rel=1e-12)   # penetration = F / k_c
+    for _ in range(200):
+        fmu.step(w_wire=w0)
+    y, v, F = fmu.get("y_head", "v_head", "F_contact")
+    fmu.free()
+    assert abs(F - F0) < 1e-9 * F0 and abs(y - y0) < 1e-12 and abs(v) < 1e-12
+
+
+def _cat_inputs(i, n):
+    """Positions (two pantographs 40 m apart, moving) and forces at step i."""
+    x = [45.0 + V * i * DT + 40.0 * k for k in range(n)]
+    F = [120.0 + 25.0 * math.sin(0.03 * i + k) for k in range(n)]
+    return x, F
+
+
+def test_catenary_fmu_equals_core(cat_fmu, short_cat):
+    n = 2
+    x0, F0 = _cat_inputs(0, n)
+    fmu = Slave(cat_fmu, "cat", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT,
+                                            n_pantographs=n),
+                inputs={"x_1": x0[0], "x_2": x0[1], "F_1": F0[0], "F_2": F0[1]}).init()
+    core = CatenaryModel(load_catenary(short_cat), F_CUT, n)
+    core.set_static_contact(x0, F0)
+    outs = ("w_1", "w_2", "v_1", "v_2", "uplift_max", "w_3", "w_4", "v_3", "v_4")
+
+    def core_out(x):
+        w, v = core.contact_height(x)
+        return [*w, *v, max(core.support_uplift()), 0.0, 0.0, 0.0, 0.0]
+
+    got, want, slack = [fmu.get(*outs)], [core_out(x0)], []
+    for i in range(1, 301):
+        x, F = _cat_inputs(i, n)
+        fmu.step(x_1=x[0], x_2=x[1], F_1=F[0], F_2=F[1])
+        core.step(DT, x, F)
+        got.append(fmu.get(*outs))
+        want.append(core_out(x))
+        slack.append((fmu.get("n_slack")[0], core.n_slack))
+    fmu.free()
+    got, want = np.array(got), np.array(want)
+    for j, name in enumerate(outs[:5]):
+        _close(got[:, j], want[:, j])
+    assert np.all(got[:, 5:] == 0.0)
+    assert all(a == b for a, b in slack)
+    assert np.ptp(want[:, 0]) > 1e-3   # the wire really moves
+
+
+def test_zero_force_holds_static_profile(cat_fmu, short_cat):
+    """F = 0: the contact wire stays at its design height at every dropper (0.1 mm), 2 s."""
+    model = CatenaryModel(load_catenary(short_cat), F_CUT, 4)
+    xd = model.dropper_x
+    design = model.design_profile(xd)
+    assert np.ptp(design) > 0.01                  # presag: not a trivially flat profile
+    fmu = Slave(cat_fmu, "cat", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT,
+                                            n_pantographs=4),
+                inputs={f"x_{k}": xd[k - 1] for k in range(1, 5)}).init()
+    worst, seen = 0.0, set()
+    for i in range(1, 2001):
+        idx = [(4 * i + k) % len(xd) for k in range(4)]
+        fmu.step(**{f"x_{k + 1}": xd[j] for k, j in enumerate(idx)})
+        w = fmu.get("w_1", "w_2", "w_3", "w_4")
+        worst = max(worst, float(np.max(np.abs(np.array(w) - design[idx]))))
+        seen.update(idx)
+    uplift, n_slack = fmu.get("uplift_max", "n_slack")
+    fmu.free()
+    assert seen == set(range(len(xd)))
+    assert worst < 1e-4
+    assert abs(uplift) < 1e-9 and n_slack == 0
+
+
+def test_constant_100N_gives_static_uplift(cat_fmu, damped_cat):
+    """100 N held at mid-span from t = 0: after the transient has died out the uplift equals
+    the core's static solution (and the elasticity is in the usual 0.2-0.6 mm/N range)."""
+    model = CatenaryModel(load_catenary(damped_cat), F_CUT, 1)
+    x_mid = 0.5 * (model.section_start_m + model.section_end_m)
+    static = float(model.static_response([x_mid], [100.0])[0])
+    fmu = Slave(cat_fmu, "cat", params=dict(catenary_file=str(damped_cat), f_cutoff_hz=F_CUT),
+                inputs={"x_1": x_mid, "F_1": 0.0}).init()
+    w0 = fmu.get("w_1")[0]
+    h = 4e-3
+    for i in range(1000):        # 4 s
+        fmu.step(h, F_1=100.0)
+    w, v, n_slack = fmu.get("w_1", "v_1", "n_slack")
+    fmu.free()
+    assert 0.02 < static < 0.06
+    assert w - w0 == pytest.approx(static, rel=1e-4)
+    assert abs(v) < 1e-5 and n_slack == 0
+
+
+# --------------------------------------------------------------------------- instances
+
+def test_instances_are_independent(cat_fmu, pan_fmu, short_cat, damped_cat):
+    """Two catenaries and two pantographs with different parameters, stepped interleaved in one
+    process, each give what its own core gives."""
+    cats = [Slave(cat_fmu, "catA", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT),
+                  inputs={"x_1": 50.0, "F_1": 100.0}).init(),
+            Slave(cat_fmu, "catB", params=dict(catenary_file=str(damped_cat), f_cutoff_hz=15.0),
+                  inputs={"x_1": 70.0, "F_1": 140.0}).init()]
+    cores = [CatenaryModel(load_catenary(short_cat), F_CUT, 1),
+             CatenaryModel(load_catenary(damped_cat), 15.0, 1)]
+    cores[0].set_static_contact([50.0], [100.0])
+    cores[1].set_static_contact([70.0], [140.0])
+    pans = [Slave(pan_fmu, "panA", params={"internal_contact": True}, inputs={"w_wire": 0.0}).init(),
+            Slave(pan_fmu, "panB", params={"internal_contact": True, "m1": 9.0, "F_static": 90.0},
+                  inputs={"w_wire": 0.0}).init()]
+    ref = load_pantograph(None)
+    pcores = [PantographCore(ref), PantographCore(ref.replace(m1=9.0, F_static=90.0))]
+    for p in pcores:
+        p.set_static(0.0, 50e3)
+    for i in range(1, 101):
+        for k, (c, core) in enumerate(zip(cats, cores)):
+            x, F = 50.0 + 20.0 * k + V * i * DT, 100.0 + 40.0 * k + 10 * math.sin(0.1 * i)
+            c.step(x_1=x, F_1=F)
+            core.step(DT, [x], [F])
+            w_core = core.contact_height([x])[0][0]
+            assert c.get("w_1")[0] == pytest.approx(w_core, rel=1e-12, abs=1e-15)
+        for k, (p, core) in enumerate(zip(pans, pcores)):
+            w = 0.003 * math.sin(0.05 * i + k)
+            p.step(w_wire=w)
+            core.step_internal(DT, w, 50e3)
+            assert p.get("F_contact")[0] == pytest.approx(core.F_contact, rel=1e-12)
+    assert cats[0].get("w_1") != cats[1].get("w_1") and pans[0].get("y_head") != pans[1].get("y_head")
+    for s in cats + pans:
+        s.free()
+
+
+def test_many_instantiate_free_cycles(pan_fmu, cat_fmu, short_cat):
+    for i in range(200):
+        p = Slave(pan_fmu, f"p{i}", params={"internal_contact": True, "F_static": 100.0 + i % 7},
+                  inputs={"w_wire": 0.0}).init()
+        p.step(w_wire=0.0)
+        assert p.get("F_contact")[0] == pytest.approx(100.0 + i % 7, rel=0.03)  # k2: ~1 %
+        p.s.terminate()
+        p.free()
+    for i in range(4):
+        c = Slave(cat_fmu, f"c{i}", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT),
+                  inputs={"x_1": 60.0, "F_1": 0.0}).init()
+        c.step(x_1=60.0, F_1=0.0)
+        c.s.terminate()
+        c.free()
+
+
+# --------------------------------------------------------------------------- FMU state
+
+def _run(slave, inputs, h=DT):
+    out = []
+    for vals in inputs:
+        slave.step(h, **vals)
+        out.append(slave.get(*slave.outputs))
+    return out
+
+
+@pytest.mark.parametrize("which", ["ModalCatenary", "LumpedPantograph"])
+def test_get_step_set_step_is_exact(which, cat_fmu, pan_fmu, short_cat):
+    if which == "ModalCatenary":
+        s = Slave(cat_fmu, "cat", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT),
+                  inputs={"x_1": 40.0, "F_1": 120.0}).init()
+        s.outputs = ("w_1", "v_1", "uplift_max", "n_slack")
+        inputs = [{"x_1": 40.0 + V * i * DT, "F_1": 120.0 + 30 * math.sin(0.2 * i)}
+                  for i in range(1, 121)]
+    else:
+        s = Slave(pan_fmu, "pan", params={"internal_contact": True}, inputs={"w_wire": 0.0}).init()
+        s.outputs = ("x", "y_head", "v_head", "F_contact")
+        inputs = [{"w_wire": 0.004 * math.sin(0.2 * i)} for i in range(1, 121)]
+    _run(s, inputs[:40])
+    t_saved = s.t
+    state = s.s.getFMUstate()
+    first = _run(s, inputs[40:])
+    s.s.setFMUstate(state)
+    s.t = t_saved
+    second = _run(s, inputs[40:])
+    assert first == second                     # bit for bit
+    blob = s.s.serializeFMUstate(state)
+    s.s.freeFMUstate(state)
+    json.loads(blob.decode())                  # JSON, as pythonfmu serialises it
+    restored = s.s.deSerializeFMUstate(blob)
+    s.s.setFMUstate(restored)
+    s.t = t_saved
+    assert _run(s, inputs[40:]) == first
+    s.s.freeFMUstate(restored)
+    s.free()
+
+
+# --------------------------------------------------------------------------- errors
+
+def _init_error(slave):
+    with pytest.raises(FMICallException) as info:
+        slave.init()
+    return info.value.status
+
+
+@pytest.mark.parametrize("params, expect", [
+    ({"catenary_file": "/no/such/catenary.toml"}, ["catenary_file", "/no/such/catenary.toml"]),
+    ({"n_pantographs": 5}, ["n_pantographs = 5"]),
+    ({"n_pantographs": 0}, ["n_pantographs = 0"]),
+    ({"f_cutoff_hz": -3.0}, ["f_cutoff_hz = -3.0"]),
+])
+def test_catenary_bad_parameter(cat_fmu, params, expect):
+    s = Slave(cat_fmu, "cat", params=params)
+    assert _init_error(s) == FMI_FATAL
+    for text in expect:
+        assert text in s.errors(), s.messages
+    s.free()
+
+
+def test_catenary_malformed_file(cat_fmu, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[section]\nn_spans = = 3\n")
+    s = Slave(cat_fmu, "cat", params={"catenary_file": str(bad)})
+    assert _init_error(s) == FMI_FATAL
+    assert "catenary_file" in s.errors() and str(bad) in s.errors() and "TOML" in s.errors()
+    s.free()
+    wrong = write_catenary(tmp_path / "wrong.toml", **{"contact_wire.tension_N": -5.0})
+    s = Slave(cat_fmu, "cat", params={"catenary_file": str(wrong)})
+    assert _init_error(s) == FMI_FATAL
+    assert "tension_N" in s.errors() and "-5.0" in s.errors()
+    s.free()
+
+
+@pytest.mark.parametrize("params, expect", [
+    ({"m1": -7.2}, "m1 = -7.2"),
+    ({"k1": float("nan")}, "k1 = nan"),
+    ({"contact_stiffness": 0.0}, "contact_stiffness = 0.0"),
+    ({"m3": 2.0, "k3": -1.0}, "k3 = -1.0"),
+])
+def test_pantograph_bad_parameter(pan_fmu, params, expect):
+    s = Slave(pan_fmu, "pan", params=params)
+    assert _init_error(s) == FMI_FATAL
+    assert expect in s.errors(), s.messages
+    s.free()
+
+
+def test_step_errors_are_reported_and_recoverable(cat_fmu, pan_fmu, short_cat):
+    c = Slave(cat_fmu, "cat", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT),
+              inputs={"x_1": 40.0, "F_1": 0.0}).init()
+    p = Slave(pan_fmu, "pan", inputs={"w_wire": 0.0}).init()
+    cases = [
+        (c, dict(h=0.0), "communicationStepSize = 0.0"),
+        (c, dict(h=-1e-3), "communicationStepSize = -0.001"),
+        (c, dict(t=0.5), "currentCommunicationPoint = 0.5"),
+        (c, dict(F_1=float("nan")), "F_1 = nan"),
+        (c, dict(x_1=float("inf")), "x_1 = inf"),
+        (c, dict(x_1=1e6), ("1000000.0", "outside")),  # outside the catenary: core message
+        (p, dict(w_wire=float("-inf")), "w_wire = -inf"),
+        (p, dict(F_contact_in=float("nan")), "F_contact_in = nan"),
+        (p, dict(h=float("nan")), "communicationStepSize = nan"),
+    ]
+    for slave, case, expect in cases:
+        good = {k: v for k, v in (("x_1", 40.0), ("F_1", 0.0)) if slave is c} or \
+               {"w_wire": 0.0, "F_contact_in": 0.0}
+        before = list(slave.messages)
+        bad = dict(good, **{k: v for k, v in case.items() if k not in ("h", "t")})
+        slave.set(**bad)
+        with pytest.raises(FMICallException) as info:
+            slave.s.doStep(case.get("t", slave.t), case.get("h", DT))
+        assert info.value.status == FMI_DISCARD
+        new = [m for s, m in slave.messages[len(before):] if s == 3]
+        expect = (expect,) if isinstance(expect, str) else expect
+        assert new and all(e in new[-1] for e in expect), (expect, new)
+        slave.step(**good)                        # the state is unchanged: stepping goes on
+    assert all(math.isfinite(v) for v in c.get("w_1", "v_1") + p.get("y_head", "v_head"))
+    assert p.t == pytest.approx(len([1 for s, _, _ in cases if s is p]) * DT)
+    c.free()
+    p.free()
+
+
+def test_failed_instance_can_be_freed_and_process_survives(pan_fmu, cat_fmu):
+    """After a fatal initialisation error many times over, freeing works, other instances work
+    and the interpreter is intact (the binary's double release is compensated)."""
+    import gc
+    for i in range(30):
+        s = Slave(pan_fmu, f"bad{i}", params={"m2": -1.0})
+        assert _init_error(s) == FMI_FATAL
+        s.free()
+        gc.collect()
+    c = Slave(cat_fmu, "badcat", params={"n_pantographs": 9})
+    assert _init_error(c) == FMI_FATAL
+    c.free()
+    gc.collect()
+    ok = Slave(pan_fmu, "ok", params={"internal_contact": True}).init()
+    ok.step()
+    assert ok.get("F_contact")[0] > 0
+    ok.free()
+
+
+# --------------------------------------------------------------------------- build cache
+
+def test_cached_fmus_builds_once_and_is_race_safe(tmp_path):
+    results, errors = [], []
+
+    def worker():
+        try:
+            results.append(cached_fmus(tmp_path))
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=worker) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert results[0] == results[1]
+    final = tmp_path / source_hash()
+    assert set(results[0]) == set(FMUS)
+    assert all(p.parent == final and p.is_file() for p in results[0].values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == [final.name]   # no temporary leftovers
+    mtimes = {p: p.stat().st_mtime_ns for p in results[0].values()}
+    assert cached_fmus(tmp_path) == results[0]
+    assert {p: p.stat().st_mtime_ns for p in results[0].values()} == mtimes   # reused, not rebuilt
+
+
+# --------------------------------------------------------------------------- process exit
+
+_CHILD = r"""
+import sys
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+cat_dir, pan_dir, cat_file = sys.argv[1:4]
+slaves = []
+for d, params in ((cat_dir, None), (pan_dir, None), (pan_dir, None)):
+    md = read_model_description(d)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=f"i{len(slaves)}")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s.instantiate()
+    if d == cat_dir:
+        s.setString([vr["catenary_file"]], [cat_file])
+        s.setReal([vr["f_cutoff_hz"]], [10.0])
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    for k in range(20):
+        s.doStep(k * 1e-3, 1e-3)
+    slaves.append(s)
+for s in slaves[:-1]:          # the last one is left alive: a host may exit without freeing
+    s.terminate()
+    s.freeInstance()
+print("done", flush=True)
+"""
+
+
+def test_no_abort_at_exit_over_50_processes(cat_fmu, pan_fmu, tmp_path):
+    """pythonfmu 0.7's binary used to read freed memory at exit (DESIGN §4); the FMUs now hook
+    finalizePythonInterpreter before the static destructors.  50 fresh interpreters that load
+    both FMUs, step, free and exit must all end with rc 0 and no heap-corruption message."""
+    cat_file = write_catenary(tmp_path / "tiny.toml", n_spans=1)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    args = [sys.executable, "-c", _CHILD, cat_fmu.dir, pan_fmu.dir, str(cat_file)]
+    failures, done = [], 0
+    for batch in range(25):                       # 2 at a time: the machine has 2 cores
+        procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                                  text=True) for _ in range(2)]
+        for proc in procs:
+            out, err = proc.communicate(timeout=120)
+            done += 1
+            bad_words = ("corrupted", "double free", "free():", "Segmentation", "Aborted")
+            if proc.returncode != 0 or "done" not in out or any(w in err for w in bad_words):
+                failures.append((proc.returncode, err[-500:]))
+    assert done == 50
+    assert not failures, failures
