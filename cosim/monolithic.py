@@ -77,13 +77,17 @@ def run_monolithic(scenario, progress=None) -> RunResult:
     res.record(0, 0.0, x0, F, w, [pt.y_head for pt in pants], model.support_uplift(), model.n_slack)
     wall0 = time.perf_counter()
     every = max(1, n // 100)
+    y_free, comp = np.zeros(len(pants)), np.zeros(len(pants))
+
+    def contact(w_free, C):
+        return solve_penalty(y_free, comp, w_free, C, k_c)
+
     for i in range(1, n + 1):
         t = i * h
         x = x0 + v * t
-        pred = [pt.predict(h) for pt in pants]
-        y_free = np.array([p[0] for p in pred])
-        comp = np.array([p[1] for p in pred])
-        F = model.step(h, x, contact=lambda wf, C: solve_penalty(y_free, comp, wf, C, k_c))
+        for k, pt in enumerate(pants):
+            y_free[k], comp[k] = pt.predict(h)
+        F = model.step(h, x, contact=contact)
         for pt, Fk in zip(pants, F):
             pt.step(h, Fk)
         w, _ = model.contact_height(x)

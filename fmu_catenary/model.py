@@ -236,6 +236,7 @@ class CatenaryModel:
         self._limit = self.T0 + self.F_buckle                # tension margin above the limit [N]
         self._tol = -1e-9 * (1.0 + np.abs(self.T0))
         self._at_cache = (None, None, None)
+        self._any_slack = False
 
     eta = property(lambda self: self._X[0], doc="eigen-coordinates of the motion about the static state")
     deta = property(lambda self: self._X[1], doc="their rates")
@@ -293,9 +294,20 @@ class CatenaryModel:
             Cpp = Pb1 @ P.T
             w_free = P @ free[0] + ws
             F = np.asarray(contact(w_free, Cpp), dtype=float)
-        m0 = self._limit + k * (B @ (free[0] + b1 * (F @ P)))    # dropper margins, no slack
+        fP = F @ P
+        eta1 = free[0] + b1 * fP
+        m0 = self._limit + k * (B @ eta1)                     # dropper margins, no slack
+        if not np.any(m0 < self._tol):                        # fast path: every dropper within its law
+            X = self._X
+            X[0], X[2] = eta1, fP
+            np.add(free[1], d1 * fP, out=X[1])
+            if self._any_slack:
+                self.g_slack[:] = 0.0
+                self._any_slack = False
+            self.time += dt
+            return F
         resolve = None
-        if contact is not None and np.any(m0 < self._tol):
+        if contact is not None:
             Cdp = k * (B @ Pb1.T)
             margin_free = m0 - Cdp @ F
 
@@ -304,14 +316,13 @@ class CatenaryModel:
                 Fc = np.asarray(contact(w_free + Pb1 @ f_slack, Cpp), dtype=float)
                 return Fc, margin_free + Cdp @ Fc
         S, g, F = self._active_set(m0, b1, F, resolve)
-        fP = F @ P
-        if len(S):
-            fP = fP - g @ B[S]
+        fP = F @ P - g @ B[S]
         free[0] += b1 * fP
         free[1] += d1 * fP
         self._X[0], self._X[1], self._X[2] = free[0], free[1], fP
-        self.g_slack = np.zeros(len(self.i_drop))
+        self.g_slack[:] = 0.0
         self.g_slack[S] = g
+        self._any_slack = len(S) > 0
         self.time += dt
         return F
 
@@ -346,6 +357,7 @@ class CatenaryModel:
         f = P.T @ np.asarray(F, dtype=float).reshape(len(P))
         self._X = np.stack([f / self.eig_omega ** 2, np.zeros(self.n), f])
         self.g_slack = np.zeros(len(self.i_drop))
+        self._any_slack = False
 
     # ------------------------------------------------------------------ outputs
     def contact_height(self, x):
@@ -402,3 +414,4 @@ class CatenaryModel:
         self.time = float(state["time"])
         self._X = np.stack([arrs["eta"], arrs["deta"], arrs["f0"]])
         self.g_slack = arrs["g_slack"]
+        self._any_slack = bool(np.any(self.g_slack))
