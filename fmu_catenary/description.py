@@ -75,13 +75,13 @@ class Supports:
 
 @dataclass(frozen=True)
 class StitchWire:
-    """A stitch wire hung from the messenger around a support (seed §3.3)."""
+    """A stitch wire at every interior support (seed §3.3): a tensioned beam centred on the
+    support, tied to the messenger at both ends; the droppers within its length hang from it."""
     length_m: float               # total length, centred on the support [m]
     mass_kg_per_m: float
     tension_N: float
-    EI_Nm2: float = 0.0
-    dropper_positions_m: tuple = ()   # positions relative to the support, droppers hung from it [m]
-    connection_stiffness_N_per_m: float = 1.0e6  # k_st of the two end connections to the messenger
+    EI_Nm2: float = 1.0           # small but > 0: the modes are those of a tensioned beam
+    connection_stiffness_N_per_m: float = 1.0e6  # k_st of the two end ties to the messenger
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ _TABLES = {"section": Section, "contact_wire": Wire, "messenger": Wire, "dropper
            "registration_arms": RegistrationArms, "supports": Supports}
 # keys that must be > 0, >= 0, or in [0, 1)
 _POSITIVE = {"n_spans", "span_length_m", "mass_kg_per_m", "tension_N", "stiffness_N_per_m",
-             "length_m", "gravity_mps2", "messenger_stiffness_N_per_m",
+             "length_m", "gravity_mps2", "messenger_stiffness_N_per_m", "EI_Nm2",
              "connection_stiffness_N_per_m"}
 
 
@@ -137,7 +137,7 @@ def _build(cls, table: dict, where: str, file: str):
     kw = {}
     for key, value in table.items():
         name = f"{where}.{key}"
-        if key in ("positions_m", "dropper_positions_m"):
+        if key == "positions_m":
             if not isinstance(value, list) or not all(_is_number(v) for v in value):
                 raise CatenaryInputError.at(file, name, value, "must be a list of numbers [m]")
             if not all(math.isfinite(v) for v in value):
@@ -224,6 +224,3 @@ def _check_geometry(cat: Catenary, file: str) -> None:
         if st.length_m >= s.span_length_m:
             raise CatenaryInputError.at(file, f"stitch_wire[{i}].length_m", st.length_m,
                                         "must be shorter than a span")
-        if any(abs(p) >= st.length_m / 2 for p in st.dropper_positions_m):
-            raise CatenaryInputError.at(file, f"stitch_wire[{i}].dropper_positions_m",
-                                        list(st.dropper_positions_m), "must lie within the stitch wire")

@@ -71,42 +71,113 @@ class CatenaryModel:
         """Contact-wire modal shapes at section positions x: (nc, len(x))."""
         return self.contact.shapes_at(np.asarray(x, dtype=float) + self.offset)
 
+    def _upper(self):
+        """The wires the droppers hang from: the messenger and the stitch wires (seed §3.3).
+
+        A stitch wire is a tensioned beam of its own clamped modes plus its two end heights r_a,
+        r_b (linear shapes), tied to the messenger by stiff springs at both ends; it hangs at
+        every interior support, and the droppers within its length hang from it. Sets the base
+        mass/stiffness matrices, the per-coordinate wire damping and the gravity load of these
+        coordinates, and ``self._stitch`` = [(x_a, x_b, modes, first index)].
+        """
+        cat, g = self.cat, self.cat.section.gravity_mps2
+        mw, nm = cat.messenger, self.messenger.n
+        sizes, self._stitch = [nm], []
+        st = cat.stitch_wires
+        if len(st) > 1:
+            raise CatenaryInputError(f"{cat.source}: stitch_wire: give at most one [[stitch_wire]] "
+                                     f"(it hangs at every interior support), got {len(st)}")
+        for xs in (self.support_x[1:-1] if st else []):
+            sw = st[0]
+            modes = BeamModes(sw.length_m, sw.tension_N, sw.EI_Nm2, sw.mass_kg_per_m, self.f_cutoff_hz)
+            self._stitch.append((xs - sw.length_m / 2, xs + sw.length_m / 2, modes, sum(sizes)))
+            sizes.append(modes.n + 2)
+        n_up = sum(sizes)
+        M, K = np.eye(n_up), np.zeros((n_up, n_up))
+        K[:nm, :nm] = np.diag(self.messenger.omega ** 2)
+        c = np.zeros(n_up)
+        c[:nm] = mw.damping_alpha_per_s + mw.damping_beta_s * self.messenger.omega ** 2
+        f = np.zeros(n_up)
+        f[:nm] = -g * mw.mass_kg_per_m * self._wire_integral(self.messenger, 0.0, cat.section_length_m)
+        xg, wg = np.polynomial.legendre.leggauss(16)
+        for xa, xb, modes, o in self._stitch:
+            sw, ns, l = st[0], modes.n, modes.l
+            ia, ib = o + ns, o + ns + 1
+            edges = np.linspace(0, l, 8 * ns + 2)
+            xq = ((edges[1:] - edges[:-1])[:, None] * (xg + 1) / 2 + edges[:-1, None]).ravel()
+            wq = ((edges[1:] - edges[:-1])[:, None] * wg / 2).ravel()
+            Sq = modes.shapes_at(xq) * wq
+            rho = sw.mass_kg_per_m
+            K[o:o + ns, o:o + ns] = np.diag(modes.omega ** 2)
+            M[o:o + ns, ia] = M[ia, o:o + ns] = rho * Sq @ (1 - xq / l)
+            M[o:o + ns, ib] = M[ib, o:o + ns] = rho * Sq @ (xq / l)
+            M[ia, ia] = M[ib, ib] = rho * l / 3
+            M[ia, ib] = M[ib, ia] = rho * l / 6
+            K[ia, ia] = K[ib, ib] = sw.tension_N / l
+            K[ia, ib] = K[ib, ia] = -sw.tension_N / l
+            c[o:o + ns] = mw.damping_alpha_per_s + mw.damping_beta_s * modes.omega ** 2
+            c[[ia, ib]] = mw.damping_alpha_per_s
+            f[o:o + ns] = -g * rho * Sq.sum(axis=1)
+            f[[ia, ib]] = -g * rho * l / 2
+        self._M_up, self._K_up, self._c_up, self._f_up = M, K, c, f
+        self.n_up = n_up
+
+    def _messenger_vec(self, x):
+        v = np.zeros(self.n_up)
+        v[:self.messenger.n] = self.messenger.shapes_at([x])[:, 0]
+        return v
+
+    def _upper_vec(self, x):
+        """Height of the wire a dropper at section position x hangs from, per upper coordinate."""
+        for xa, xb, modes, o in self._stitch:
+            if xa < x < xb:
+                v = np.zeros(self.n_up)
+                u = (x - xa) / modes.l
+                v[o:o + modes.n] = modes.shapes_at([x - xa])[:, 0]
+                v[o + modes.n], v[o + modes.n + 1] = 1 - u, u
+                return v
+        return self._messenger_vec(x)
+
     def _assemble(self):
         """Element vectors U (n, L) with stiffness k, damping c and mass m per element."""
-        cat, nc, nm = self.cat, self.contact.n, self.messenger.n
-        self.n = nc + nm
+        cat, nc = self.cat, self.contact.n
+        self._upper()
+        self.n = nc + self.n_up
         d, ra, sp = cat.droppers, cat.registration_arms, cat.supports
         cols, k, c, m, kinds = [], [], [], [], []
 
-        def add(vec, kk, cc, mm, kind):
-            cols.append(vec); k.append(kk); c.append(cc); m.append(mm); kinds.append(kind)
+        def add(vc, vu, kk, cc, mm, kind):
+            cols.append(np.concatenate([vc, vu])); k.append(kk); c.append(cc); m.append(mm); kinds.append(kind)
 
-        zc, zm = np.zeros(nc), np.zeros(nm)
+        zc, zu = np.zeros(nc), np.zeros(self.n_up)
         Pa = self._pc(self.support_x)
         for j in range(len(self.support_x)):        # registration arms on the contact wire
-            add(np.concatenate([Pa[:, j], zm]), cat.registration_arm_stiffness(), 0.0,
-                ra.mass_fraction * ra.mass_kg, "arm")
-        Pm_sup = self.messenger.shapes_at(self.support_x[1:-1])
-        for j in range(Pm_sup.shape[1]):             # masts (messenger ends are clamped)
-            add(np.concatenate([zc, Pm_sup[:, j]]), sp.messenger_stiffness_N_per_m,
+            add(Pa[:, j], zu, cat.registration_arm_stiffness(), 0.0, ra.mass_fraction * ra.mass_kg, "arm")
+        for x in self.support_x[1:-1]:               # masts (messenger ends are clamped)
+            add(zc, self._messenger_vec(x), sp.messenger_stiffness_N_per_m,
                 sp.messenger_damping_Ns_per_m, 0.0, "mast")
-        Pd_c, Pd_m = self._pc(self.dropper_x), self.messenger.shapes_at(self.dropper_x)
-        for j in range(len(self.dropper_x)):         # droppers: elongation = w_m - w_c
-            add(np.concatenate([-Pd_c[:, j], Pd_m[:, j]]), d.stiffness_N_per_m, d.damping_Ns_per_m,
-                0.0, "dropper")
+        for xa, xb, modes, o in self._stitch:        # stitch-wire ends tied to the messenger
+            for x, i in ((xa, o + modes.n), (xb, o + modes.n + 1)):
+                v = -self._messenger_vec(x)
+                v[i] += 1.0
+                add(zc, v, cat.stitch_wires[0].connection_stiffness_N_per_m, 0.0, 0.0, "stitch")
+        Pd_c = self._pc(self.dropper_x)
+        Pd_u = np.array([self._upper_vec(x) for x in self.dropper_x]).T
+        for j in range(len(self.dropper_x)):         # droppers: elongation = w_upper - w_c
+            add(-Pd_c[:, j], Pd_u[:, j], d.stiffness_N_per_m, d.damping_Ns_per_m, 0.0, "dropper")
         m_cc, m_cm = d.clamp_mass_contact_kg + d.mass_kg / 2, d.clamp_mass_messenger_kg + d.mass_kg / 2
         for j in range(len(self.dropper_x)):         # lumped clamp + half-dropper masses
             if m_cc > 0:
-                add(np.concatenate([Pd_c[:, j], zm]), 0.0, 0.0, m_cc, "clamp")
+                add(Pd_c[:, j], zu, 0.0, 0.0, m_cc, "clamp")
             if m_cm > 0:
-                add(np.concatenate([zc, Pd_m[:, j]]), 0.0, 0.0, m_cm, "clamp")
+                add(zc, Pd_u[:, j], 0.0, 0.0, m_cm, "clamp")
         self.U = np.array(cols).T
         self.el_k, self.el_c, self.el_m = np.array(k), np.array(c), np.array(m)
         kinds = np.array(kinds)
+        self._kinds = kinds
         self.i_arm = np.nonzero(kinds == "arm")[0]
         self.i_drop = np.nonzero(kinds == "dropper")[0]
-        self.i_mast = np.nonzero(kinds == "mast")[0]
-        self._Pd_c, self._Pd_m = Pd_c, Pd_m
+        self._Pd_c, self._Pd_u = Pd_c, Pd_u
 
     def _wire_integral(self, modes: BeamModes, lo, hi):
         """Integral of each mode shape over [lo, hi] (wire coordinates) [m per modal unit]."""
@@ -118,9 +189,9 @@ class CatenaryModel:
         return prim(hi) - prim(lo)
 
     def _static(self):
-        """Dead-load initialisation (Eqs. 18-19) and the static state of both wires."""
+        """Dead-load initialisation (Eqs. 18-19) and the static state of all wires."""
         cat, s, d = self.cat, self.cat.section, self.cat.droppers
-        g, cw, mw = s.gravity_mps2, cat.contact_wire, cat.messenger
+        g, cw = s.gravity_mps2, cat.contact_wire
         nc = self.contact.n
         # contact wire: stiffness = modal + registration arms; gravity over the section only (seed §9)
         k_arm = cat.registration_arm_stiffness()
@@ -135,18 +206,19 @@ class CatenaryModel:
         self.design_height = self.design_profile(self.dropper_x)
         self.T0 = np.linalg.solve(flex, self.design_height - y_g)               # Eq. 19
         self.q_static_c = scipy.linalg.cho_solve(Kc_fac, fg + self._Pd_c @ self.T0)
-        # messenger: gravity, clamp weights and the dead loads pulling down; masts as stiff springs
+        # messenger and stitch wires: gravity, clamp weights and the dead loads pulling down;
+        # masts and stitch ties as stiff springs
         m_cm = d.clamp_mass_messenger_kg + d.mass_kg / 2
-        Pms = self.U[nc:, self.i_mast]
-        Km = np.diag(self.messenger.omega ** 2) + cat.supports.messenger_stiffness_N_per_m * Pms @ Pms.T
-        fm = (-g * mw.mass_kg_per_m * self._wire_integral(self.messenger, 0.0, cat.section_length_m)
-              - self._Pd_m @ (self.T0 + g * m_cm))
-        self.q_static_m = np.linalg.solve(Km, fm)
+        up = np.nonzero(np.isin(self._kinds, ["mast", "stitch"]))[0]
+        Uu = self.U[nc:, up]
+        Ku = self._K_up + (Uu * self.el_k[up]) @ Uu.T
+        fu = self._f_up - self._Pd_u @ (self.T0 + g * m_cm)
+        self.q_static_u = np.linalg.solve(Ku, fu)
         self.weight_contact_N = g * (cw.mass_kg_per_m * cat.section_length_m + m_cc * len(self.dropper_x))
         self.arm_reactions_N = -k_arm * (Pa.T @ self.q_static_c)
         w_c = self._Pd_c.T @ self.q_static_c
-        w_m = self._Pd_m.T @ self.q_static_m
-        self.dropper_length_m = s.encumbrance_m + w_m - w_c
+        w_u = self._Pd_u.T @ self.q_static_u
+        self.dropper_length_m = s.encumbrance_m + w_u - w_c
         bad = np.nonzero(self.dropper_length_m <= 0.05)[0]
         if len(bad):
             j = bad[0]
@@ -170,13 +242,12 @@ class CatenaryModel:
     def _eigen(self):
         """Eigenmodes of the linear catenary (all droppers linear), mass-normalised."""
         U, nc = self.U, self.contact.n
-        omega2 = np.concatenate([self.contact.omega, self.messenger.omega]) ** 2
-        K = np.diag(omega2) + (U * self.el_k) @ U.T
-        M = np.eye(self.n) + (U * self.el_m) @ U.T
+        K = scipy.linalg.block_diag(np.diag(self.contact.omega ** 2), self._K_up) + (U * self.el_k) @ U.T
+        M = scipy.linalg.block_diag(np.eye(nc), self._M_up) + (U * self.el_m) @ U.T
         lam, Phi = scipy.linalg.eigh(K, M, overwrite_a=True, overwrite_b=True, check_finite=False)
-        cw, mw = self.cat.contact_wire, self.cat.messenger
+        cw = self.cat.contact_wire
         c_wire = np.concatenate([cw.damping_alpha_per_s + cw.damping_beta_s * self.contact.omega ** 2,
-                                 mw.damping_alpha_per_s + mw.damping_beta_s * self.messenger.omega ** 2])
+                                 self._c_up])
         UP = U.T @ Phi                                          # element deformation per eigenmode
         self.eig_omega = np.sqrt(np.maximum(lam, 0.0))
         self.eig_c = (c_wire[:, None] * Phi ** 2).sum(axis=0) + (self.el_c[:, None] * UP ** 2).sum(axis=0)

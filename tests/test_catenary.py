@@ -223,3 +223,25 @@ def test_missing_catenary_file(tmp_path):
 def test_messenger_sag_beyond_the_encumbrance_is_rejected():
     with pytest.raises(CatenaryInputError, match="encumbrance"):
         CatenaryModel(catenary_from_dict(short_catenary_dict(3, {("section", "encumbrance_m"): 0.3})), 20.0)
+
+
+def stitched(n_spans=4):
+    d = short_catenary_dict(n_spans)
+    d["stitch_wire"] = [{"length_m": 18.0, "mass_kg_per_m": 0.11, "tension_N": 3500.0, "EI_Nm2": 1.0}]
+    return catenary_from_dict(d)
+
+
+def test_stitch_wire_evens_out_the_elasticity():
+    """Seed §3.3: a stitch wire makes the vertical stiffness along the span more uniform."""
+    plain = CatenaryModel(catenary_from_dict(short_catenary_dict(4)), 30.0)
+    st = CatenaryModel(stitched(), 30.0)
+    ratio = lambda m: m.static_response([120.0], [1.0])[0] / m.static_response([90.0], [1.0])[0]  # noqa: E731
+    assert ratio(plain) < 0.5
+    assert ratio(st) > ratio(plain) + 0.2
+    # the dead loads still give the design profile and carry the weight
+    assert np.abs(np.array([st.static_height(x) for x in st.dropper_x]) - st.design_height).max() < 1e-4
+    ends = -T * (st.static_height(st.support_x[0]) + st.static_height(st.support_x[-1])) / 60.0
+    assert st.T0.sum() + st.arm_reactions_N.sum() + ends == pytest.approx(st.weight_contact_N, rel=1e-3)
+    # droppers under the stitch wire are shorter than those under the messenger at the same place
+    near = np.abs(st.dropper_x - 120.0) < 9.0
+    assert np.all(st.dropper_length_m[near] < plain.dropper_length_m[near])
