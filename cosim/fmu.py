@@ -30,6 +30,16 @@ causality) have the form ``NAME (FILE): MESSAGE`` / ``NAME: variable 'v' ...``.
 After an FMI ``fatal`` status no further FMI function is called on that instance (FMI 2.0 §2.1.3);
 after ``error``/``discard`` only ``fmi2FreeInstance``.
 
+Log messages: fmpy's variadic-formatting logger proxy has a single target per process, so one
+process-wide logger receives every FMU's messages and hands each to its instance (told apart by the
+``componentEnvironment`` pointer set in its callbacks, the instance name as a fallback).
+``logging_on=True`` (default) is passed to fmi2Instantiate: pythonfmu reports a slave's exception
+only then.
+
+Process exit: for pythonfmu binaries the library's ``finalizePythonInterpreter`` is registered
+with ``__cxa_atexit`` after loading (see :func:`_hook_pythonfmu_exit`), against the pythonfmu 0.7
+use-after-free at exit (DESIGN §4).
+
 Extracted FMUs live under one temporary directory per process (``modalcat-fmus-*``), one
 sub-directory per FMU file (keyed by absolute path, size and modification time, so a rebuilt FMU
 is extracted afresh), shared by all instances of that FMU.  :func:`cleanup_extracted` removes it;
@@ -43,18 +53,21 @@ import atexit
 import collections
 import ctypes
 import difflib
+import itertools
 import os
 import re
 import shutil
 import tempfile
 import threading
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["FmuError", "Variable", "RealRefs", "FmuSlave", "cleanup_extracted", "CAUSALITIES"]
+__all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
+           "CAUSALITIES"]
 
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local", "independent")
 _TYPES = ("Real", "Integer", "Boolean", "String")
@@ -97,6 +110,8 @@ class Variable:
 class RealRefs:
     """Precomputed Real value references of one slave, with their value buffer.
 
+    (:class:`IntRefs` is the same for Integer variables.)
+
     ``names`` (tuple of str), ``vrs`` (numpy uint32), ``n``; ``values`` is a float64 numpy view of
     the ctypes buffer passed to fmi2Get/SetReal.  Build with :meth:`FmuSlave.real_refs`.
     """
@@ -118,6 +133,28 @@ class RealRefs:
 
     def __repr__(self) -> str:
         return f"RealRefs({list(self.names)!r})"
+
+
+class IntRefs:
+    """Precomputed Integer value references with their buffer (``values``: int32 numpy view)."""
+
+    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_values")
+
+    def __init__(self, names: Sequence[str], vrs: Sequence[int]):
+        self.names = tuple(names)
+        self.n = len(self.names)
+        self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
+        self._c_values = (ctypes.c_int * self.n)()
+        self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
+            np.zeros(0, dtype=np.uint32)
+        self.values = np.frombuffer(self._c_values, dtype=np.int32) if self.n else \
+            np.zeros(0, dtype=np.int32)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __repr__(self) -> str:
+        return f"IntRefs({list(self.names)!r})"
 
 
 # --------------------------------------------------------------------------- extraction cache
@@ -206,6 +243,72 @@ def _hook_pythonfmu_exit(library_path: str, dll) -> None:
         pass
 
 
+# --------------------------------------------------------------------------- log dispatch
+
+# fmpy's logger proxy (fmpy.logging.addLoggerProxy, which formats the variadic message) keeps ONE
+# static target function for the whole process: the logger registered last receives the messages
+# of every FMU.  So there is one process-wide Python logger, and each instance is told apart by
+# its componentEnvironment (a small integer key set in its callbacks), with the instance name as
+# a fallback.
+_sinks: dict[int, "weakref.ref"] = {}
+_sink_ids = itertools.count(1)
+_logger_cfunc = None
+
+
+def _dispatch(env, instance, status, category, message) -> None:   # called from C: never raise
+    try:
+        ref = _sinks.get(int(env or 0))
+        slave = ref() if ref is not None else None
+        if slave is None and instance:
+            name = instance.decode("utf-8", "replace")
+            for r in list(_sinks.values()):
+                s = r()
+                if s is not None and s.name == name:
+                    slave = s
+        if slave is None:
+            return
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        slave._log.append((int(status), text))
+        slave._n_logged += 1
+    except Exception:
+        pass
+
+
+def _process_logger():
+    global _logger_cfunc
+    if _logger_cfunc is None:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+        _logger_cfunc = fmi2CallbackLoggerTYPE(_dispatch)
+    return _logger_cfunc
+
+
+def _register_sink(slave) -> int:
+    key = next(_sink_ids)
+    _sinks[key] = weakref.ref(slave)
+    return key
+
+
+def _unregister_sink(key) -> None:
+    if key is not None:
+        _sinks.pop(key, None)
+
+
+# --------------------------------------------------------------------------- raw calls
+
+def _raw_function(fmu, name: str):
+    """The ctypes function *name* of fmpy's loaded FMU (prototyped by fmpy: returns the int
+    status), or fmpy's checked wrapper method (raises FMICallException) as a fallback."""
+    f = getattr(fmu, "_functions", {}).get(name) if fmu.fmiCallLogger is None else None
+    if f is None or getattr(f, "argtypes", None) is None or f.restype is not ctypes.c_int:
+        return getattr(fmu, name)
+    return f
+
+
+def _status_exception(function: str, status: int) -> Exception:
+    from fmpy.fmi1 import FMICallException
+    return FMICallException(function=function, status=int(status))
+
+
 # --------------------------------------------------------------------------- the slave
 
 _PYFMU_RE = re.compile(r"^\s*(?:Fatal py exception encountered|py exception encountered)?:?\s*"
@@ -276,8 +379,7 @@ class FmuSlave:
     def _instantiate(self, logging_on: bool) -> None:
         from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
+                               fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions)
 
         try:
             self._key, unzipdir = _extract(self.path)
@@ -286,33 +388,25 @@ class FmuSlave:
                            slave=self.name) from None
         self.unzip_dir = unzipdir
 
-        log, name_ = self._log, self.name
-
-        def logger(env, instance, status, category, message):   # called from C: never raise
-            try:
-                text = message.decode("utf-8", "replace") if isinstance(message, bytes) \
-                    else str(message)
-                log.append((int(status), text))
-                self._n_logged += 1
-            except Exception:
-                pass
-
+        name_ = self.name
+        self._env = _register_sink(self)
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.logger = _process_logger()
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        callbacks.componentEnvironment = self._env
         try:
             from fmpy.logging import addLoggerProxy
             addLoggerProxy(ctypes.byref(callbacks))   # formats the variadic message
         except Exception:
             pass
         self._callbacks = callbacks          # keep the C callbacks alive
-        self._logger = logger
         try:
             fmu = FMU2Slave(guid=self.guid, unzipDirectory=unzipdir,
                             modelIdentifier=self.model_identifier, instanceName=name_)
         except Exception as exc:
             _release(self._key)
+            _unregister_sink(self._env)
             self._key = None
             raise FmuError(f"{self.name} ({self.path}): cannot load the FMU binary: {exc}",
                            slave=self.name) from None
@@ -329,10 +423,13 @@ class FmuSlave:
             self.close()
             raise err from None
         self._component = fmu.component
-        # bound fmpy wrappers of the C functions, looked up once (hot path)
-        self._c_set_real = fmu.fmi2SetReal
-        self._c_get_real = fmu.fmi2GetReal
-        self._c_do_step = fmu.fmi2DoStep
+        # hot path: the C functions as fmpy loaded and prototyped them (argtypes/restype set in
+        # fmpy's _loadFunctions), called directly; the status is checked here.  Falls back to
+        # fmpy's checked wrappers if that layout is not there.
+        self._c_set_real = _raw_function(fmu, "fmi2SetReal")
+        self._c_get_real = _raw_function(fmu, "fmi2GetReal")
+        self._c_do_step = _raw_function(fmu, "fmi2DoStep")
+        self._c_get_integer = _raw_function(fmu, "fmi2GetInteger")
         self._state = "instantiated"
 
     def setup_experiment(self, start_time: float = 0.0, stop_time: float | None = None,
@@ -352,9 +449,11 @@ class FmuSlave:
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep(t, h).  Raises FmuError "NAME at t=T s: MESSAGE" on failure."""
         try:
-            self._c_do_step(self._component, t, h, 1)
+            status = self._c_do_step(self._component, t, h, 1)
         except Exception as exc:
             raise self._error(exc, t) from None
+        if status > 1:   # fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending
+            raise self._error(_status_exception("fmi2DoStep", status), t) from None
         self._t = t + h
 
     def terminate(self) -> None:
@@ -385,6 +484,7 @@ class FmuSlave:
                     pass
         finally:
             self._component = None
+            _unregister_sink(getattr(self, "_env", None))
             if self._state != "fatal":
                 self._state = "closed"
             if self._key is not None:
@@ -460,9 +560,11 @@ class FmuSlave:
         buf = refs.values
         buf[:] = values
         try:
-            self._c_set_real(self._component, refs._c_vrs, refs.n, refs._c_values)
+            status = self._c_set_real(self._component, refs._c_vrs, refs.n, refs._c_values)
         except Exception as exc:
             raise self._error(exc, self._t) from None
+        if status > 1:
+            raise self._error(_status_exception("fmi2SetReal", status), self._t) from None
 
     def get_reals(self, refs) -> np.ndarray:
         """Values of the Real variables *refs*.  With a RealRefs the result is its buffer
@@ -470,9 +572,25 @@ class FmuSlave:
         if type(refs) is not RealRefs:
             refs = RealRefs([str(v) for v in refs], refs)
         try:
-            self._c_get_real(self._component, refs._c_vrs, refs.n, refs._c_values)
+            status = self._c_get_real(self._component, refs._c_vrs, refs.n, refs._c_values)
         except Exception as exc:
             raise self._error(exc, self._t) from None
+        if status > 1:
+            raise self._error(_status_exception("fmi2GetReal", status), self._t) from None
+        return refs.values
+
+    def int_refs(self, names: Sequence[str]) -> IntRefs:
+        """Precompute the Integer value references of *names* (FmuError if one is not Integer)."""
+        return IntRefs(names, [self.check(n, type="Integer").vr for n in names])
+
+    def get_integers(self, refs: IntRefs) -> np.ndarray:
+        """Values of the Integer variables *refs* (the IntRefs buffer, overwritten next call)."""
+        try:
+            status = self._c_get_integer(self._component, refs._c_vrs, refs.n, refs._c_values)
+        except Exception as exc:
+            raise self._error(exc, self._t) from None
+        if status > 1:
+            raise self._error(_status_exception("fmi2GetInteger", status), self._t) from None
         return refs.values
 
     def set(self, name: str, value: Any) -> None:
@@ -545,8 +663,13 @@ class FmuSlave:
         new = min(self._n_logged - self._n_seen, len(self._log))
         if new > 0:
             recent = list(self._log)[-new:]
-            bad = [m for s, m in recent if s >= 2]
-            detail = _clean_log((bad or [m for _, m in recent])[-1])
+            bad = [m for s, m in recent if s >= 2] or [m for _, m in recent]
+            # pythonfmu adds its own generic "Fatal py exception encountered: ..." after the
+            # slave's specific message: prefer the slave's
+            specific = [m for m in bad if not _PYFMU_RE.match(m)]
+            detail = _clean_log((specific or bad)[-1])
+            if detail.startswith(self.name + ": "):     # the slave named itself already
+                detail = detail[len(self.name) + 2:]
         self._n_seen = self._n_logged
         if not detail:
             detail = " ".join(str(exc).split()) or type(exc).__name__

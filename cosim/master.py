@@ -51,12 +51,12 @@ import math
 import time as _time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from .fmu import FmuError
+from .results import RunResult, n_steps_for
 
 __all__ = [
     "SlaveLike", "Expr", "Function", "ContactLaw", "Position", "contact_force", "Recorder",
@@ -255,9 +255,12 @@ class Recorder:
 class _Plan:
     """Per-slave precomputed data of the step loop."""
     slave: Any
-    out_refs: Any = None       # refs of the variables read after each step (None: nothing)
+    out_refs: Any = None       # refs of the Real variables read after each step (None: none)
     out_lo: int = 0            # their slice in the value vector
     out_hi: int = 0
+    int_refs: Any = None       # refs of the Integer variables read after each step (None: none)
+    int_lo: int = 0
+    int_hi: int = 0
     in_names: list = field(default_factory=list)
     in_refs: Any = None        # refs of the linked inputs (None: nothing to set)
     in_buf: np.ndarray = None  # their values, filled every step
@@ -277,8 +280,8 @@ class Master:
     ordering : "jacobi" or "gauss-seidel".
     order : slave names in stepping order (default: the order of ``slaves``).
     observers : e.g. Recorder instances.
-    progress : optional ``progress(steps_done, steps_total)``, called every ~1 % of the steps of
-        a :meth:`run` and at its end.
+    progress : optional ``progress(fraction)`` (0 < fraction <= 1 of the steps of a
+        :meth:`run`), called every ~1 % of the steps and at the end.
     reads : extra (slave, variable) pairs to keep up to date in the value vector (for
         :meth:`value` and ``init_values`` callables).
     """
@@ -287,7 +290,7 @@ class Master:
                  connections: Iterable[tuple[str, str, str, str]] = (),
                  computed: Iterable[tuple[Expr, Sequence[tuple[str, str]]]] = (),
                  ordering: str = "jacobi", order: Sequence[str] | None = None,
-                 observers: Iterable = (), progress: Callable[[int, int], Any] | None = None,
+                 observers: Iterable = (), progress: Callable[[float], Any] | None = None,
                  reads: Iterable[tuple[str, str]] = ()):
         h = float(step_size)
         if not (math.isfinite(h) and h > 0):
@@ -329,12 +332,21 @@ class Master:
 
     def _build(self, reads: list) -> None:
         read_vars: dict[str, list[str]] = {s.name: [] for s in self.slaves}
+        int_vars: dict[str, list[str]] = {s.name: [] for s in self.slaves}
 
         def want(slave: str, var: str, causality=None) -> None:
             s = self._slave(slave)
-            s.check(var, causality)
-            if var not in read_vars[slave]:
-                read_vars[slave].append(var)
+            v = s.check(var, causality)
+            vtype = getattr(v, "type", "Real")        # mocks may return a plain name
+            if vtype == "Integer":
+                if var not in int_vars[slave]:
+                    int_vars[slave].append(var)
+            elif vtype == "Real":
+                if var not in read_vars[slave]:
+                    read_vars[slave].append(var)
+            else:
+                raise ValueError(f"{slave}.{var} is {vtype}: the master reads Real and Integer "
+                                 "variables only")
 
         inputs: dict[str, dict[str, Any]] = {s.name: {} for s in self.slaves}
 
@@ -377,6 +389,13 @@ class Master:
             if names:
                 p.out_refs = s.real_refs(names)
             for var in names:
+                self._yindex[(s.name, var)] = k
+                k += 1
+            ints = int_vars[s.name]
+            p.int_lo, p.int_hi = k, k + len(ints)
+            if ints:
+                p.int_refs = s.int_refs(ints)
+            for var in ints:
                 self._yindex[(s.name, var)] = k
                 k += 1
             plans[s.name] = p
@@ -446,6 +465,8 @@ class Master:
     def _read(self, p: _Plan) -> None:
         if p.out_refs is not None:
             self._values[p.out_lo:p.out_hi] = p.slave.get_reals(p.out_refs)
+        if p.int_refs is not None:
+            self._values[p.int_lo:p.int_hi] = p.slave.get_integers(p.int_refs)
 
     def _wrap(self, exc: BaseException, slave, t: float) -> FmuError:
         if isinstance(exc, FmuError):
@@ -465,8 +486,8 @@ class Master:
         recorders' capacity).  ``init_values``: {(slave, input): value or callable(master)}
         overriding the linked inputs of that slave at its exit of initialisation (and setting
         unlinked inputs, which are then set by name).  ``init_order``: slave names, default the
-        stepping order.  ``parameters``: {(slave, variable): value} set by name after
-        setupExperiment-less instantiation, before enterInitializationMode.
+        stepping order.  ``parameters``: {(slave, variable): value} set by name (``slave.set``)
+        before setupExperiment / enterInitializationMode.
         """
         if self._initialized:
             raise RuntimeError("initialize() was already called")
@@ -520,7 +541,7 @@ class Master:
         every = max(1, n_steps // 100)
         self._advance(n_steps, self.progress, every, n_steps)
         if self.progress is not None:
-            self.progress(n_steps, n_steps)
+            self.progress(1.0)
 
     def _advance(self, n_steps: int, progress, every: int, total: int) -> None:
         if self._failed is not None:
@@ -554,6 +575,8 @@ class Master:
                         p.slave.do_step(t, h)
                         if p.out_refs is not None:
                             values[p.out_lo:p.out_hi] = p.slave.get_reals(p.out_refs)
+                        if p.int_refs is not None:
+                            values[p.int_lo:p.int_hi] = p.slave.get_integers(p.int_refs)
                 else:
                     for p in plans:
                         if p.in_refs is not None:
@@ -565,6 +588,8 @@ class Master:
                         p.slave.do_step(t, h)
                         if p.out_refs is not None:
                             values[p.out_lo:p.out_hi] = p.slave.get_reals(p.out_refs)
+                        if p.int_refs is not None:
+                            values[p.int_lo:p.int_hi] = p.slave.get_integers(p.int_refs)
                 n += 1
                 self._n = n
                 p = None
@@ -576,7 +601,7 @@ class Master:
                     countdown -= 1
                     if countdown == 0:
                         countdown = every
-                        progress(done, total)
+                        progress(done / total)
         except Exception as exc:
             self._failed = exc
             raise self._wrap(exc, p.slave if p is not None else None, t) from None
@@ -607,24 +632,30 @@ _LP_OUTPUTS = ("x", "y_head", "v_head", "F_contact")
 _CAT_PARAMETERS = ("catenary_file", "f_cutoff_hz", "n_pantographs")
 
 
-@dataclass
-class CosimResult:
-    """Time series of a co-simulated scenario (one column per pantograph, scenario order).
+class CosimResult(RunResult):
+    """Time series of a co-simulated scenario: a :class:`cosim.results.RunResult` (the type the
+    monolithic reference returns, so the CLI treats both alike), samples at t_i = i·h.
 
-    ``t`` (n,) [s]; ``x``, ``F``, ``w``, ``y_head`` (n, P): position [m], contact force [N]
-    (>= 0, pressing), contact-wire height at the contact point [m], head height [m] (NaN for a
-    displacement-in pantograph that does not report it); ``uplift_max`` (n,) [m]: the catenary's
-    largest registration-arm uplift at each sample (None if the FMU has no ``uplift_max``
-    output); ``names``: pantograph names; ``info``: run information (see run_scenario_cosim).
+    ``names`` (pantographs, scenario order); ``t`` (n,) [s]; ``x``, ``F``, ``w``, ``y_head``
+    (n, P): position [m], contact force [N] (>= 0, pressing), contact-wire height at the contact
+    point [m], head height [m] (NaN for a displacement-in pantograph, which does not report it);
+    ``uplift`` (n, 1) [m]: the catenary FMU's ``uplift_max`` output — the largest
+    registration-arm uplift over ALL arms of the section (the FMU has no per-arm outputs), given
+    one column whose ``support_x`` is the centre of the analysis window so that the metrics code
+    keeps it (see ``run["uplift_source"]``); (n, 0) if the FMU has no such output; ``n_slack``
+    (n,) int (zeros if the FMU has no ``n_slack`` output); ``support_x``/``dropper_x`` empty
+    unless given to run_scenario_cosim; ``run``: run information (see run_scenario_cosim), also
+    available as ``info``.
     """
-    names: list[str]
-    t: np.ndarray
-    x: np.ndarray
-    F: np.ndarray
-    w: np.ndarray
-    y_head: np.ndarray
-    uplift_max: np.ndarray | None
-    info: dict
+
+    @property
+    def info(self) -> dict:
+        return self.run
+
+    @property
+    def uplift_max(self) -> np.ndarray | None:
+        """(n,) largest support uplift [m] reported by the catenary FMU, or None."""
+        return self.uplift[:, 0] if self.uplift.shape[1] else None
 
     def pantograph(self, k: int) -> dict[str, np.ndarray]:
         """The series of pantograph k (0-based): t, x, F, w, y_head."""
@@ -721,7 +752,7 @@ def _force_in_static(p: _Pant, w: float) -> float:
     return max(0.0, p.k_c * (p.a - w) / denominator)
 
 
-def _setup_pantograph(k: int, p, scenario, fmus: Mapping, slave_names: set) -> _Pant:
+def _setup_pantograph(k: int, p, scenario, fmus: Mapping) -> _Pant:
     file = str(scenario.path)
     key = f"[[pantograph]][{k}]"
     sim = scenario.simulation
@@ -795,13 +826,16 @@ def _setup_pantograph(k: int, p, scenario, fmus: Mapping, slave_names: set) -> _
                  x0=p.x0_m)
 
 
-def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
-                       ordering: str | None = None) -> CosimResult:
+def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress=None, *,
+                       ordering: str | None = None, support_x=None,
+                       dropper_x=None) -> CosimResult:
     """Co-simulate a :class:`cosim.scenario.Scenario` through its FMUs and return the series.
 
-    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (e.g. cosim.build.cached_fmus();
-    "catenary"/"pantograph" are accepted as keys too).  ``progress(done, total)`` is called every
-    ~1 % of the macro steps.  ``ordering`` overrides ``scenario.simulation.master``.
+    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} ("catenary"/"pantograph" are
+    accepted as keys too); None = cosim.build.cached_fmus() (built on first use).
+    ``progress(fraction)`` is called every ~1 % of the macro steps.  ``ordering`` overrides
+    ``scenario.simulation.master``.  ``support_x`` / ``dropper_x`` [m] (from the catenary
+    description, if the caller has it) are only passed through to the result for the report.
 
     System: one ModalCatenary instance (parameters catenary_file, f_cutoff_hz, n_pantographs)
     and one instance per ``[[pantograph]]``; pantograph k uses the catenary's x_k, F_k, w_k.
@@ -836,15 +870,18 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
     Duration: ``simulation.duration_s``, else until the leading pantograph (largest x0) reaches
     the end of the section: the catenary FMU's output ``section_end`` [m] if it has one, else
     DEFAULT_SECTION_END_M = 600 m (the EN 50318:2002 reference section).  Steps:
-    ceil(duration / macro_step_s).  If the catenary FMU has outputs ``section_start``,
-    ``section_end`` and ``wave_speed`` [m/s], cosim.scenario.check_against_catenary is applied.
+    cosim.results.n_steps_for (floor(duration / macro_step_s), as the monolithic reference).
+    If the catenary FMU has outputs ``section_start``, ``section_end`` and ``wave_speed`` [m/s],
+    cosim.scenario.check_against_catenary is applied.  If it has parameters ``uplift_start_m``
+    and ``uplift_end_m``, they are set to the analysis window (its ``uplift_max`` output is then
+    meant to cover only the arms in that window).
 
-    ``info``: wall_s (the stepping loop), init_s (loading + initialisation), simulated_s,
+    ``run`` (alias ``info``): wall_s (the stepping loop), init_s (loading + initialisation), simulated_s,
     real_time_factor (simulated_s / wall_s: > 1 is faster than real time), macro_step_s,
     macro_steps, master, modes_contact_wire / modes_messenger (the catenary FMU's outputs
     ``n_modes_contact`` / ``n_modes_messenger``, None if it has none), section_end_m,
     section_end_source ("fmu" | "default" | "duration"), pantographs (per pantograph: kind,
-    static_init, F_static_N), fmus (paths).
+    static_init, F_static_N), fmus (paths), uplift_source.
 
     Errors: a problem with a user-given FMU or mapping raises cosim.errors.InputError naming the
     scenario file, the key (``[[pantograph]][k].mapping.force`` …) and the variable; a failing
@@ -852,6 +889,9 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
     """
     from .fmu import FmuSlave
 
+    if fmus is None:
+        from .build import cached_fmus
+        fmus = cached_fmus()
     t_start = _time.perf_counter()
     sim = scenario.simulation
     file = str(scenario.path)
@@ -879,10 +919,14 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
         cat.set("catenary_file", scenario.catenary_file or "")
         cat.set("f_cutoff_hz", float(sim.f_cutoff_hz))
         cat.set("n_pantographs", n_p)
+        uplift_window = all(cat.has(v, "parameter") for v in ("uplift_start_m", "uplift_end_m"))
+        if uplift_window:   # optional: the FMU restricts uplift_max to the analysis window
+            cat.set("uplift_start_m", float(scenario.analysis.start_m))
+            cat.set("uplift_end_m", float(scenario.analysis.end_m))
 
         pants: list[_Pant] = []
         for k, p in enumerate(scenario.pantographs, start=1):
-            pant = _setup_pantograph(k, p, scenario, fmus, set(names))
+            pant = _setup_pantograph(k, p, scenario, fmus)
             opened.append(pant.slave)
             pants.append(pant)
         for pant in pants:
@@ -926,12 +970,16 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
         if has_uplift:
             signals.append((cat_name, "uplift_max"))
             sig_names.append("uplift_max")
+        has_slack = cat.has("n_slack", "output") and cat.variables["n_slack"].type == "Integer"
+        if has_slack:
+            signals.append((cat_name, "n_slack"))
+            sig_names.append("n_slack")
         rec = Recorder(signals, sig_names)
 
         section_end, source = DEFAULT_SECTION_END_M, "default"
         planned = None
         if sim.duration_s is not None:
-            planned = max(1, math.ceil(float(sim.duration_s) / h - 1e-9))
+            planned = n_steps_for(scenario, section_end)
         slaves = [cat] + [pant.slave for pant in pants]
         order = [pant.name for pant in pants] + [cat_name] if gs else None
         master = Master(slaves, h, connections=connections, computed=computed,
@@ -950,13 +998,11 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
                                    section_start_m=float(extra["section_start"]),
                                    section_end_m=float(extra["section_end"]))
         if planned is None:
-            lead_x0 = max(pant.x0 for pant in pants)
-            duration = (section_end - lead_x0) / v
-            if not duration > 0:
-                raise _input_error(file, "[[pantograph]]", [p.x0_m for p in pants],
-                                   f"no pantograph starts before the section end "
-                                   f"{section_end:.6g} m")
-            planned = max(1, math.ceil(duration / h - 1e-9))
+            lead = max(range(len(pants)), key=lambda i: pants[i].x0)
+            if not pants[lead].x0 < section_end:
+                raise _input_error(file, f"[[pantograph]][{lead + 1}].x0_m", pants[lead].x0,
+                                   f"not before the section end {section_end:.6g} m")
+            planned = n_steps_for(scenario, section_end)
         else:
             source = "duration"
         rec.reserve(planned + 1)
@@ -974,6 +1020,17 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
         def cols(prefix):
             return np.column_stack([data.get(f"{prefix}_{pant.k}", nan) for pant in pants])
 
+        a = scenario.analysis
+        if has_uplift:
+            uplift = data["uplift_max"].copy()[:, None]
+            uplift_x = np.array([0.5 * (a.start_m + a.end_m)])
+            uplift_source = ("catenary FMU output uplift_max over the registration arms in the "
+                             "analysis window" if uplift_window else
+                             "catenary FMU output uplift_max: the largest uplift over all "
+                             "registration arms of the section, not only those in the window")
+        else:
+            uplift, uplift_x, uplift_source = np.zeros((n_rows, 0)), np.zeros(0), None
+
         simulated = master.time
         info = {
             "wall_s": wall, "init_s": init_s, "simulated_s": simulated,
@@ -986,11 +1043,16 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any], progress=None, *,
                              "static_init": pant.static_init, "F_static_N": pant.F_static}
                             for pant in pants],
             "fmus": {s.name: s.path for s in slaves},
+            "uplift_source": uplift_source,
         }
-        return CosimResult(names=[pant.name for pant in pants], t=rec.t.copy(), x=cols("x"),
-                           F=cols("F"), w=cols("w"), y_head=cols("y"),
-                           uplift_max=data["uplift_max"].copy() if has_uplift else None,
-                           info=info)
+        n_slack = (data["n_slack"].astype(int) if has_slack else np.zeros(n_rows, dtype=int))
+        return CosimResult(
+            names=[pant.name for pant in pants],
+            support_x=uplift_x if has_uplift else np.asarray(support_x if support_x is not None
+                                                             else (), dtype=float),
+            dropper_x=np.asarray(dropper_x if dropper_x is not None else (), dtype=float),
+            t=rec.t.copy(), x=cols("x"), F=cols("F"), w=cols("w"), y_head=cols("y"),
+            uplift=uplift, n_slack=n_slack, run=info)
     finally:
         for s in reversed(opened):
             s.close()

@@ -199,12 +199,12 @@ def test_time_grid_exact_over_1e5_steps():
 def test_progress_called_about_every_percent():
     calls = []
     s = MockSlave("S", [], ["y"])
-    m = Master([s], 1e-3, progress=lambda done, total: calls.append((done, total)))
+    m = Master([s], 1e-3, progress=calls.append)
     m.initialize(planned_steps=1000)
     m.run(1000)
     assert 100 <= len(calls) <= 102
-    assert calls[0] == (10, 1000) and calls[-1] == (1000, 1000)
-    assert all(b[0] >= a[0] for a, b in zip(calls, calls[1:]))
+    assert calls[0] == 0.01 and calls[-1] == 1.0
+    assert all(b >= a for a, b in zip(calls, calls[1:]))
 
 
 # --------------------------------------------------------------------------- errors
@@ -466,6 +466,27 @@ def test_fmu_slave_runs_and_maps_step_error(third_party_fmu):
         assert "division by zero" in str(err)      # the slave's own message, not just status 4
     finally:
         s.close()
+
+
+def test_fmu_slave_messages_go_to_their_own_instance(third_party_fmu):
+    """fmpy's logger proxy has one target per process: the slave's own message must still reach
+    the instance that failed, not the one instantiated last."""
+    from cosim.fmu import FmuSlave
+    first = FmuSlave(third_party_fmu, "first")
+    second = FmuSlave(third_party_fmu, "second")
+    try:
+        for s in (first, second):
+            s.setup_experiment(0.0, None)
+            s.enter_initialization_mode()
+            s.exit_initialization_mode()
+        first.set("max_substep_s", 0.0)
+        with pytest.raises(FmuError, match=r"^first at t=0\.000000 s: .*division by zero"):
+            first.do_step(0.0, 1e-3)
+        assert second.log_messages == []
+        second.do_step(0.0, 1e-3)
+    finally:
+        first.close()
+        second.close()
 
 
 def test_fmu_slave_bad_files(tmp_path):
