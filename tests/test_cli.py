@@ -1,0 +1,103 @@
+"""The command line: bad input is one line on stderr naming file, key and value, exit 2, and
+no output directory; a good monolithic run writes the contract files."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT, short_catenary_dict, write_toml
+
+GOOD = """
+[simulation]
+speed_kmh = 250.0
+macro_step_s = 1e-3
+f_cutoff_hz = 20.0
+duration_s = 1.2
+[catenary]
+file = "cat.toml"
+[[pantograph]]
+name = "P1"
+x0_m = 0.0
+[pantograph.params]
+F_static = 120.0
+[analysis]
+start_m = 20.0
+end_m = 80.0
+[output]
+dir = "OUT"
+"""
+
+
+def modalcat(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.fixture
+def case(tmp_path):
+    write_toml(tmp_path / "cat.toml", short_catenary_dict(3))
+    return tmp_path
+
+
+def write_scenario(case, text):
+    out = case / "OUT"
+    path = case / "s.toml"
+    path.write_text(text.replace('"OUT"', f'"{out}"'))
+    return path, out
+
+
+@pytest.mark.parametrize("edit,expect", [
+    (("speed_kmh = 250.0", "speed_kmh = 250.0\nspeed_mph = 3.0"), ["s.toml", "speed_mph", "unknown"]),
+    (("macro_step_s = 1e-3", "macro_step_s = 0.0"), ["s.toml", "macro_step_s", "0"]),
+    (("macro_step_s = 1e-3", "macro_step_s = nan"), ["s.toml", "macro_step_s", "nan"]),
+    (("speed_kmh = 250.0", "speed_kmh = 440.0"), ["s.toml", "speed_kmh", "440", "wave speed"]),
+    (('file = "cat.toml"', 'file = "missing.toml"'), ["s.toml", "missing.toml"]),
+    (("F_static = 120.0", "F_static = 120.0\nm1 = -7.2"), ["s.toml", "m1", "-7.2"]),
+    (('x0_m = 0.0', 'x0_m = 0.0\nfmu = "nowhere.fmu"'), ["s.toml", "fmu", "nowhere.fmu"]),
+])
+def test_bad_scenario_input(case, edit, expect):
+    path, out = write_scenario(case, GOOD.replace(*edit))
+    r = modalcat("run", str(path), "--monolithic", cwd=case)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr
+    for word in expect:
+        assert word in lines[0], lines[0]
+    assert not out.exists()
+
+
+def test_bad_catenary_file_names_the_catenary_file(case):
+    d = short_catenary_dict(3)
+    d["messenger"]["mass_kg_per_m"] = -1.07
+    write_toml(case / "cat.toml", d)
+    path, out = write_scenario(case, GOOD)
+    r = modalcat("run", str(path), "--monolithic", cwd=case)
+    assert r.returncode == 2
+    assert "cat.toml" in r.stderr and "messenger.mass_kg_per_m" in r.stderr and "-1.07" in r.stderr
+    assert not out.exists()
+
+
+def test_missing_scenario_file(case):
+    r = modalcat("run", str(case / "nope.toml"), "--monolithic", cwd=case)
+    assert r.returncode == 2 and "nope.toml" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_monolithic_run_writes_the_contract_files(case):
+    path, out = write_scenario(case, GOOD)
+    r = modalcat("run", str(path), "--monolithic", cwd=case)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m) == {"pantographs", "run"}
+    p = m["pantographs"][0]
+    assert p["name"] == "P1" and p["stat_max_N"] == pytest.approx(p["mean_N"] + 3 * p["std_N"])
+    assert m["run"]["macro_steps"] == 1200 and m["run"]["modes_contact_wire"] > 0
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["t_s", "x_1_m", "F_1_N"]
+    assert (out / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "mean contact force" in r.stdout
+    # a failing rerun leaves the previous results untouched
+    bad, _ = write_scenario(case, GOOD.replace("speed_kmh = 250.0", "speed_kmh = -1.0"))
+    before = (out / "metrics.json").read_text()
+    assert modalcat("run", str(bad), "--monolithic", cwd=case).returncode == 2
+    assert (out / "metrics.json").read_text() == before
