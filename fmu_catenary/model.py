@@ -302,10 +302,13 @@ class CatenaryModel:
     def reset(self):
         """Back to the static equilibrium at t = 0 with no contact force."""
         self.time = 0.0
-        self._X = np.zeros((3, self.n))      # eta, deta, modal force at the start of the step
+        # eta, deta, modal force at the start of the step, and a row for the end-of-step force
+        self._X = np.zeros((4, self.n))
         self.g_slack = np.zeros(len(self.i_drop))
         self._limit = self.T0 + self.F_buckle                # tension margin above the limit [N]
         self._tol = -1e-9 * (1.0 + np.abs(self.T0))
+        k = self.cat.droppers.stiffness_N_per_m
+        self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
         self._any_slack = False
 
@@ -321,8 +324,8 @@ class CatenaryModel:
         return self._at_cache[1], self._at_cache[2]
 
     def _coefficients(self, dt):
-        """Exact first-order-hold step of every eigen-oscillator for this dt: (Cf (2, 3, n), b1, d1)
-        with [eta, deta](end) = Cf . [eta, deta, f_start] (end forces excluded) + [b1, d1] f_end."""
+        """Exact first-order-hold step of every eigen-oscillator for this dt: (Cf (2, 4, n), b1, d1)
+        with [eta, deta](end) = Cf . [eta, deta, f_start, f_end] and b1, d1 = Cf[:, 3]."""
         hit = self._coef_cache.get(dt)
         if hit is None:
             n = self.n
@@ -333,10 +336,10 @@ class CatenaryModel:
             A[:, 1, 2] = 1.0
             A[:, 2, 3] = 1.0 / dt
             E = scipy.linalg.expm(A * dt)     # x1 = Phi x0 + G0 f0 + G1 (f1 - f0)
-            Cf = np.empty((2, 3, n))
-            Cf[0, 0], Cf[0, 1], Cf[0, 2] = E[:, 0, 0], E[:, 0, 1], E[:, 0, 2] - E[:, 0, 3]
-            Cf[1, 0], Cf[1, 1], Cf[1, 2] = E[:, 1, 0], E[:, 1, 1], E[:, 1, 2] - E[:, 1, 3]
-            hit = (Cf, np.ascontiguousarray(E[:, 0, 3]), np.ascontiguousarray(E[:, 1, 3]))
+            Cf = np.empty((2, 4, n))
+            Cf[0, 0], Cf[0, 1], Cf[0, 2], Cf[0, 3] = E[:, 0, 0], E[:, 0, 1], E[:, 0, 2] - E[:, 0, 3], E[:, 0, 3]
+            Cf[1, 0], Cf[1, 1], Cf[1, 2], Cf[1, 3] = E[:, 1, 0], E[:, 1, 1], E[:, 1, 2] - E[:, 1, 3], E[:, 1, 3]
+            hit = (Cf, Cf[0, 3].copy(), Cf[1, 3].copy())
             if len(self._coef_cache) > 8:
                 self._coef_cache.clear()
             self._coef_cache[dt] = hit
@@ -356,27 +359,29 @@ class CatenaryModel:
         Cf, b1, d1 = self._coefficients(dt)
         x = np.atleast_1d(np.asarray(x, dtype=float))
         P, ws = self._at(x)
-        free = np.einsum("ijn,jn->in", Cf, self._X)          # [eta, deta] with end forces excluded
-        B, k = self.B_drop, self.cat.droppers.stiffness_N_per_m
-        if contact is None:
+        X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
+        if contact is None:                                   # forces given (FMU)
             F = np.asarray(F, dtype=float).reshape(len(x))
-        else:
+            np.dot(F, P, out=X[3])
+            new = np.einsum("ijn,jn->in", Cf, X)               # [eta, deta] at the end of the step
+        else:                                                 # forces solved with the step
+            free = np.einsum("ijn,jn->in", Cf[:, :3], X[:3])   # end forces excluded
             Pb1 = P * b1
             Cpp = Pb1 @ P.T
             w_free = P @ free[0] + ws
             F = np.asarray(contact(w_free, Cpp), dtype=float)
-        fP = F @ P
-        eta1 = free[0] + b1 * fP
-        m0 = self._limit + k * (B @ eta1)                     # dropper margins, no slack
-        if not np.any(m0 < self._tol):                        # fast path: every dropper within its law
-            X = self._X
-            X[0], X[2] = eta1, fP
-            np.add(free[1], d1 * fP, out=X[1])
+            np.dot(F, P, out=X[3])
+            new = free + Cf[:, 3] * X[3]
+        e = B @ new[0]
+        if not np.any(e < self._e_min):                       # fast path: every dropper within its law
+            X[0], X[1], X[2] = new[0], new[1], X[3]
             if self._any_slack:
                 self.g_slack[:] = 0.0
                 self._any_slack = False
             self.time += dt
             return F
+        m0 = self._limit + k * e                              # tension margins above the limits
+        free = np.einsum("ijn,jn->in", Cf[:, :3], X[:3])
         resolve = None
         if contact is not None:
             Cdp = k * (B @ Pb1.T)
@@ -388,9 +393,7 @@ class CatenaryModel:
                 return Fc, margin_free + Cdp @ Fc
         S, g, F = self._active_set(m0, b1, F, resolve)
         fP = F @ P - g @ B[S]
-        free[0] += b1 * fP
-        free[1] += d1 * fP
-        self._X[0], self._X[1], self._X[2] = free[0], free[1], fP
+        X[0], X[1], X[2] = free[0] + b1 * fP, free[1] + d1 * fP, fP
         self.g_slack[:] = 0.0
         self.g_slack[S] = g
         self._any_slack = len(S) > 0
@@ -426,7 +429,7 @@ class CatenaryModel:
         the state a pantograph pressed against the wire starts from (no start-up transient)."""
         P = np.array([self.shape_at(xk) for xk in np.atleast_1d(x)])
         f = P.T @ np.asarray(F, dtype=float).reshape(len(P))
-        self._X = np.stack([f / self.eig_omega ** 2, np.zeros(self.n), f])
+        self._X = np.stack([f / self.eig_omega ** 2, np.zeros(self.n), f, np.zeros(self.n)])
         self.g_slack = np.zeros(len(self.i_drop))
         self._any_slack = False
 
@@ -483,6 +486,6 @@ class CatenaryModel:
                 raise ValueError(f"state[{key!r}]: expected {size} values, got {a.shape}")
             arrs[key] = a
         self.time = float(state["time"])
-        self._X = np.stack([arrs["eta"], arrs["deta"], arrs["f0"]])
+        self._X = np.stack([arrs["eta"], arrs["deta"], arrs["f0"], np.zeros(n)])
         self.g_slack = arrs["g_slack"]
         self._any_slack = bool(np.any(self.g_slack))
