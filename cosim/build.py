@@ -27,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
@@ -65,7 +66,8 @@ def _package_dir(package: str) -> Path:
 def _shipped_files(package: str) -> list[Path]:
     """Files of a core package that go into its FMU (relative paths, sorted)."""
     root = _package_dir(package)
-    files = [p for p in root.glob("*.py")] + [p for p in (root / "data").glob("*.toml")]
+    files = [p for p in root.rglob("*.py") if "__pycache__" not in p.parts]
+    files += list((root / "data").glob("*.toml"))
     return sorted(p.relative_to(root) for p in files if p.is_file())
 
 
@@ -115,25 +117,31 @@ def build_fmus(out_dir: str | os.PathLike, names: list[str] | None = None) -> di
     for name in names:
         if name not in FMUS:
             raise BuildError(f"unknown FMU {name!r} (known: {', '.join(FMUS)})")
-    with tempfile.TemporaryDirectory(prefix="modalcat_build_") as tmp:
-        jobs, result = [], {}
-        for name in names:
-            package, slave = FMUS[name]
-            script, pkg = _stage(package, slave, Path(tmp) / name)
-            dest = out / f"{name}.fmu"
-            jobs.append({"script": str(script), "dest": str(dest), "package": str(pkg),
-                         "options": BUILD_OPTIONS})
-            result[name] = dest
-        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-        proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(jobs)], cwd=tmp,
-                              env=env, capture_output=True, text=True)
+    partial = {name: out / f".{name}.{os.getpid()}.{threading.get_ident()}.fmu" for name in names}
+    try:
+        with tempfile.TemporaryDirectory(prefix="modalcat_build_") as tmp:
+            jobs = []
+            for name in names:
+                package, slave = FMUS[name]
+                script, pkg = _stage(package, slave, Path(tmp) / name)
+                jobs.append({"script": str(script), "dest": str(partial[name]),
+                             "package": str(pkg), "options": BUILD_OPTIONS})
+            env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+            proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(jobs)],
+                                  cwd=tmp, env=env, capture_output=True, text=True)
         if proc.returncode != 0:
             tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
             raise BuildError(f"pythonfmu failed to build {', '.join(names)}:\n{tail}")
-    for name, path in result.items():
-        if not path.is_file():
-            raise BuildError(f"pythonfmu did not write {path}")
-    return result
+        result = {}
+        for name in names:
+            if not partial[name].is_file():
+                raise BuildError(f"pythonfmu did not write {partial[name]}")
+            result[name] = out / f"{name}.fmu"
+            os.replace(partial[name], result[name])   # readers never see a half-written FMU
+        return result
+    finally:
+        for path in partial.values():
+            path.unlink(missing_ok=True)
 
 
 def default_cache_dir() -> Path:

@@ -144,7 +144,7 @@ class LumpedPantograph(Fmi2Slave):
     # --- FMI plumbing ---------------------------------------------------------------------
     def _log_error(self, msg: str) -> None:
         # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format
-        self.log(f"{self.instance_name}: {msg}".replace("%", "%%"), Fmi2Status.error)
+        self.log(msg.replace("%", "%%"), Fmi2Status.error)
 
     def _raise_to_host(self, msg: str):
         """Log msg, then raise to the binary, which answers fmi2Fatal (see module docstring)."""
@@ -259,3 +259,23 @@ class LumpedPantograph(Fmi2Slave):
                 self._core.set_state(extra["core"])
         except Exception as exc:
             self._raise_to_host(f"fmi2SetFMUstate: {_describe(exc)}")
+
+
+def _guarded(name: str):
+    """Fmi2Slave.<name> that logs and reports a bad call (e.g. a value reference of the wrong
+    type) instead of letting the exception reach the binary unprepared."""
+    base = getattr(Fmi2Slave, name)
+
+    def method(self, *args):
+        try:
+            return base(self, *args)
+        except Exception as exc:
+            self._raise_to_host(f"{name}: {_describe(exc)}")
+
+    method.__name__ = method.__qualname__ = name
+    return method
+
+
+for _name in ("get_real", "get_integer", "get_boolean", "get_string",
+              "set_real", "set_integer", "set_boolean", "set_string"):
+    setattr(LumpedPantograph, _name, _guarded(_name))

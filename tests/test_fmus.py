@@ -6,10 +6,10 @@ catenary is not the point, a short 3-span catenary with modes to 20 Hz keeps the
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import threading
@@ -287,6 +287,21 @@ def test_pantograph_starts_static_against_the_wire(pan_fmu):
     assert abs(F - F0) < 1e-9 * F0 and abs(y - y0) < 1e-12 and abs(v) < 1e-12
 
 
+def test_start_time_is_the_fmu_time(pan_fmu):
+    """setupExperiment(startTime) sets the FMU's own time: steps must start there, and
+    x = x0 + v (t - t_start)."""
+    t0 = 2.5
+    p = Slave(pan_fmu, "pan", params={"x0": 100.0, "speed_kmh": 360.0}, start_time=t0).init()
+    assert p.get("x") == [100.0]
+    with pytest.raises(FMICallException):
+        p.s.doStep(0.0, DT)
+    assert "currentCommunicationPoint = 0.0" in p.errors()
+    for _ in range(10):
+        p.step()
+    assert p.get("x")[0] == pytest.approx(100.0 + 100.0 * 10 * DT, rel=1e-12)
+    p.free()
+
+
 def _cat_inputs(i, n):
     """Positions (two pantographs 40 m apart, moving) and forces at step i."""
     x = [45.0 + V * i * DT + 40.0 * k for k in range(n)]
@@ -461,6 +476,24 @@ def test_get_step_set_step_is_exact(which, cat_fmu, pan_fmu, short_cat):
     s.free()
 
 
+def test_reset_gives_a_fresh_instance_with_default_parameters(pan_fmu):
+    p = Slave(pan_fmu, "pan", params={"internal_contact": True, "F_static": 90.0}).init()
+    p.step()
+    p.s.reset()
+    assert p.get("F_static", "internal_contact") == [120.0, 0]
+    p.set(internal_contact=True, F_static=100.0)
+    p.s.setupExperiment(startTime=0.0)
+    p.s.enterInitializationMode()
+    p.s.exitInitializationMode()
+    p.t = 0.0
+    p.step()
+    core = PantographCore(load_pantograph(None).replace(F_static=100.0))
+    core.set_static(0.0, 50e3)
+    core.step_internal(DT, 0.0, 50e3)
+    assert p.get("F_contact") == [core.F_contact]
+    p.free()
+
+
 # --------------------------------------------------------------------------- errors
 
 def _init_error(slave):
@@ -563,6 +596,16 @@ def test_failed_instance_can_be_freed_and_process_survives(pan_fmu, cat_fmu):
     ok.free()
 
 
+def test_wrong_type_value_reference_is_an_error_not_a_crash(cat_fmu):
+    s = Slave(cat_fmu, "cat", params={"f_cutoff_hz": F_CUT, "catenary_file": ""})
+    vr_file = cat_fmu.vars["catenary_file"].valueReference
+    with pytest.raises(FMICallException) as info:
+        s.s.getReal([vr_file])                      # a String asked for as Real
+    assert info.value.status == FMI_FATAL
+    assert "get_real" in s.errors() and "not of type Real" in s.errors()
+    s.free()
+
+
 # --------------------------------------------------------------------------- build cache
 
 def test_cached_fmus_builds_once_and_is_race_safe(tmp_path):
@@ -639,3 +682,73 @@ def test_no_abort_at_exit_over_50_processes(cat_fmu, pan_fmu, tmp_path):
                 failures.append((proc.returncode, err[-500:]))
     assert done == 50
     assert not failures, failures
+
+
+def _without_exit_hook(fmu: Fmu, dest: Path) -> Path:
+    """A copy of the extracted FMU whose slave does not register the exit hook."""
+    shutil.copytree(fmu.dir, dest)
+    slave = dest / "resources" / (FMUS[fmu.identifier][1])
+    text = slave.read_text()
+    assert text.count("_hook_exit(self.modelName)") == 1
+    slave.write_text(text.replace("_hook_exit(self.modelName)", "pass"))
+    return dest
+
+
+_GUARD_CHILD = r"""
+import sys
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+if sys.argv[1] == "guard":
+    from cosim.fmu_exit import install_exit_guard
+    install_exit_guard()
+for i, d in enumerate(sys.argv[2:]):
+    md = read_model_description(d)
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=f"p{i}")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    for k in range(10):
+        s.doStep(k * 1e-3, 1e-3)
+    s.terminate()
+    s.freeInstance()
+if sys.argv[1] == "count":
+    from cosim.fmu_exit import reset_pythonfmu_binaries
+    print("reset", reset_pythonfmu_binaries())
+print("done", flush=True)
+"""
+
+
+def test_exit_hook_registered_and_guard_finds_binaries(pan_fmu, tmp_path):
+    plain = _without_exit_hook(pan_fmu, tmp_path / "plain")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", _GUARD_CHILD, "count", pan_fmu.dir, str(plain)],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "reset 2" in out.stdout, (out.stdout, out.stderr[-1000:])
+    p = Slave(pan_fmu, "hooked").init()          # in this process: the slave hooked its binary
+    hooked = sys.modules["lumpedpantograph_slave"]._EXIT_HOOKED
+    lib = os.path.realpath(Path(pan_fmu.dir) / "binaries" / "linux64" / "LumpedPantograph.so")
+    assert lib in {os.path.realpath(h) for h in hooked}
+    p.free()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not shutil.which("valgrind"), reason="valgrind not available")
+@pytest.mark.parametrize("how", ["fmu_hook", "guard"])
+def test_exit_reads_no_freed_memory_under_valgrind(pan_fmu, tmp_path, how):
+    """The use after free at exit is deterministic under valgrind (it does not always abort):
+    without a fix every loaded binary reads its freed PyState block in onLibraryUnload."""
+    if how == "fmu_hook":        # two copies of the FMU as built: two binaries in the process
+        shutil.copytree(pan_fmu.dir, tmp_path / "copy")
+        dirs, mode = [pan_fmu.dir, str(tmp_path / "copy")], "plain"
+    else:                        # two copies without the in-FMU hook, cosim.fmu_exit instead
+        dirs = [str(_without_exit_hook(pan_fmu, tmp_path / n)) for n in ("a", "b")]
+        mode = "guard"
+    env = dict(os.environ, PYTHONMALLOC="malloc",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run(["valgrind", "--error-limit=no", sys.executable, "-c", _GUARD_CHILD,
+                           mode, *dirs], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and "done" in proc.stdout, proc.stderr[-2000:]
+    freed = [line for line in proc.stderr.splitlines() if "free'd" in line]
+    assert not freed, "\n".join(freed)

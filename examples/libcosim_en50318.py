@@ -1,0 +1,229 @@
+"""The EN 50318:2002 case at 250 km/h co-simulated by libcosim (libcosimpy), not by our master.
+
+This is what a vehicle-tool user does with the two FMUs in a third-party FMI master: load
+``ModalCatenary.fmu`` and ``LumpedPantograph.fmu`` as two slaves, set parameters as initial
+values, make three plain connections and step:
+
+    pantograph.x         -> catenary.x_1      position of the pantograph along the section [m]
+    pantograph.F_contact -> catenary.F_1      contact force on the wire [N]
+    catenary.w_1         -> pantograph.w_wire contact-wire height under the head [m]
+
+with ``internal_contact = true`` on the pantograph (it computes F = k_c·max(0, y_head − w_wire)
+itself, so the master needs no contact law).  libcosim's fixed-step algorithm steps both slaves
+in parallel from the values of the previous communication point (Jacobi), at 0.5 ms, like
+``modalcat run`` with ``master = "jacobi"``.
+
+libcosim observes the contact force, the position and the wire height with a time-series
+observer; the EN 50318 figures are then computed from those series by ``cosim.metrics`` (the
+code ``modalcat run`` uses).  ``--compare`` also runs ``scenarios/en50318_2002_250.toml`` through
+our own master (``cosim.master.run_scenario_cosim``) and prints the relative differences.
+
+Run it (about 10–60 s, most of it the 8.64 s of simulated time)::
+
+    python examples/libcosim_en50318.py                 # figures from libcosim
+    python examples/libcosim_en50318.py --compare       # ... and against modalcat run
+    python examples/libcosim_en50318.py --json out.json # machine-readable (tests/test_libcosim.py)
+
+Start-up: libcosim leaves initialisation mode in all slaves at once, after exchanging the
+values the slaves report *in* initialisation mode; our FMUs compute their real initial outputs
+only in exitInitializationMode, so the catenary starts without the static contact force while
+the pantograph starts pressed against a wire at height 0.  That gives a start-up transient at
+x = 0 (about 330 N for a few steps) that ``modalcat run`` avoids with its static initialisation;
+it has died out long before the statistics window 240–360 m (3.5 s later).
+
+Exit: the process loads pythonfmu FMU binaries, whose exit handling reads freed memory (DESIGN.md
+§4); ``cosim.fmu_exit.install_exit_guard()`` is called first, so the process ends with status 0.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run from a checkout without `pip install -e .`
+    sys.path.insert(0, str(ROOT))
+
+from cosim.fmu_exit import install_exit_guard  # noqa: E402
+
+install_exit_guard()
+
+SCENARIO = ROOT / "scenarios" / "en50318_2002_250.toml"
+NS = 1_000_000_000  # libcosim time unit: nanoseconds
+
+
+def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.0,
+                 step_s: float = 0.5e-3, duration_s: float = 8.64, f_cutoff_hz: float = 60.0,
+                 catenary_file: str = "", x0_m: float = 0.0) -> dict:
+    """Co-simulate catenary + pantograph in libcosim; return the observed series.
+
+    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (cosim.build.cached_fmus()).
+    Returns {"t", "x", "F", "w", "y_head", "uplift_max"} (numpy arrays, one sample per
+    communication point t_i = i·step_s, i = 0..n, row 0 after initialisation) plus
+    "init_s" (loading + initialisation + first step) and "wall_s" (the remaining steps).
+    """
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.WARNING)   # libcosim logs every FMI Library call at DEBUG
+    h_ns = int(round(step_s * NS))
+    if h_ns <= 0 or abs(h_ns - step_s * NS) > 1e-6 * h_ns:
+        raise ValueError(f"step_s = {step_s!r}: must be a positive whole number of nanoseconds")
+    n = int(math.floor(duration_s / step_s + 1e-9))
+    t0 = time.perf_counter()
+
+    execution = CosimExecution.from_step_size(h_ns)
+    # keep the CosimLocalSlave objects alive as long as the execution
+    local = {"catenary": CosimLocalSlave(str(fmus["ModalCatenary"]), "catenary"),
+             "P1": CosimLocalSlave(str(fmus["LumpedPantograph"]), "P1")}
+    cat = execution.add_local_slave(local["catenary"])
+    pan = execution.add_local_slave(local["P1"])
+    if cat < 0 or pan < 0:
+        raise RuntimeError("libcosim could not add the FMUs as slaves")
+
+    def refs(index):
+        return {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+
+    rc, rp = refs(cat), refs(pan)
+
+    def check(ok, what):
+        if not ok:
+            from libcosimpy._internal import get_last_error_message
+            raise RuntimeError(f"libcosim: {what} failed: {get_last_error_message()}")
+
+    # parameters (start values set before initialisation)
+    check(execution.string_initial_value(cat, rc["catenary_file"], catenary_file),
+          "catenary.catenary_file")
+    check(execution.real_initial_value(cat, rc["f_cutoff_hz"], float(f_cutoff_hz)),
+          "catenary.f_cutoff_hz")
+    check(execution.integer_initial_value(cat, rc["n_pantographs"], 1), "catenary.n_pantographs")
+    for name, value in (("speed_kmh", speed_kmh), ("F_static", F_static), ("x0", x0_m)):
+        check(execution.real_initial_value(pan, rp[name], float(value)), f"P1.{name}")
+    check(execution.boolean_initial_value(pan, rp["internal_contact"], True),
+          "P1.internal_contact")
+
+    # the three plain connections (connect_* return 0 on success)
+    for src, out, dst, inp in ((pan, rp["x"], cat, rc["x_1"]),
+                               (pan, rp["F_contact"], cat, rc["F_1"]),
+                               (cat, rc["w_1"], pan, rp["w_wire"])):
+        check(execution.connect_real_variables(src, out, dst, inp) == 0, "connect_real_variables")
+
+    observer = CosimObserver.create_time_series(n + 1)
+    check(execution.add_observer(observer), "add_observer")
+    signals = {"x": (pan, rp["x"]), "F": (pan, rp["F_contact"]), "y_head": (pan, rp["y_head"]),
+               "w": (cat, rc["w_1"]), "uplift_max": (cat, rc["uplift_max"])}
+    for index, vr in signals.values():
+        check(observer.start_time_series(index, vr, CosimVariableType.REAL), "start_time_series")
+
+    check(execution.step(1), "step 1 (initialisation)")   # libcosim initialises on the 1st step
+    t1 = time.perf_counter()
+    if n > 1:
+        check(execution.step(n - 1), f"steps 2..{n}")
+    t2 = time.perf_counter()
+    status = execution.status()
+    if status.current_time != n * h_ns:
+        raise RuntimeError(f"libcosim stopped at {status.current_time} ns, not {n * h_ns} ns")
+
+    out = {}
+    for key, (index, vr) in signals.items():
+        # libcosimpy 0.0.6 trims its result by the number of zero step numbers, which drops
+        # one real sample when step 0 is among them: read step 0 alone (2 asked, 1 kept), then
+        # steps 1..n in one exact read (no unused slots, no zero step number).
+        tp0, st0, v0 = observer.time_series_real_samples(index, vr, 0, 2)
+        tp, st, v = observer.time_series_real_samples(index, vr, 1, n)
+        steps = list(st0) + list(st)
+        if steps != list(range(n + 1)):
+            raise RuntimeError(f"time series of {key}: steps {steps[:3]}..{steps[-3:]} "
+                               f"({len(steps)}), expected 0..{n}")
+        out[key] = np.array(list(v0) + list(v), dtype=float)
+        if "t" not in out:
+            out["t"] = np.array(list(tp0) + list(tp), dtype=np.int64) * (1.0 / NS)
+    out["init_s"], out["wall_s"] = t1 - t0, t2 - t1
+    out["steps"] = n
+    del observer, execution, local
+    return out
+
+
+def figures_of(series: dict, start_m: float = 240.0, end_m: float = 360.0,
+               lowpass_hz: float = 20.0) -> dict:
+    """EN 50318 figures from observed series, with cosim.metrics as `modalcat run` does.
+
+    Uplift at the support: the catenary FMU's uplift_max output (largest over all registration
+    arms now), maximum over the samples with the pantograph in the window."""
+    from cosim import metrics
+    fig = metrics.contact_figures(series["t"], series["x"], series["F"], start_m=start_m,
+                                  end_m=end_m, lowpass_hz=lowpass_hz)
+    inside = (series["x"] >= start_m) & (series["x"] <= end_m)
+    fig["uplift_max_mm"] = metrics.uplift_max_mm(series["uplift_max"], time_mask=inside)
+    return {key: fig[key] for key in metrics.FIGURES}
+
+
+def modalcat_figures(fmus: dict) -> dict:
+    """Figures of `modalcat run scenarios/en50318_2002_250.toml` (our master, through fmpy)."""
+    from cosim.master import run_scenario_cosim
+    from cosim.run import evaluate
+    from cosim.scenario import load_scenario
+    scenario = load_scenario(SCENARIO)
+    t0 = time.perf_counter()
+    result = run_scenario_cosim(scenario, fmus)
+    figs, _ = evaluate(result, scenario)
+    out = {k: v for k, v in figs[0].items() if k != "name"}
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=8.64,
+                        help="simulated time [s] (default 8.64: x = 0..600 m at 250 km/h)")
+    parser.add_argument("--step", type=float, default=0.5e-3, help="macro step [s]")
+    parser.add_argument("--compare", action="store_true",
+                        help="also run the scenario through modalcat's own master and compare")
+    parser.add_argument("--json", help="write the figures (and timings) to this JSON file")
+    parser.add_argument("--fmu-dir", help="folder with ModalCatenary.fmu and "
+                        "LumpedPantograph.fmu (default: cosim.build.cached_fmus())")
+    args = parser.parse_args(argv)
+
+    if args.fmu_dir:
+        fmus = {name: Path(args.fmu_dir) / f"{name}.fmu"
+                for name in ("ModalCatenary", "LumpedPantograph")}
+    else:
+        from cosim.build import cached_fmus
+        fmus = cached_fmus()
+
+    series = run_libcosim(fmus, duration_s=args.duration, step_s=args.step)
+    lib = figures_of(series)
+    report = {"libcosim": lib,
+              "run": {"init_s": series["init_s"], "wall_s": series["wall_s"],
+                      "steps": series["steps"], "simulated_s": float(series["t"][-1]),
+                      "F_first_steps_N": [float(f) for f in series["F"][:3]]}}
+    from cosim import metrics
+    names = [lib]
+    if args.compare:
+        ours = modalcat_figures(fmus)
+        report["modalcat"] = ours
+        report["relative"] = {k: (lib[k] - ours[k]) / abs(ours[k]) if ours[k] else None
+                              for k in metrics.FIGURES}
+        names.append({k: ours[k] for k in metrics.FIGURES})
+    tables = [dict(f, name=n) for f, n in zip(names, ("libcosim", "modalcat run"))]
+    print(metrics.format_table(tables, metrics.acceptance_rows(lib, "EN 50318:2002", 250)))
+    if args.compare:
+        print("relative difference libcosim vs modalcat run: " + ", ".join(
+            f"{k} {100 * v:+.3f} %" for k, v in report["relative"].items() if v is not None))
+    print(f"libcosim: {report['run']['simulated_s']:.3f} s simulated, {series['steps']} steps; "
+          f"initialisation {series['init_s']:.1f} s, stepping {series['wall_s']:.1f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
