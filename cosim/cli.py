@@ -20,7 +20,7 @@ def _run(args) -> int:
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    check_scenario(scenario)
+    cat = check_scenario(scenario)
     out = Path(args.out) if args.out else Path(scenario.output.dir)
     if out.exists() and not out.is_dir():
         raise InputError.at(str(args.out or scenario.path), "--out" if args.out else "output.dir",
@@ -34,7 +34,8 @@ def _run(args) -> int:
     if not args.monolithic:
         from .master import run_scenario_cosim
         bar = Progress("co-simulation")
-        results["cosim"] = run_scenario_cosim(scenario, progress=bar)
+        results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
+                                              dropper_x=cat.dropper_x)
         bar.done()
     main = results["monolithic" if args.monolithic else "cosim"]
     figures, acceptance = evaluate(main, scenario)

@@ -166,18 +166,19 @@ def figures_of(series: dict, start_m: float = 240.0, end_m: float = 360.0,
     return {key: fig[key] for key in metrics.FIGURES}
 
 
-def modalcat_figures(fmus: dict) -> dict:
-    """Figures of `modalcat run scenarios/en50318_2002_250.toml` (our master, through fmpy)."""
-    from cosim.master import run_scenario_cosim
-    from cosim.run import evaluate
-    from cosim.scenario import load_scenario
-    scenario = load_scenario(SCENARIO)
-    t0 = time.perf_counter()
-    result = run_scenario_cosim(scenario, fmus)
-    figs, _ = evaluate(result, scenario)
-    out = {k: v for k, v in figs[0].items() if k != "name"}
-    out["wall_s"] = time.perf_counter() - t0
-    return out
+def modalcat_figures(out_dir: Path) -> dict:
+    """Figures of ``modalcat run scenarios/en50318_2002_250.toml`` (our master, through fmpy),
+    run as a separate process: pythonfmu FMUs share one interpreter per process, and an FMU
+    loaded a second time from another unpacked folder (libcosim's, deleted when its execution
+    ends) would find the first copy's modules in sys.modules."""
+    import subprocess
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(SCENARIO), "--out",
+                           str(out_dir), "--no-plot"], capture_output=True, text=True,
+                          cwd=str(ROOT))
+    if proc.returncode != 0:
+        raise RuntimeError(f"modalcat run failed (rc {proc.returncode}): {proc.stderr.strip()}")
+    metrics = json.loads((Path(out_dir) / "metrics.json").read_text())
+    return {k: v for k, v in metrics["pantographs"][0].items() if k != "name"}
 
 
 def main(argv=None) -> int:
@@ -188,6 +189,11 @@ def main(argv=None) -> int:
     parser.add_argument("--compare", action="store_true",
                         help="also run the scenario through modalcat's own master and compare")
     parser.add_argument("--json", help="write the figures (and timings) to this JSON file")
+    parser.add_argument("--npz", help="write the observed series to this .npz file")
+    parser.add_argument("--f-cutoff", type=float, default=60.0,
+                        help="catenary modes kept [Hz] (default 60)")
+    parser.add_argument("--catenary-file", default="",
+                        help="catenary TOML (default: the built-in EN 50318:2002 catenary)")
     parser.add_argument("--fmu-dir", help="folder with ModalCatenary.fmu and "
                         "LumpedPantograph.fmu (default: cosim.build.cached_fmus())")
     args = parser.parse_args(argv)
@@ -199,7 +205,16 @@ def main(argv=None) -> int:
         from cosim.build import cached_fmus
         fmus = cached_fmus()
 
-    series = run_libcosim(fmus, duration_s=args.duration, step_s=args.step)
+    series = run_libcosim(fmus, duration_s=args.duration, step_s=args.step,
+                          f_cutoff_hz=args.f_cutoff, catenary_file=args.catenary_file)
+    if args.npz:
+        np.savez(args.npz, **{k: v for k, v in series.items() if isinstance(v, np.ndarray)})
+    full = args.duration * 250.0 / 3.6 >= 360.0 and not args.catenary_file
+    if not full:  # a short or custom run: no EN 50318 window to evaluate
+        print(f"libcosim: {series['steps']} steps, F_contact at the end "
+              f"{series['F'][-1]:.6g} N; initialisation {series['init_s']:.1f} s, "
+              f"stepping {series['wall_s']:.1f} s")
+        return 0
     lib = figures_of(series)
     report = {"libcosim": lib,
               "run": {"init_s": series["init_s"], "wall_s": series["wall_s"],
@@ -208,7 +223,9 @@ def main(argv=None) -> int:
     from cosim import metrics
     names = [lib]
     if args.compare:
-        ours = modalcat_figures(fmus)
+        import tempfile
+        with tempfile.TemporaryDirectory(prefix="modalcat_run_") as tmp:
+            ours = modalcat_figures(Path(tmp) / "out")
         report["modalcat"] = ours
         report["relative"] = {k: (lib[k] - ours[k]) / abs(ours[k]) if ours[k] else None
                               for k in metrics.FIGURES}

@@ -102,6 +102,12 @@ class Catenary:
         return [i * s.span_length_m for i in range(s.n_spans + 1)]
 
     @property
+    def dropper_x(self):
+        """Dropper positions in section coordinates [m]."""
+        s = self.section
+        return [i * s.span_length_m + p for i in range(s.n_spans) for p in self.droppers.positions_m]
+
+    @property
     def section_length_m(self) -> float:
         return self.section.n_spans * self.section.span_length_m
 
@@ -174,7 +180,7 @@ def load_catenary(path=None) -> Catenary:
     path = Path(path) if path else BUILTIN_CATENARY
     file = str(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise CatenaryInputError(f"{file}: catenary file does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -90,8 +90,17 @@ class ModalCatenary(Fmi2Slave):
             setattr(self, f"F_{k}", 0.0)
             setattr(self, f"w_{k}", 0.0)
             setattr(self, f"v_{k}", 0.0)
+        self.uplift_start_m = 0.0
+        self.uplift_end_m = 1.0e9
         self.uplift_max = 0.0
         self.n_slack = 0
+        self.section_start = 0.0
+        self.section_end = 0.0
+        self.wave_speed = 0.0
+        self.n_modes_contact = 0
+        self.n_modes_messenger = 0
+        self._names = [(f"w_{k}", f"v_{k}") for k in range(1, N_MAX + 1)]
+        self._arms = None
         self._model = None
         self._built_with = None
         self._time = 0.0
@@ -106,6 +115,12 @@ class ModalCatenary(Fmi2Slave):
         self.register_variable(Integer(
             "n_pantographs", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
             description=f"number of contact points k = 1..n served, 1-{N_MAX} [-]"))
+        self.register_variable(Real(
+            "uplift_start_m", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description="registration arms at x >= uplift_start_m count for uplift_max [m]"))
+        self.register_variable(Real(
+            "uplift_end_m", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description="registration arms at x <= uplift_end_m count for uplift_max [m]"))
         for k in range(1, N_MAX + 1):
             self.register_variable(Real(
                 f"x_{k}", causality=Fmi2Causality.input,
@@ -127,7 +142,17 @@ class ModalCatenary(Fmi2Slave):
         self.register_variable(Real(
             "uplift_max", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
             description="largest uplift of the contact wire over its static height at the "
-                        "registration arms, now [m]"))
+                        "registration arms within [uplift_start_m, uplift_end_m], now [m]"))
+        for name, what in (("section_start", "first support of the section [m]"),
+                           ("section_end", "last support of the section [m]"),
+                           ("wave_speed", "wave speed sqrt(T/rhoA) of the contact wire [m/s]")):
+            self.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                                        description=what))
+        for name, wire in (("n_modes_contact", "contact wire"), ("n_modes_messenger", "messenger")):
+            self.register_variable(Integer(
+                name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                variability=Fmi2Variability.discrete,
+                description=f"number of {wire} modes below f_cutoff_hz [-]"))
         self.register_variable(Integer(
             "n_slack", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
             variability=Fmi2Variability.discrete,
@@ -157,6 +182,7 @@ class ModalCatenary(Fmi2Slave):
             msg = self._check_parameters() or self._check_inputs()
             if msg is None:
                 self._build()
+                self._arms = None
                 self._model.set_static_contact(self._x(), self._F())
                 self._outputs()
         except Exception as exc:
@@ -171,6 +197,9 @@ class ModalCatenary(Fmi2Slave):
         f = self.f_cutoff_hz
         if not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
             return f"parameter f_cutoff_hz = {f!r}: must be finite and > 0 Hz"
+        for name in ("uplift_start_m", "uplift_end_m"):
+            if not math.isfinite(getattr(self, name)):
+                return f"parameter {name} = {getattr(self, name)!r}: must be finite"
         if not isinstance(self.catenary_file, str):
             return f"parameter catenary_file = {self.catenary_file!r}: must be a string"
         return None
@@ -186,6 +215,9 @@ class ModalCatenary(Fmi2Slave):
         except ValueError as exc:  # CatenaryInputError names file, key and value
             raise ValueError(f"parameter catenary_file = {self.catenary_file!r}: {exc}") from None
         self._model, self._built_with = model, key
+        self.section_start, self.section_end = model.section_start_m, model.section_end_m
+        self.wave_speed = model.wave_speed_mps
+        self.n_modes_contact, self.n_modes_messenger = model.n_modes_contact, model.n_modes_messenger
 
     def _x(self) -> list[float]:
         return [float(getattr(self, f"x_{k}")) for k in range(1, self.n_pantographs + 1)]
@@ -203,14 +235,16 @@ class ModalCatenary(Fmi2Slave):
 
     def _outputs(self) -> None:
         model = self._model
+        if self._arms is None:
+            x = model.support_x
+            self._arms = (x >= self.uplift_start_m) & (x <= self.uplift_end_m)
         w, v = model.contact_height(self._x())
-        for k in range(1, N_MAX + 1):
-            on = k <= len(w)
-            setattr(self, f"w_{k}", float(w[k - 1]) if on else 0.0)
-            setattr(self, f"v_{k}", float(v[k - 1]) if on else 0.0)
-        uplift = model.support_uplift()
-        self.uplift_max = float(max(uplift)) if len(uplift) else 0.0
-        self.n_slack = int(model.n_slack)
+        for k, (wn, vn) in enumerate(self._names[:len(w)]):
+            setattr(self, wn, float(w[k]))
+            setattr(self, vn, float(v[k]))
+        uplift = model.support_uplift()[self._arms]
+        self.uplift_max = float(uplift.max()) if len(uplift) else 0.0
+        self.n_slack = model.n_slack
 
     def do_step(self, current_time, step_size):
         try:

@@ -58,7 +58,7 @@ class CatenaryModel:
                                    mw.mass_kg_per_m, f_cutoff_hz)
         self.n_modes_contact, self.n_modes_messenger = self.contact.n, self.messenger.n
         self.support_x = np.array(cat.support_x, dtype=float)
-        self.dropper_x = np.array([i * L + p for i in range(s.n_spans) for p in cat.droppers.positions_m])
+        self.dropper_x = np.array(cat.dropper_x, dtype=float)
         self._assemble()
         self._static()
         self._eigen()
@@ -281,7 +281,7 @@ class CatenaryModel:
     def _check_x(self, x):
         xw = float(x) + self.offset
         if not (math.isfinite(xw) and 0.0 <= xw <= self.contact.l):
-            raise ValueError(f"x = {x!r} m: outside the contact wire "
+            raise ValueError(f"x = {float(x)!r} m: outside the contact wire "
                              f"[{-self.offset:g}, {self.contact.l - self.offset:g}] m")
         return xw
 
