@@ -48,3 +48,17 @@ def write_toml(path, d):
 @pytest.fixture
 def short_catenary_file(tmp_path):
     return write_toml(tmp_path / "short.toml", short_catenary_dict())
+
+
+def en_scenario(speed):
+    from cosim.scenario import load_scenario
+    return load_scenario(ROOT / "scenarios" / f"en50318_2002_{speed}.toml")
+
+
+@pytest.fixture(scope="session")
+def en_monolithic():
+    """{speed: (figures, acceptance)} of the monolithic reference for the shipped EN scenarios."""
+    from cosim.monolithic import run_monolithic
+    from cosim.run import evaluate
+    return {speed: evaluate(run_monolithic(en_scenario(speed)), en_scenario(speed))
+            for speed in (250, 300)}

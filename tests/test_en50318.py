@@ -7,7 +7,6 @@ import dataclasses
 
 import pytest
 
-from cosim.monolithic import run_monolithic
 from cosim.run import evaluate
 from cosim.scenario import load_scenario
 from fmu_catenary import catenary_from_dict
@@ -23,12 +22,8 @@ def scenario(speed, **sim):
 
 
 @pytest.fixture(scope="module")
-def en_results():
-    out = {}
-    for speed in (250, 300):
-        sc = scenario(speed)
-        out[speed] = evaluate(run_monolithic(sc), sc)
-    return out
+def en_results(en_monolithic):
+    return en_monolithic
 
 
 def test_en50318_acceptance_at_250_and_300_kmh(en_results):
