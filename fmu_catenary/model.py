@@ -319,7 +319,7 @@ class CatenaryModel:
         """(shapes P (n_p, n), static heights (n_p,)) at positions x, cached for the last x."""
         key = x.tobytes()
         if self._at_cache[0] != key:
-            ext = np.array([self._shape_ext(xk) for xk in x])
+            ext = self._shape_ext(x[0])[None, :] if len(x) == 1 else np.array([self._shape_ext(xk) for xk in x])
             self._at_cache = (key, ext[:, :self.n], ext[:, self.n])
         return self._at_cache[1], self._at_cache[2]
 
@@ -339,7 +339,8 @@ class CatenaryModel:
             Cf = np.empty((2, 4, n))
             Cf[0, 0], Cf[0, 1], Cf[0, 2], Cf[0, 3] = E[:, 0, 0], E[:, 0, 1], E[:, 0, 2] - E[:, 0, 3], E[:, 0, 3]
             Cf[1, 0], Cf[1, 1], Cf[1, 2], Cf[1, 3] = E[:, 1, 0], E[:, 1, 1], E[:, 1, 2] - E[:, 1, 3], E[:, 1, 3]
-            hit = (Cf, Cf[0, 3].copy(), Cf[1, 3].copy())
+            hit = (Cf, Cf[0, 3].copy(), Cf[1, 3].copy(), np.ascontiguousarray(Cf[:, :3]),
+                   np.ascontiguousarray(Cf[:, 3]))
             if len(self._coef_cache) > 8:
                 self._coef_cache.clear()
             self._coef_cache[dt] = hit
@@ -356,7 +357,7 @@ class CatenaryModel:
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r} s: must be finite and > 0")
-        Cf, b1, d1 = self._coefficients(dt)
+        Cf, b1, d1, Cf3, bd = self._coefficients(dt)
         x = np.atleast_1d(np.asarray(x, dtype=float))
         P, ws = self._at(x)
         X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
@@ -365,15 +366,15 @@ class CatenaryModel:
             np.dot(F, P, out=X[3])
             new = np.einsum("ijn,jn->in", Cf, X)               # [eta, deta] at the end of the step
         else:                                                 # forces solved with the step
-            free = np.einsum("ijn,jn->in", Cf[:, :3], X[:3])   # end forces excluded
+            free = np.einsum("ijn,jn->in", Cf3, X[:3])         # end forces excluded
             Pb1 = P * b1
             Cpp = Pb1 @ P.T
             w_free = P @ free[0] + ws
             F = np.asarray(contact(w_free, Cpp), dtype=float)
             np.dot(F, P, out=X[3])
-            new = free + Cf[:, 3] * X[3]
+            new = free + bd * X[3]
         e = B @ new[0]
-        if not np.any(e < self._e_min):                       # fast path: every dropper within its law
+        if not (e < self._e_min).any():                       # fast path: every dropper within its law
             X[0], X[1], X[2] = new[0], new[1], X[3]
             if self._any_slack:
                 self.g_slack[:] = 0.0
@@ -381,7 +382,7 @@ class CatenaryModel:
             self.time += dt
             return F
         m0 = self._limit + k * e                              # tension margins above the limits
-        free = np.einsum("ijn,jn->in", Cf[:, :3], X[:3])
+        free = np.einsum("ijn,jn->in", Cf3, X[:3])
         resolve = None
         if contact is not None:
             Cdp = k * (B @ Pb1.T)
