@@ -33,6 +33,7 @@ from pathlib import Path
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
 
 #: FMU name -> (core package shipped inside, slave module file inside that package)
+SUPPORT = "fmi_support.py"  # shared slave plumbing, in fmu_catenary; copied into every FMU's package
 FMUS: dict[str, tuple[str, str]] = {
     "ModalCatenary": ("fmu_catenary", "modalcatenary_slave.py"),
     "LumpedPantograph": ("fmu_pantograph", "lumpedpantograph_slave.py"),
@@ -102,6 +103,9 @@ def _stage(package: str, slave: str, stage: Path) -> tuple[Path, Path]:
             continue  # shipped once, at the top of resources/, where pythonfmu looks for it
         (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src / rel, pkg / rel)
+    # the FMI support module lives once, in fmu_catenary; each FMU gets its own copy under its
+    # own package name, so two FMUs in one interpreter share no module (DESIGN.md §4)
+    shutil.copy2(_package_dir("fmu_catenary") / SUPPORT, pkg / SUPPORT)
     script = stage / slave
     shutil.copy2(src / slave, script)
     return script, pkg

@@ -5,76 +5,24 @@ outputs out.  The modal basis is built in exit_initialization_mode, after the ma
 parameters; the catenary then starts in static equilibrium under the forces F_k set before
 exitInitializationMode (CatenaryModel.set_static_contact: with F_k = 0 that is the dead-load state).
 do_step(t, h) takes the current inputs x_k, F_k as their values at the END of the step t + h.
-
-Errors (what pythonfmu 0.7.0 can signal without corrupting the instance):
-- bad parameter at exit_initialization_mode: the message (naming variable and value) is logged
-  with status error, then an exception is raised; fmi2ExitInitializationMode returns fmi2Fatal.
-- bad input, step size <= 0, communication point != the FMU's own time: logged with status error,
-  do_step returns False, fmi2DoStep returns fmi2Discard; the state is unchanged.
-
-Two defects of the pythonfmu 0.7.0 binary are worked around here (see docs/fmu_host.md; the same
-code is in fmu_pantograph/lumpedpantograph_slave.py, because the two FMUs may share no module):
-- handle_py_exception() drops its references to the instance, the class and the log queue when a
-  Python exception reaches it, without forgetting them, and fmi2FreeInstance drops them again
-  (double free).  _raise_to_host() adds those three references before raising.
-- The binary's static std::shared_ptr<PyState> is destroyed by exit() and then assigned again by
-  the library destructor onLibraryUnload() (use after free: "corrupted double-linked list" at
-  exit).  The library cannot be unloaded before exit (it has STB_GNU_UNIQUE symbols, so glibc
-  marks it NODELETE).  _hook_exit() registers the library's own finalizePythonInterpreter() with
-  __cxa_atexit after the library is loaded, so it runs before that static destructor and resets
-  the pointer while it is still valid.
+Error reporting and the pythonfmu 0.7.0 work-arounds: fmu_catenary/fmi_support.py.
 """
 from __future__ import annotations
 
-import ctypes as _ctypes
 import math
-import os
-import sys
-import traceback
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
 
 from fmu_catenary import CatenaryModel, load_catenary
+from fmu_catenary.fmi_support import SlaveSupport, describe, hook_exit
 
 N_MAX = 4  # contact points served by one instance
-_STATE_KEY = "~modalcatenary core"  # not an identifier: never an attribute or variable name
-_EXIT_HOOKED: set = set()  # binaries of this FMU whose exit hook is registered (per process)
 
 
-def _hook_exit(model_identifier: str) -> None:
-    """Register finalizePythonInterpreter() of every loaded copy of this FMU's binary with
-    __cxa_atexit, once per copy; pin the copy (RTLD_NODELETE) so the hook stays valid."""
-    if not sys.platform.startswith("linux"):
-        return
-    suffix = f"/{model_identifier}.so"
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = {line.split(None, 5)[-1].strip() for line in fh if line.rstrip().endswith(suffix)}
-        libc = _ctypes.CDLL(None)
-        for path in sorted(paths - _EXIT_HOOKED):
-            lib = _ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY)
-            hook = _ctypes.cast(lib.finalizePythonInterpreter, _ctypes.c_void_p)
-            libc.__cxa_atexit(hook, None, None)
-            _EXIT_HOOKED.add(path)
-    except (OSError, AttributeError):
-        pass  # not the pythonfmu 0.7 binary layout: nothing to hook
-
-
-def _describe(exc: BaseException) -> str:
-    """One line: exception type, message and the innermost source line."""
-    tb = traceback.extract_tb(exc.__traceback__)
-    where = f" ({tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
-    return f"{type(exc).__name__}: {exc}{where}"
-
-
-class _HostError(RuntimeError):
-    """Raised to the pythonfmu binary after the message was logged."""
-
-
-class ModalCatenary(Fmi2Slave):
+class ModalCatenary(SlaveSupport):
     """Modal catenary (contact wire + messenger, droppers, registration arms) for 1-4 pantographs."""
 
+    STATE_KEY = "~modalcatenary core"
     author = "modalcat"
     description = ("Modal pantograph-catenary model: contact wire and messenger as tensioned "
                    "beams in modal coordinates, droppers with a compression limit; heights "
@@ -157,20 +105,9 @@ class ModalCatenary(Fmi2Slave):
             "n_slack", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
             variability=Fmi2Variability.discrete,
             description="number of droppers at their compression limit, now [-]"))
-        _hook_exit(self.modelName)
+        hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
-    def _log_error(self, msg: str) -> None:
-        # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format
-        self.log(msg.replace("%", "%%"), Fmi2Status.error)
-
-    def _raise_to_host(self, msg: str):
-        """Log msg, then raise to the binary, which answers fmi2Fatal (see module docstring)."""
-        self._log_error(msg)
-        for obj in (self, type(self), self.log_queue):
-            _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(obj))
-        raise _HostError(msg.replace("%", "%%"))
-
     def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
         try:
             self._time = float(start_time)
@@ -186,7 +123,7 @@ class ModalCatenary(Fmi2Slave):
                 self._model.set_static_contact(self._x(), self._F())
                 self._outputs()
         except Exception as exc:
-            msg = f"exit_initialization_mode: {_describe(exc)}"
+            msg = f"exit_initialization_mode: {describe(exc)}"
         if msg is not None:
             self._raise_to_host(msg)
 
@@ -256,67 +193,27 @@ class ModalCatenary(Fmi2Slave):
                 self._outputs()
                 return True
         except Exception as exc:  # a core failure must not reach the binary as an exception
-            msg = f"do_step at t = {current_time!r} s: {_describe(exc)}"
+            msg = f"do_step at t = {current_time!r} s: {describe(exc)}"
         self._log_error(msg)
         return False
 
+    def _ready(self) -> bool:
+        return self._model is not None
+
     def _check_step(self, t, dt) -> str | None:
-        if self._model is None:
-            return "do_step called before exit_initialization_mode succeeded"
-        if not (math.isfinite(dt) and dt > 0):
-            return f"step size communicationStepSize = {dt!r}: must be finite and > 0 s"
-        tol = 1e-9 * max(1.0, abs(self._time))
-        if not (math.isfinite(t) and abs(t - self._time) <= tol):
-            return (f"communication point currentCommunicationPoint = {t!r} s does not match "
-                    f"the FMU time {self._time!r} s")
-        return self._check_inputs()
+        return self._check_time(t, dt) or self._check_inputs()
 
     # --- FMU state ------------------------------------------------------------------------
-    def _get_fmu_state(self):
-        try:
-            state = super()._get_fmu_state()
-            state[_STATE_KEY] = {
-                "core": None if self._model is None else self._model.get_state(),
-                "time": self._time}
-            return state
-        except Exception as exc:
-            self._raise_to_host(f"fmi2GetFMUstate: {_describe(exc)}")
+    def _core_state(self) -> dict:
+        return {"core": None if self._model is None else self._model.get_state(), "time": self._time}
 
-    def _set_fmu_state(self, state):
-        try:
-            state = dict(state)
-            extra = state.pop(_STATE_KEY, None)
-            if not isinstance(extra, dict):
-                raise ValueError("not a ModalCatenary state")
-            super()._set_fmu_state(state)
-            self._time = float(extra["time"])
-            if extra["core"] is None:
-                self._model = None
-            else:
-                msg = self._check_parameters()
-                if msg is not None:
-                    raise ValueError(msg)
-                self._build()
-                self._model.set_state(extra["core"])
-        except Exception as exc:
-            self._raise_to_host(f"fmi2SetFMUstate: {_describe(exc)}")
-
-
-def _guarded(name: str):
-    """Fmi2Slave.<name> that logs and reports a bad call (e.g. a value reference of the wrong
-    type) instead of letting the exception reach the binary unprepared."""
-    base = getattr(Fmi2Slave, name)
-
-    def method(self, *args):
-        try:
-            return base(self, *args)
-        except Exception as exc:
-            self._raise_to_host(f"{name}: {_describe(exc)}")
-
-    method.__name__ = method.__qualname__ = name
-    return method
-
-
-for _name in ("get_real", "get_integer", "get_boolean", "get_string",
-              "set_real", "set_integer", "set_boolean", "set_string"):
-    setattr(ModalCatenary, _name, _guarded(_name))
+    def _restore_core(self, extra: dict) -> None:
+        self._time = float(extra["time"])
+        if extra["core"] is None:
+            self._model = None
+            return
+        msg = self._check_parameters()
+        if msg is not None:
+            raise ValueError(msg)
+        self._build()
+        self._model.set_state(extra["core"])

@@ -689,8 +689,8 @@ def _without_exit_hook(fmu: Fmu, dest: Path) -> Path:
     shutil.copytree(fmu.dir, dest)
     slave = dest / "resources" / (FMUS[fmu.identifier][1])
     text = slave.read_text()
-    assert text.count("_hook_exit(self.modelName)") == 1
-    slave.write_text(text.replace("_hook_exit(self.modelName)", "pass"))
+    assert text.count("hook_exit(self.modelName)") == 1
+    slave.write_text(text.replace("hook_exit(self.modelName)", "pass"))
     return dest
 
 
@@ -727,7 +727,7 @@ def test_exit_hook_registered_and_guard_finds_binaries(pan_fmu, tmp_path):
                          env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "reset 2" in out.stdout, (out.stdout, out.stderr[-1000:])
     p = Slave(pan_fmu, "hooked").init()          # in this process: the slave hooked its binary
-    hooked = sys.modules["lumpedpantograph_slave"]._EXIT_HOOKED
+    hooked = sys.modules["fmu_pantograph.fmi_support"].EXIT_HOOKED
     lib = os.path.realpath(Path(pan_fmu.dir) / "binaries" / "linux64" / "LumpedPantograph.so")
     assert lib in {os.path.realpath(h) for h in hooked}
     p.free()

@@ -1,0 +1,4 @@
+"""fmu_catenary.fmi_support under this package's name, for the source tree and an installed
+modalcat. `modalcat build` replaces this file in LumpedPantograph.fmu by a copy of
+fmu_catenary/fmi_support.py, so the FMU carries the code and needs no fmu_catenary."""
+from fmu_catenary.fmi_support import EXIT_HOOKED, HostError, SlaveSupport, describe, hook_exit  # noqa: F401
