@@ -66,8 +66,8 @@ class SlaveSupport(Fmi2Slave):
     """Fmi2Slave with error reporting, step checks and a state save that keeps the core state.
 
     Subclasses set ``STATE_KEY`` (not an identifier, so never an attribute or variable name) and
-    implement ``_core_state() -> dict`` and ``_restore_core(extra: dict)``; ``_time`` is the FMU
-    time [s] and ``_ready()`` tells whether initialisation succeeded.
+    implement ``_advance(dt)``, ``_outputs()``, ``_ready()`` (initialisation succeeded),
+    ``_core_state() -> dict`` and ``_restore_core(extra: dict)``; ``_time`` is the FMU time [s].
     """
 
     STATE_KEY = "~core"
@@ -82,6 +82,26 @@ class SlaveSupport(Fmi2Slave):
         for obj in (self, type(self), self.log_queue):
             ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
         raise HostError(msg.replace("%", "%%"))
+
+    def do_step(self, current_time, step_size):
+        """Check, then ``_advance(dt)`` the core and copy its ``_outputs()``; a failure is logged
+        and answered with False (fmi2Discard), the state unchanged."""
+        try:
+            msg = self._check_step(current_time, step_size)
+            if msg is None:
+                t, dt = float(current_time), float(step_size)
+                self._advance(dt)
+                self._time = t + dt
+                self._outputs()
+                return True
+        except Exception as exc:  # a core failure must not reach the binary as an exception
+            msg = f"do_step at t = {current_time!r} s: {describe(exc)}"
+        self._log_error(msg)
+        return False
+
+    def _check_step(self, t, dt) -> str | None:
+        """None, or why do_step(t, dt) cannot be taken (subclasses add their input checks)."""
+        return self._check_time(t, dt)
 
     def _check_time(self, t, dt) -> str | None:
         """None, or why a do_step(t, dt) cannot be taken."""

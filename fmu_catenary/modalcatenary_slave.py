@@ -183,19 +183,8 @@ class ModalCatenary(SlaveSupport):
         self.uplift_max = float(uplift.max()) if len(uplift) else 0.0
         self.n_slack = model.n_slack
 
-    def do_step(self, current_time, step_size):
-        try:
-            msg = self._check_step(current_time, step_size)
-            if msg is None:
-                t, dt = float(current_time), float(step_size)
-                self._model.step(dt, self._x(), self._F())
-                self._time = t + dt
-                self._outputs()
-                return True
-        except Exception as exc:  # a core failure must not reach the binary as an exception
-            msg = f"do_step at t = {current_time!r} s: {describe(exc)}"
-        self._log_error(msg)
-        return False
+    def _advance(self, dt: float) -> None:
+        self._model.step(dt, self._x(), self._F())
 
     def _ready(self) -> bool:
         return self._model is not None

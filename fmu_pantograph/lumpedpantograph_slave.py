@@ -136,22 +136,11 @@ class LumpedPantograph(SlaveSupport):
         self.F_contact = float(core.F_contact)
         self.x = float(self.x0) + float(self.speed_kmh) / 3.6 * (self._time - self._t_start)
 
-    def do_step(self, current_time, step_size):
-        try:
-            msg = self._check_step(current_time, step_size)
-            if msg is None:
-                t, dt = float(current_time), float(step_size)
-                if self.internal_contact:
-                    self._core.step_internal(dt, float(self.w_wire), float(self.contact_stiffness))
-                else:
-                    self._core.step(dt, float(self.F_contact_in))
-                self._time = t + dt
-                self._outputs()
-                return True
-        except Exception as exc:  # a core failure must not reach the binary as an exception
-            msg = f"do_step at t = {current_time!r} s: {describe(exc)}"
-        self._log_error(msg)
-        return False
+    def _advance(self, dt: float) -> None:
+        if self.internal_contact:
+            self._core.step_internal(dt, float(self.w_wire), float(self.contact_stiffness))
+        else:
+            self._core.step(dt, float(self.F_contact_in))
 
     def _ready(self) -> bool:
         return self._core is not None
