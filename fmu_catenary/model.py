@@ -35,6 +35,23 @@ import scipy.linalg
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
 
+def expm_stack(A):
+    """Matrix exponentials of a stack of small matrices (n, k, k): scaling and squaring with a
+    degree-20 Taylor polynomial, each matrix scaled to a norm <= 1 (truncation < 1e-19).
+    Batched numpy, so thousands of 4x4 blocks take milliseconds."""
+    norm = np.abs(A).sum(axis=2).max(axis=1)
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300)))).astype(int)
+    X = A / (2.0 ** s)[:, None, None]
+    eye = np.broadcast_to(np.eye(A.shape[1]), A.shape)
+    E = eye + X / 20.0
+    for j in range(19, 0, -1):                  # Horner: I + X/1 (I + X/2 (... (I + X/20)))
+        E = eye + (X @ E) / j
+    for k in range(int(s.max(initial=0))):
+        sel = s > k
+        E[sel] = E[sel] @ E[sel]
+    return E
+
+
 TABLE_DX_M = 0.2  # grid spacing of the contact-wire shape tables [m] (cubic Hermite: error ~(k dx)^4/384)
 
 
@@ -329,13 +346,18 @@ class CatenaryModel:
         hit = self._coef_cache.get(dt)
         if hit is None:
             n = self.n
+            # state [eta, deta, f, df/dt]; balanced by D = diag(1/w, 1, w, w) so every block has
+            # a norm ~ max(w dt, 1), which keeps the scaling-and-squaring round-off at ~1e-15
+            w = self.eig_omega
             A = np.zeros((n, 4, 4))
-            A[:, 0, 1] = 1.0
-            A[:, 1, 0] = -self.eig_omega ** 2
-            A[:, 1, 1] = -self.eig_c
-            A[:, 1, 2] = 1.0
-            A[:, 2, 3] = 1.0 / dt
-            E = scipy.linalg.expm(A * dt)     # x1 = Phi x0 + G0 f0 + G1 (f1 - f0)
+            A[:, 0, 1] = w * dt
+            A[:, 1, 0] = -w * dt
+            A[:, 1, 1] = -self.eig_c * dt
+            A[:, 1, 2] = w * dt
+            A[:, 2, 3] = 1.0
+            E = expm_stack(A)
+            d = np.stack([1 / w, np.ones(n), w, w], axis=1)
+            E = E * d[:, :, None] / d[:, None, :]      # back to x1 = Phi x0 + G0 f0 + G1 (f1 - f0)
             Cf = np.empty((2, 4, n))
             Cf[0, 0], Cf[0, 1], Cf[0, 2], Cf[0, 3] = E[:, 0, 0], E[:, 0, 1], E[:, 0, 2] - E[:, 0, 3], E[:, 0, 3]
             Cf[1, 0], Cf[1, 1], Cf[1, 2], Cf[1, 3] = E[:, 1, 0], E[:, 1, 1], E[:, 1, 2] - E[:, 1, 3], E[:, 1, 3]
