@@ -1,4 +1,4 @@
-"""``modalcat`` command line: run scenarios, build the FMUs."""
+"""``modalcat`` command line: run scenarios, build the FMUs, export a scenario as SSP."""
 from __future__ import annotations
 
 import argparse
@@ -63,6 +63,18 @@ def _build(args) -> int:
     return 0
 
 
+def _export_ssp(args) -> int:
+    from .scenario import load_scenario
+    from .ssp import export_ssp
+    scenario = load_scenario(args.scenario)
+    path = export_ssp(scenario, args.out)
+    print(f"SSP package: {path}")
+    if scenario.catenary_file:
+        cat = path.with_name(path.stem + "_catenary.toml")
+        print(f"catenary file (referenced by absolute path, keep it with the package): {cat}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="modalcat", description="Modal pantograph-catenary "
                                      "dynamics: FMI co-simulation and EN 50318 validation.")
@@ -79,6 +91,11 @@ def main(argv=None) -> int:
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")
     b.set_defaults(func=_build)
+    e = sub.add_parser("export-ssp", help="write the scenario as an SSP 1.0 package (FMUs, "
+                       "connections, parameters) for libcosim, fmpy and other SSP tools")
+    e.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    e.add_argument("out", help="the .ssp file to write")
+    e.set_defaults(func=_export_ssp)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

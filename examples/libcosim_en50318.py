@@ -15,10 +15,10 @@ in parallel from the values of the previous communication point (Jacobi), at 0.5
 
 libcosim observes the contact force, the position and the wire height with a time-series
 observer; the EN 50318 figures are then computed from those series by ``cosim.metrics`` (the
-code ``modalcat run`` uses).  ``--compare`` also runs ``scenarios/en50318_2002_250.toml`` through
-our own master (``cosim.master.run_scenario_cosim``) and prints the relative differences.
+code ``modalcat run`` uses).  ``--compare`` also runs ``modalcat run
+scenarios/en50318_2002_250.toml`` (in its own process) and prints the relative differences.
 
-Run it (about 10–60 s, most of it the 8.64 s of simulated time)::
+Run it (10-20 s on an idle 2-core machine, most of it the 8.64 s of simulated time)::
 
     python examples/libcosim_en50318.py                 # figures from libcosim
     python examples/libcosim_en50318.py --compare       # ... and against modalcat run
@@ -28,8 +28,10 @@ Start-up: libcosim leaves initialisation mode in all slaves at once, after excha
 values the slaves report *in* initialisation mode; our FMUs compute their real initial outputs
 only in exitInitializationMode, so the catenary starts without the static contact force while
 the pantograph starts pressed against a wire at height 0.  That gives a start-up transient at
-x = 0 (about 330 N for a few steps) that ``modalcat run`` avoids with its static initialisation;
-it has died out long before the statistics window 240–360 m (3.5 s later).
+x = 0 (about 330 N for a few steps) that ``modalcat run`` avoids with its static initialisation.
+The weakly damped catenary carries it on: measured against ``modalcat run``, the mean differs by
+-0.04 %, σ by +1.6 %, the actual minimum by -18 % in the window 240-360 m.  Our own master
+given the same start reproduces libcosim's contact force sample by sample (tests/test_libcosim.py).
 
 Exit: the process loads pythonfmu FMU binaries, whose exit handling reads freed memory (DESIGN.md
 §4); ``cosim.fmu_exit.install_exit_guard()`` is called first, so the process ends with status 0.
@@ -59,13 +61,16 @@ NS = 1_000_000_000  # libcosim time unit: nanoseconds
 
 def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.0,
                  step_s: float = 0.5e-3, duration_s: float = 8.64, f_cutoff_hz: float = 60.0,
-                 catenary_file: str = "", x0_m: float = 0.0) -> dict:
+                 catenary_file: str = "", x0_m: float = 0.0,
+                 uplift_window: tuple[float, float] | None = (240.0, 360.0)) -> dict:
     """Co-simulate catenary + pantograph in libcosim; return the observed series.
 
     ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (cosim.build.cached_fmus()).
     Returns {"t", "x", "F", "w", "y_head", "uplift_max"} (numpy arrays, one sample per
     communication point t_i = i·step_s, i = 0..n, row 0 after initialisation) plus
-    "init_s" (loading + initialisation + first step) and "wall_s" (the remaining steps).
+    "init_s" (loading + initialisation + first step), "wall_s" (the remaining steps) and
+    "uplift_window" (the window set on the catenary's uplift_start_m/uplift_end_m, or None if the
+    FMU has no such parameters).
     """
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
@@ -109,6 +114,12 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
         check(execution.real_initial_value(pan, rp[name], float(value)), f"P1.{name}")
     check(execution.boolean_initial_value(pan, rp["internal_contact"], True),
           "P1.internal_contact")
+    if uplift_window and {"uplift_start_m", "uplift_end_m"} <= set(rc):
+        # as modalcat run does: uplift_max covers only the registration arms in the window
+        for name, value in zip(("uplift_start_m", "uplift_end_m"), uplift_window):
+            check(execution.real_initial_value(cat, rc[name], float(value)), f"catenary.{name}")
+    else:
+        uplift_window = None
 
     # the three plain connections (connect_* return 0 on success)
     for src, out, dst, inp in ((pan, rp["x"], cat, rc["x_1"]),
@@ -148,20 +159,26 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
             out["t"] = np.array(list(tp0) + list(tp), dtype=np.int64) * (1.0 / NS)
     out["init_s"], out["wall_s"] = t1 - t0, t2 - t1
     out["steps"] = n
+    out["uplift_window"] = uplift_window
     del observer, execution, local
     return out
 
 
 def figures_of(series: dict, start_m: float = 240.0, end_m: float = 360.0,
                lowpass_hz: float = 20.0) -> dict:
-    """EN 50318 figures from observed series, with cosim.metrics as `modalcat run` does.
+    """EN 50318 figures from observed series, with cosim.metrics as `modalcat run` does
+    (cosim.run.evaluate for one pantograph).
 
-    Uplift at the support: the catenary FMU's uplift_max output (largest over all registration
-    arms now), maximum over the samples with the pantograph in the window."""
+    Uplift at the support: the catenary FMU's uplift_max output, maximum over the run; when the
+    FMU has no uplift window parameters (older builds: all arms of the section), only over the
+    samples with the pantograph in the window, so that the start-up transient at x = 0 is left
+    out."""
     from cosim import metrics
     fig = metrics.contact_figures(series["t"], series["x"], series["F"], start_m=start_m,
                                   end_m=end_m, lowpass_hz=lowpass_hz)
-    inside = (series["x"] >= start_m) & (series["x"] <= end_m)
+    inside = None
+    if series.get("uplift_window") is None:
+        inside = (series["x"] >= start_m) & (series["x"] <= end_m)
     fig["uplift_max_mm"] = metrics.uplift_max_mm(series["uplift_max"], time_mask=inside)
     return {key: fig[key] for key in metrics.FIGURES}
 
@@ -215,13 +232,13 @@ def main(argv=None) -> int:
               f"{series['F'][-1]:.6g} N; initialisation {series['init_s']:.1f} s, "
               f"stepping {series['wall_s']:.1f} s")
         return 0
+    from cosim import metrics
     lib = figures_of(series)
     report = {"libcosim": lib,
               "run": {"init_s": series["init_s"], "wall_s": series["wall_s"],
                       "steps": series["steps"], "simulated_s": float(series["t"][-1]),
                       "F_first_steps_N": [float(f) for f in series["F"][:3]]}}
-    from cosim import metrics
-    names = [lib]
+    columns = [dict(lib, name="libcosim")]
     if args.compare:
         import tempfile
         with tempfile.TemporaryDirectory(prefix="modalcat_run_") as tmp:
@@ -229,12 +246,11 @@ def main(argv=None) -> int:
         report["modalcat"] = ours
         report["relative"] = {k: (lib[k] - ours[k]) / abs(ours[k]) if ours[k] else None
                               for k in metrics.FIGURES}
-        names.append({k: ours[k] for k in metrics.FIGURES})
-    tables = [dict(f, name=n) for f, n in zip(names, ("libcosim", "modalcat run"))]
-    print(metrics.format_table(tables, metrics.acceptance_rows(lib, "EN 50318:2002", 250)))
+        columns.append(dict(ours, name="modalcat run"))
+    print(metrics.format_table(columns, metrics.acceptance_rows(lib, "EN 50318:2002", 250)))
     if args.compare:
-        print("relative difference libcosim vs modalcat run: " + ", ".join(
-            f"{k} {100 * v:+.3f} %" for k, v in report["relative"].items() if v is not None))
+        print("libcosim relative to modalcat run: " + ", ".join(
+            f"{k} {100 * v:+.2f} %" for k, v in report["relative"].items() if v is not None))
     print(f"libcosim: {report['run']['simulated_s']:.3f} s simulated, {series['steps']} steps; "
           f"initialisation {series['init_s']:.1f} s, stepping {series['wall_s']:.1f} s")
     if args.json:

@@ -163,11 +163,16 @@ class ModalCatenary(SlaveSupport):
         return [float(getattr(self, f"F_{k}")) for k in range(1, self.n_pantographs + 1)]
 
     def _check_inputs(self) -> str | None:
-        for k in range(1, N_MAX + 1):
-            for name in (f"x_{k}", f"F_{k}"):
-                v = getattr(self, name)
-                if not math.isfinite(v):
-                    return f"input {name} = {v!r}: must be finite"
+        """None if the inputs of the served pantographs are finite (they are then kept in
+        self._xF for the step), else the message naming the first bad one."""
+        x, F = self._x(), self._F()
+        if not math.isfinite(sum(x) + sum(F)):
+            for k in range(1, len(x) + 1):
+                for name in (f"x_{k}", f"F_{k}"):
+                    v = getattr(self, name)
+                    if not math.isfinite(v):
+                        return f"input {name} = {v!r}: must be finite"
+        self._xF = (x, F)
         return None
 
     def _outputs(self) -> None:
@@ -175,16 +180,15 @@ class ModalCatenary(SlaveSupport):
         if self._arms is None:
             x = model.support_x
             self._arms = (x >= self.uplift_start_m) & (x <= self.uplift_end_m)
-        w, v = model.contact_height(self._x())
+        w, v = model.contact_height(self._xF[0])
         for k, (wn, vn) in enumerate(self._names[:len(w)]):
             setattr(self, wn, float(w[k]))
             setattr(self, vn, float(v[k]))
-        uplift = model.support_uplift()[self._arms]
-        self.uplift_max = float(uplift.max()) if len(uplift) else 0.0
+        self.uplift_max = float(model.support_uplift()[self._arms].max()) if self._arms.any() else 0.0
         self.n_slack = model.n_slack
 
     def _advance(self, dt: float) -> None:
-        self._model.step(dt, self._x(), self._F())
+        self._model.step(dt, *self._xF)
 
     def _ready(self) -> bool:
         return self._model is not None

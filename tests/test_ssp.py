@@ -1,0 +1,301 @@
+"""SSP export (`modalcat export-ssp`), the package run by fmpy and by libcosim, and the variable
+tables of docs/use_in_your_tool.md (generated from the FMUs by cosim.vartable).
+
+The short scenario: a 3-span catenary file, modes to 20 Hz, 0.5 s at 250 km/h from x0 = 60 m.
+Measured: both tools end at F ≈ 103.9 N (static force 120 N); fmpy's simulate_ssp feeds the
+first step with zeros on all inputs where libcosim passes the outputs after initialisation,
+which changes the final force by 1.3e-4 (relative); with libcosim given fmpy's first step the
+two agree to ~3e-11.  Each tool runs in its own process (see cosim/ssp.py).
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+import io
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from conftest import short_catenary_dict, write_toml
+from cosim import cli
+from cosim.errors import InputError
+from cosim.ssp import export_ssp, read_ssd_parameters
+from cosim.vartable import doc_tables, markdown_table, variable_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "use_in_your_tool.md"
+HAS_LIBCOSIM = importlib.util.find_spec("libcosimpy") is not None
+F_STATIC = 120.0
+X0 = 60.0
+DURATION = 0.5
+H = 0.5e-3
+
+SHORT = f"""[simulation]
+speed_kmh = 250.0
+macro_step_s = {H}
+f_cutoff_hz = 20.0
+duration_s = {DURATION}
+
+[catenary]
+file = "cat3.toml"
+
+[[pantograph]]
+name = "P1"
+x0_m = {X0}
+
+[pantograph.params]
+F_static = {F_STATIC}
+
+[analysis]
+start_m = 60.0
+end_m = 90.0
+"""
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    from cosim.build import cached_fmus
+    return cached_fmus()
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory, fmus):
+    """The short scenario exported with the CLI: {"dir", "scenario", "ssp", "stdout"}."""
+    d = tmp_path_factory.mktemp("ssp")
+    write_toml(d / "cat3.toml", short_catenary_dict(3))
+    (d / "short.toml").write_text(SHORT)
+    ssp = d / "out" / "short.ssp"
+    ssp.parent.mkdir()
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["export-ssp", str(d / "short.toml"), str(ssp)])
+    assert rc == 0
+    return {"dir": d, "scenario": d / "short.toml", "ssp": ssp, "stdout": buf.getvalue()}
+
+
+def _sha(path_or_bytes) -> str:
+    data = path_or_bytes if isinstance(path_or_bytes, bytes) else Path(path_or_bytes).read_bytes()
+    return hashlib.sha256(data).hexdigest()
+
+
+# --------------------------------------------------------------------------- the package
+
+def test_package_holds_ssd_and_the_fmus(short, fmus):
+    with zipfile.ZipFile(short["ssp"]) as zf:
+        names = set(zf.namelist())
+        assert names == {"SystemStructure.ssd", "resources/ModalCatenary.fmu",
+                         "resources/LumpedPantograph.fmu"}
+        for name in ("ModalCatenary", "LumpedPantograph"):
+            assert _sha(zf.read(f"resources/{name}.fmu")) == _sha(fmus[name])
+    assert str(short["ssp"]) in short["stdout"]
+
+
+def test_ssd_validates_against_the_ssp_schema(short):
+    from fmpy.ssp.ssd import read_ssd
+    ssd = read_ssd(str(short["ssp"]), validate=True)   # raises on a schema violation
+    assert ssd.version == "1.0"
+    assert [c.name for c in ssd.system.elements] == ["catenary", "P1"]
+
+
+def test_ssd_connections_parameters_and_experiment(short):
+    info = read_ssd_parameters(short["ssp"])
+    assert info["start"] == 0.0 and info["stop"] == pytest.approx(DURATION, abs=1e-12)
+    assert info["step"] == H
+    assert sorted(info["connections"]) == sorted([("P1", "x", "catenary", "x_1"),
+                                                  ("P1", "F_contact", "catenary", "F_1"),
+                                                  ("catenary", "w_1", "P1", "w_wire")])
+    cat, pan = info["components"]["catenary"], info["components"]["P1"]
+    assert cat["source"] == "resources/ModalCatenary.fmu"
+    assert pan["source"] == "resources/LumpedPantograph.fmu"
+    copy = short["ssp"].with_name("short_catenary.toml")
+    assert cat["parameters"]["catenary_file"] == str(copy)
+    assert copy.read_bytes() == (short["dir"] / "cat3.toml").read_bytes()
+    assert cat["parameters"]["f_cutoff_hz"] == 20.0
+    assert cat["parameters"]["n_pantographs"] == 1
+    assert pan["parameters"] == {"speed_kmh": 250.0, "x0": X0, "internal_contact": True,
+                                 "F_static": F_STATIC}
+    assert pan["connectors"]["w_wire"] == ("input", "Real")
+    assert cat["connectors"]["w_1"] == ("output", "Real")
+    assert "x_2" not in cat["connectors"]          # only the contact points in use
+
+
+def test_two_pantographs_and_builtin_catenary(tmp_path, fmus):
+    out = export_ssp(ROOT / "scenarios" / "two_pantographs_250.toml", tmp_path / "two.ssp", fmus)
+    info = read_ssd_parameters(out)
+    expected = []
+    for k, name in ((1, "leading"), (2, "trailing")):
+        expected += [(name, "x", "catenary", f"x_{k}"), (name, "F_contact", "catenary", f"F_{k}"),
+                     ("catenary", f"w_{k}", name, "w_wire")]
+    assert sorted(info["connections"]) == sorted(expected)
+    cat = info["components"]["catenary"]["parameters"]
+    assert "catenary_file" not in cat and cat["n_pantographs"] == 2
+    assert info["components"]["leading"]["parameters"]["x0"] == 200.0
+    assert info["stop"] == pytest.approx(400.0 / (250.0 / 3.6), abs=H)   # leader: 200 -> 600 m
+    with zipfile.ZipFile(out) as zf:
+        assert sum(n.endswith(".fmu") for n in zf.namelist()) == 2   # one pantograph FMU, shared
+    assert not (tmp_path / "two_catenary.toml").exists()
+
+
+# --------------------------------------------------------------------------- bad input
+
+def _third_party_scenario(d: Path, mode: str, position: str | None = None) -> Path:
+    pos = f'position = "{position}"\n' if position else ""
+    (d / "tp.toml").write_text(f"""[simulation]
+speed_kmh = 250.0
+duration_s = 6.0
+
+[[pantograph]]
+name = "vendor"
+fmu = "Vendor.fmu"
+
+[pantograph.mapping]
+mode = "{mode}"
+force = "force_N"
+displacement = "height_m"
+{pos}
+[pantograph.mapping.parameters]
+uplift_N = 120.0
+""")
+    return d / "tp.toml"
+
+
+_FAKE_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="Vendor" guid="{{0}}" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="Vendor"/>
+  <ModelVariables>
+    <ScalarVariable name="uplift_N" valueReference="0" causality="parameter" variability="fixed"><Real start="100"/></ScalarVariable>
+    <ScalarVariable name="height_m" valueReference="1" causality="input"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="force_N" valueReference="2" causality="output"><Real/></ScalarVariable>
+    <ScalarVariable name="pos_m" valueReference="3" causality="output"><Real/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="3"/><Unknown index="4"/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def _fake_fmu(path: Path) -> Path:
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("modelDescription.xml", _FAKE_MD)
+    return path
+
+
+@pytest.mark.parametrize("mode, position, words", [
+    ("force_in", None, "contact law"),
+    ("displacement_in", None, "x = x0 + v*t"),
+])
+def test_unexportable_third_party_pantograph_is_input_error(tmp_path, fmus, mode, position,
+                                                            words, capsys):
+    _fake_fmu(tmp_path / "Vendor.fmu")
+    scenario = _third_party_scenario(tmp_path, mode, position)
+    with pytest.raises(InputError) as err:
+        export_ssp(scenario, tmp_path / "x.ssp", fmus)
+    msg = str(err.value)
+    assert "[[pantograph]][1].mapping.mode" in msg and "'vendor'" in msg and words in msg
+    assert "\n" not in msg
+    assert cli.main(["export-ssp", str(scenario), str(tmp_path / "x.ssp")]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "vendor" in captured.err
+    assert not (tmp_path / "x.ssp").exists()
+
+
+def test_displacement_in_third_party_with_position_exports(tmp_path, fmus):
+    _fake_fmu(tmp_path / "Vendor.fmu")
+    scenario = _third_party_scenario(tmp_path, "displacement_in", "pos_m")
+    info = read_ssd_parameters(export_ssp(scenario, tmp_path / "v.ssp", fmus))
+    assert sorted(info["connections"]) == sorted([
+        ("vendor", "pos_m", "catenary", "x_1"), ("vendor", "force_N", "catenary", "F_1"),
+        ("catenary", "w_1", "vendor", "height_m")])
+    assert info["components"]["vendor"]["source"] == "resources/Vendor.fmu"
+    assert info["components"]["vendor"]["parameters"] == {"uplift_N": 120.0}
+
+
+@pytest.mark.parametrize("out, words", [("x.zip", ".ssp file"), ("no/such/dir/x.ssp", "does not")])
+def test_bad_output_path(short, tmp_path, out, words, capsys):
+    rc = cli.main(["export-ssp", str(short["scenario"]), str(tmp_path / out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and words in err and err.count("\n") == 1
+
+
+def test_bad_scenario_is_exit_2(tmp_path, capsys):
+    (tmp_path / "bad.toml").write_text("[simulation]\nspeed_kmh = -1.0\n")
+    assert cli.main(["export-ssp", str(tmp_path / "bad.toml"), str(tmp_path / "x.ssp")]) == 2
+    assert "simulation.speed_kmh = -1.0" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- running it
+
+def _run_tool(args, cwd):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in
+                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return subprocess.Popen([sys.executable, "-m", "cosim.ssp", *map(str, args)], cwd=cwd,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.skipif(not HAS_LIBCOSIM, reason="libcosimpy is not installed")
+def test_package_runs_in_fmpy_and_libcosim(short):
+    d = short["dir"]
+    jobs = {"fmpy": ["fmpy", short["ssp"], "--json", d / "fmpy.json"],
+            "libcosim": ["libcosim", short["ssp"], "--json", d / "lc.json"],
+            "libcosim_fmpy_start": ["libcosim", short["ssp"], "--fmpy-start",
+                                    "--json", d / "lc0.json"]}
+    procs = {k: _run_tool(a, d) for k, a in list(jobs.items())[:2]}
+    done = {k: p.communicate(timeout=300) + (p.returncode,) for k, p in procs.items()}
+    p = _run_tool(jobs["libcosim_fmpy_start"], d)
+    done["libcosim_fmpy_start"] = p.communicate(timeout=300) + (p.returncode,)
+    for k, (out, err, rc) in done.items():
+        assert rc == 0 and "corrupted" not in err, f"{k}: {err[-3000:]}"
+    fm = json.loads((d / "fmpy.json").read_text())
+    lc = json.loads((d / "lc.json").read_text())
+    l0 = json.loads((d / "lc0.json").read_text())
+    n = round(DURATION / H)
+    for s in (fm, lc, l0):
+        assert len(s["t"]) == n and s["t"][-1] == pytest.approx(DURATION, abs=1e-12)
+        assert s["P1.x"][-1] == pytest.approx(X0 + 250.0 / 3.6 * DURATION, rel=1e-12)
+    f_fmpy, f_lc, f_l0 = (s["P1.F_contact"][-1] for s in (fm, lc, l0))
+    assert abs(f_fmpy - F_STATIC) <= 0.2 * F_STATIC          # plausible
+    assert abs(f_l0 - f_fmpy) <= 1e-6 * abs(f_fmpy)          # same start: same force
+    assert abs(f_lc - f_fmpy) <= 1e-3 * abs(f_fmpy)          # fmpy's zero first step only
+    # the whole contact-force series, not only its end
+    worst = max(abs(a - b) for a, b in zip(fm["P1.F_contact"], l0["P1.F_contact"]))
+    assert worst <= 1e-6 * F_STATIC
+    print(f"\nF(0.5 s): fmpy {f_fmpy:.9f} N, libcosim {f_lc:.9f} N, "
+          f"libcosim with fmpy's first step {f_l0:.9f} N")
+
+
+# --------------------------------------------------------------------------- variable tables
+
+def test_vartable_units_and_causalities(fmus):
+    rows = {r["variable"]: r for r in variable_rows(fmus["ModalCatenary"])}
+    assert rows["w_1"]["causality"] == "output" and rows["w_1"]["unit"] == "m"
+    assert rows["F_1"]["causality"] == "input" and rows["F_1"]["unit"] == "N"
+    assert rows["f_cutoff_hz"]["start"] == "60" and rows["f_cutoff_hz"]["unit"] == "Hz"
+    assert rows["catenary_file"]["start"] == '""' and rows["catenary_file"]["type"] == "String"
+    assert not rows["w_1"]["description"].endswith("]")
+    rows = {r["variable"]: r for r in variable_rows(fmus["LumpedPantograph"])}
+    assert rows["internal_contact"]["type"] == "Boolean"
+    assert rows["c1"]["unit"] == "N s/m"
+
+
+def test_vartable_cli_prints_the_table(fmus):
+    proc = subprocess.run([sys.executable, "-m", "cosim.vartable", str(fmus["ModalCatenary"])],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == markdown_table(fmus["ModalCatenary"])
+
+
+def test_doc_tables_are_the_generated_ones(fmus):
+    """docs/use_in_your_tool.md holds the generator's tables of the FMUs as built now
+    (regenerate: python -m cosim.vartable --update-doc docs/use_in_your_tool.md)."""
+    tables = doc_tables(DOC)
+    assert set(tables) == {"ModalCatenary.fmu", "LumpedPantograph.fmu"}
+    for name, text in tables.items():
+        assert text == markdown_table(fmus[name.removesuffix(".fmu")]), (
+            f"{DOC.name}: the {name} table differs from the FMU's modelDescription; run "
+            "python -m cosim.vartable --update-doc docs/use_in_your_tool.md")
