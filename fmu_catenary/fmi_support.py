@@ -71,6 +71,23 @@ class SlaveSupport(Fmi2Slave):
     """
 
     STATE_KEY = "~core"
+    _initializing = False
+
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def _output_getter(self, name: str):
+        """Getter of an output. In initialization mode it first calls ``_init_outputs()``, so a
+        master that exchanges values before exitInitializationMode (libcosim does) sees the
+        static start for the parameters and inputs set so far; errors wait for exit."""
+        def get():
+            if self._initializing:
+                try:
+                    self._init_outputs()
+                except Exception:  # reported by exit_initialization_mode
+                    pass
+            return getattr(self, name)
+        return get
 
     def _log_error(self, msg: str) -> None:
         # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format

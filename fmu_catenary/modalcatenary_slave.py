@@ -81,10 +81,12 @@ class ModalCatenary(SlaveSupport):
         for k in range(1, N_MAX + 1):
             self.register_variable(Real(
                 f"w_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                getter=self._output_getter(f"w_{k}"),
                 description=f"contact-wire height at x_{k} relative to the nominal height "
                             f"(static sag included), upward positive [m]"))
             self.register_variable(Real(
                 f"v_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                getter=self._output_getter(f"v_{k}"),
                 description=f"vertical velocity of the contact wire at x_{k}, upward positive "
                             f"[m/s]"))
         self.register_variable(Real(
@@ -114,7 +116,17 @@ class ModalCatenary(SlaveSupport):
         except Exception as exc:  # never let an exception reach the binary unprepared
             self._raise_to_host(f"setup_experiment: start_time = {start_time!r}: {exc}")
 
+    def _init_outputs(self) -> None:
+        """Static start for the parameters and inputs set so far (the modal basis is built on
+        first use and reused at exit unless a parameter changes)."""
+        if self._check_parameters() is None and self._check_inputs() is None:
+            self._build()
+            self._arms = None
+            self._model.set_static_contact(*self._xF)
+            self._outputs()
+
     def exit_initialization_mode(self):
+        self._initializing = False
         try:
             msg = self._check_parameters() or self._check_inputs()
             if msg is None:

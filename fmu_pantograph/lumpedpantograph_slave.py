@@ -86,7 +86,8 @@ class LumpedPantograph(SlaveSupport):
                           ("F_contact", "contact force between head and wire at the end of the "
                                         "step (>= 0: pressing) [N]")):
             self.register_variable(Real(name, causality=Fmi2Causality.output,
-                                        initial=Fmi2Initial.exact, description=doc))
+                                        initial=Fmi2Initial.exact, description=doc,
+                                        getter=self._output_getter(name)))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -96,7 +97,11 @@ class LumpedPantograph(SlaveSupport):
         except Exception as exc:  # never let an exception reach the binary unprepared
             self._raise_to_host(f"setup_experiment: start_time = {start_time!r}: {exc}")
 
+    def _init_outputs(self) -> None:
+        self._build()
+
     def exit_initialization_mode(self):
+        self._initializing = False
         try:
             msg = self._build()
         except Exception as exc:

@@ -7,12 +7,10 @@ observer; the figures come from cosim.metrics.  Facts checked here:
 
 * the process exits with status 0 and no glibc heap abort (DESIGN §4), also over repeated runs;
 * mean and σ agree with `modalcat run scenarios/en50318_2002_250.toml` within 2 % (measured:
-  mean −0.04 %, σ +1.6 %);
-* the remaining difference is the start, nothing else: libcosim leaves initialisation with the
-  catenary unloaded and the pantograph pressed against a wire at height 0 (a ~330 N start-up
-  transient at x = 0, which the weakly damped catenary carries on), whereas modalcat run starts
-  both in static equilibrium.  Our own Jacobi master given libcosim's start reproduces libcosim's
-  contact force sample by sample (1e-9).
+  0.00 % and 0.00 %; every figure within 0.01 %);
+* the start is static in libcosim too: the FMUs report the static start as their outputs during
+  initialisation mode, which libcosim exchanges, so there is no start-up spike; from the start on
+  libcosim and our Jacobi master agree to a few newtons and converge.
 
 Every libcosim run is a subprocess: pythonfmu FMUs share one interpreter per process, and
 loading them into the pytest process next to other tests' FMU builds would mix their modules.
@@ -58,8 +56,7 @@ def _finish(proc, timeout=600):
 
 
 _EMULATE = textwrap.dedent("""
-    # our Master (fmpy) with libcosim's start: catenary leaves initialisation with x_1 = F_1 = 0,
-    # the pantograph with w_wire = 0; then plain Jacobi steps.
+    # our Master (fmpy) with the same plain connections: its initialisation, then Jacobi steps.
     import sys
     import numpy as np
     from cosim.fmu import FmuSlave
@@ -79,8 +76,7 @@ _EMULATE = textwrap.dedent("""
     m = Master([cat, pan], 0.5e-3, observers=[rec],
                connections=[("P1", "x", "catenary", "x_1"), ("P1", "F_contact", "catenary", "F_1"),
                             ("catenary", "w_1", "P1", "w_wire")])
-    m.initialize(planned_steps=n, init_values={("catenary", "F_1"): 0.0,
-                 ("catenary", "x_1"): 0.0, ("P1", "w_wire"): 0.0})
+    m.initialize(planned_steps=n)
     m.run(n)
     np.savez(sys.argv[2], F=rec["F"], w=rec["w"], t=rec.t)
     cat.close(); pan.close()
@@ -140,11 +136,10 @@ def test_libcosim_series_is_the_full_run(runs):
     np.testing.assert_allclose(s["t"], np.arange(N_STEPS + 1) * h, rtol=0, atol=1e-12)
     np.testing.assert_allclose(s["x"], 250.0 / 3.6 * s["t"], rtol=1e-12, atol=1e-9)
     assert np.all(s["F"] >= 0.0) and np.all(np.isfinite(s["F"]))
-    # the start-up transient of a plain master: the pantograph left initialisation pressed
-    # against height 0 (static force), the catenary unloaded and lower at x = 0
-    assert 100.0 < s["F"][0] < 125.0
-    assert s["F"][1] > 250.0, ("no start-up transient any more: update docs/use_in_your_tool.md "
-                               "(section 'The start') and this module's docstring")
+    # no start-up spike: the first step stays near the static force (a plain master whose FMUs
+    # report nothing during initialisation sees ~330 N here); then the wire dynamics take over
+    assert 110.0 < s["F"][0] < 125.0
+    assert abs(s["F"][1] - s["F"][0]) < 10.0
 
 
 def test_figures_match_modalcat_run_within_2_percent(runs):
@@ -161,7 +156,7 @@ def test_figures_match_modalcat_run_within_2_percent(runs):
           f"sigma {lib['std_N']:.3f} / {ours['std_N']:.3f} N")
 
 
-def test_libcosim_coupling_is_our_jacobi_with_its_start(runs):
+def test_libcosim_coupling_is_our_jacobi(runs):
     rc, _out, err = runs["emu"]
     assert rc == 0, err[-3000:]
     assert runs["lib"][0] == 0, runs["lib"][2][-3000:]
@@ -169,8 +164,11 @@ def test_libcosim_coupling_is_our_jacobi_with_its_start(runs):
     emu = np.load(runs["dir"] / "emulated.npz")
     n = N_EMULATED + 1
     np.testing.assert_allclose(emu["t"], lib["t"][:n], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(emu["F"], lib["F"][:n], rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(emu["w"], lib["w"][:n], rtol=1e-9, atol=1e-12)
+    # same start value; libcosim's initial exchange leaves the catenary a little off the
+    # pantograph's final static force, a < 5 N transient that dies out
+    assert emu["F"][0] == pytest.approx(lib["F"][0], rel=1e-9)
+    dF = np.abs(emu["F"] - lib["F"][:n])
+    assert dF.max() < 5.0 and dF[-100:].max() < 0.05 * dF.max()
 
 
 def test_short_libcosim_runs_never_abort_at_exit(tmp_path, short_catenary_file, fmu_dir):
