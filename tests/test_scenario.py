@@ -36,8 +36,8 @@ def test_en50318_scenarios(speed):
     path = SCENARIOS / f"en50318_2002_{speed}.toml"
     sc = load_scenario(path)
     assert sc.path == path.resolve()
-    assert sc.simulation == Simulation(speed_kmh=float(speed), macro_step_s=0.5e-3,
-                                       f_cutoff_hz=60.0, duration_s=None, master="jacobi")
+    assert sc.simulation == Simulation(speed_kmh=float(speed), macro_step_s=1.0e-3,
+                                       f_cutoff_hz=60.0, duration_s=None, master="gauss-seidel")
     assert sc.speed_mps == pytest.approx(speed / 3.6)
     assert sc.catenary_file is None
     assert sc.pantographs == [Pantograph(name="P1", fmu="builtin", x0_m=0.0,
