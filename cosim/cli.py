@@ -44,7 +44,7 @@ def _run(args) -> int:
         rows = compare(figures, mono_figs)
         main.run["compare_monolithic"] = rows
         main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
-    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot)
+    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat)
     print(metrics.format_table(figures, acceptance))
     if args.compare_monolithic:
         print(format_comparison(main.run["compare_monolithic"]))

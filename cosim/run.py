@@ -47,8 +47,10 @@ def evaluate(result, scenario):
     return figures, acceptance
 
 
-def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True):
-    """metrics.json, timeseries.csv and report.png, replacing ``out_dir`` atomically."""
+def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, catenary=None):
+    """metrics.json, timeseries.csv and report.png, replacing ``out_dir`` atomically.
+    ``catenary`` (the loaded description) gives the support and dropper lines of the plot; by
+    default they are the result's own (the co-simulation knows only the uplift it observed)."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
@@ -68,8 +70,10 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True):
                       "F_filtered_N": metrics.lowpass_filter(result.t, result.F[:, k], a.lowpass_hz),
                       "w_m": result.w[:, k], "figures": figures[k]}
                      for k, n in enumerate(result.names)]
-            report.write_report_png(tmp / "report.png", pants, support_x=result.support_x,
-                                    dropper_x=result.dropper_x, window_m=(a.start_m, a.end_m),
+            sx, dx = ((catenary.support_x, catenary.dropper_x) if catenary is not None
+                      else (result.support_x, result.dropper_x))
+            report.write_report_png(tmp / "report.png", pants, support_x=sx,
+                                    dropper_x=dx, window_m=(a.start_m, a.end_m),
                                     uplift_m=result.uplift, acceptance=acceptance,
                                     title=f"{scenario.path.name}: {result.run.get('master')}")
         old = None
