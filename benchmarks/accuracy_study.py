@@ -61,13 +61,9 @@ def main():
             lines.append(row(f"co-simulation {ordering} {h * 1e3:g} ms", figures(res, sc), ref))
         print(lines[-3:], flush=True)
     lines += ["", "## Cutoff frequency (monolithic, 0.5 ms)", "", head]
-    f60 = None
     for f in (20.0, 40.0, 60.0, 80.0):
         sc = with_sim(base, f_cutoff_hz=f, macro_step_s=0.5e-3)
-        fig = figures(run_monolithic(sc), sc)
-        if f == 60.0:
-            f60 = fig
-        lines.append(row(f"{f:g} Hz", fig))
+        lines.append(row(f"{f:g} Hz", figures(run_monolithic(sc), sc)))
         print(lines[-1], flush=True)
     Path(args.out).write_text("\n".join(lines) + "\n")
     print(f"written {args.out}")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 BUILTIN_CATENARY = Path(__file__).with_name("data") / "en50318_2002.toml"

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from conftest import ROOT, short_catenary_dict, write_toml
+from conftest import short_catenary_dict, write_toml
 
 GOOD = """
 [simulation]
