@@ -10,6 +10,8 @@ plus ``extra_spans`` at each end, the messenger over the section. Discrete eleme
   down to -F_b = -pi^2 EI_d / L^2, then constant -F_b: seed §3.1, Fig. 3);
 - registration arms: springs of Eq. 14 stiffness with 1/3 of the arm mass on the contact wire;
 - masts: stiff springs holding the messenger at the interior supports (its ends are clamped);
+- stitch wires (optional): tensioned beams around the interior supports, tied to the messenger,
+  carrying the droppers within their length (seed §3.3);
 - lumped clamp and dropper masses.
 
 Numerics. With every dropper linear the catenary is linear: M q'' + C q' + K q = f with M, K the
@@ -34,6 +36,7 @@ import scipy.linalg
 
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
+
 
 def expm_stack(A):
     """Matrix exponentials of a stack of small matrices (n, k, k): scaling and squaring with a
@@ -329,8 +332,8 @@ class CatenaryModel:
         self._at_cache = (None, None, None)
         self._any_slack = False
 
-    eta = property(lambda self: self._X[0], doc="eigen-coordinates of the motion about the static state")
-    deta = property(lambda self: self._X[1], doc="their rates")
+    eta = property(lambda self: self._X[0].copy(), doc="eigen-coordinates of the motion about the static state")
+    deta = property(lambda self: self._X[1].copy(), doc="their rates")
 
     def _at(self, x):
         """(shapes P (n_p, n), static heights (n_p,)) at positions x, cached for the last x."""
@@ -464,14 +467,14 @@ class CatenaryModel:
 
     def support_uplift(self):
         """Dynamic uplift of the contact wire at every registration arm [m] (w - w_static)."""
-        return self.B_arm @ self.eta
+        return self.B_arm @ self._X[0]
 
     def dropper_forces(self):
         """Tension in every dropper [N] (positive = tension)."""
-        e = self.B_drop @ self.eta
+        e = self.B_drop @ self._X[0]
         T = self.T0 + self.cat.droppers.stiffness_N_per_m * e
         if np.any(self.c_drop):
-            T = T + self.c_drop * (self.B_drop @ self.deta)
+            T = T + self.c_drop * (self.B_drop @ self._X[1])
         return T + self.g_slack
 
     @property
@@ -490,10 +493,10 @@ class CatenaryModel:
         linear catenary, minus 1/2 k (e - e*)^2 for every dropper compressed beyond its limit
         e* = -(T0 + F_b)/k (its actual potential grows linearly there, not quadratically)."""
         k = self.cat.droppers.stiffness_N_per_m
-        e = self.B_drop @ self.eta
+        e = self.B_drop @ self._X[0]
         beyond = np.minimum(e + (self.T0 + self.F_buckle) / k, 0.0)
-        return 0.5 * float(self.deta @ self.deta + (self.eig_omega ** 2 * self.eta) @ self.eta
-                           - k * beyond @ beyond)
+        eta, deta = self._X[0], self._X[1]
+        return 0.5 * float(deta @ deta + (self.eig_omega ** 2 * eta) @ eta - k * beyond @ beyond)
 
     def get_state(self) -> dict:
         """JSON-serialisable state; ``set_state`` restores it exactly."""
