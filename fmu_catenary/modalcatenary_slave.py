@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
 
 from fmu_catenary import CatenaryModel, load_catenary
@@ -48,6 +49,8 @@ class ModalCatenary(SlaveSupport):
         self.n_modes_contact = 0
         self.n_modes_messenger = 0
         self._names = [(f"w_{k}", f"v_{k}") for k in range(1, N_MAX + 1)]
+        self._x_names = [f"x_{k}" for k in range(1, N_MAX + 1)]
+        self._F_names = [f"F_{k}" for k in range(1, N_MAX + 1)]
         self._arms = None
         self._model = None
         self._built_with = None
@@ -169,10 +172,10 @@ class ModalCatenary(SlaveSupport):
         self.n_modes_contact, self.n_modes_messenger = model.n_modes_contact, model.n_modes_messenger
 
     def _x(self) -> list[float]:
-        return [float(getattr(self, f"x_{k}")) for k in range(1, self.n_pantographs + 1)]
+        return [float(getattr(self, name)) for name in self._x_names[:self.n_pantographs]]
 
     def _F(self) -> list[float]:
-        return [float(getattr(self, f"F_{k}")) for k in range(1, self.n_pantographs + 1)]
+        return [float(getattr(self, name)) for name in self._F_names[:self.n_pantographs]]
 
     def _check_inputs(self) -> str | None:
         """None if the inputs of the served pantographs are finite (they are then kept in
@@ -191,12 +194,12 @@ class ModalCatenary(SlaveSupport):
         model = self._model
         if self._arms is None:
             x = model.support_x
-            self._arms = (x >= self.uplift_start_m) & (x <= self.uplift_end_m)
+            self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
         w, v = model.contact_height(self._xF[0])
         for k, (wn, vn) in enumerate(self._names[:len(w)]):
             setattr(self, wn, float(w[k]))
             setattr(self, vn, float(v[k]))
-        self.uplift_max = float(model.support_uplift()[self._arms].max()) if self._arms.any() else 0.0
+        self.uplift_max = float(model.support_uplift(self._arms).max()) if len(self._arms) else 0.0
         self.n_slack = model.n_slack
 
     def _advance(self, dt: float) -> None:

@@ -330,6 +330,7 @@ class CatenaryModel:
         k = self.cat.droppers.stiffness_N_per_m
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
+        self._arm_cache = (None, None)
         self._any_slack = False
 
     eta = property(lambda self: self._X[0].copy(), doc="eigen-coordinates of the motion about the static state")
@@ -465,9 +466,17 @@ class CatenaryModel:
         P, ws = self._at(np.atleast_1d(np.asarray(x, dtype=float)))
         return P @ self._X[0] + ws, P @ self._X[1]
 
-    def support_uplift(self):
-        """Dynamic uplift of the contact wire at every registration arm [m] (w - w_static)."""
-        return self.B_arm @ self._X[0]
+    def support_uplift(self, arms=None):
+        """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
+        them, or those of the index array ``arms`` (numbered along support_x)."""
+        B = self.B_arm if arms is None else self._arm_rows(arms)
+        return B @ self._X[0]
+
+    def _arm_rows(self, arms):
+        key = tuple(int(a) for a in arms)
+        if self._arm_cache[0] != key:
+            self._arm_cache = (key, np.ascontiguousarray(self.B_arm[list(key)]))
+        return self._arm_cache[1]
 
     def dropper_forces(self):
         """Tension in every dropper [N] (positive = tension)."""
