@@ -473,9 +473,9 @@ class CatenaryModel:
         return B @ self._X[0]
 
     def _arm_rows(self, arms):
-        key = tuple(int(a) for a in arms)
-        if self._arm_cache[0] != key:
-            self._arm_cache = (key, np.ascontiguousarray(self.B_arm[list(key)]))
+        """Rows of B_arm for the index array ``arms``, cached for the last array object."""
+        if self._arm_cache[0] is not arms:
+            self._arm_cache = (arms, np.ascontiguousarray(self.B_arm[np.asarray(arms, dtype=int)]))
         return self._arm_cache[1]
 
     def dropper_forces(self):
