@@ -116,12 +116,13 @@ class RealRefs:
     the ctypes buffer passed to fmi2Get/SetReal.  Build with :meth:`FmuSlave.real_refs`.
     """
 
-    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_values")
+    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_n", "_c_values")
 
     def __init__(self, names: Sequence[str], vrs: Sequence[int]):
         self.names = tuple(names)
         self.n = len(self.names)
         self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
+        self._c_n = ctypes.c_size_t(self.n)
         self._c_values = (ctypes.c_double * self.n)()
         self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
             np.zeros(0, dtype=np.uint32)
@@ -138,12 +139,13 @@ class RealRefs:
 class IntRefs:
     """Precomputed Integer value references with their buffer (``values``: int32 numpy view)."""
 
-    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_values")
+    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_n", "_c_values")
 
     def __init__(self, names: Sequence[str], vrs: Sequence[int]):
         self.names = tuple(names)
         self.n = len(self.names)
         self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
+        self._c_n = ctypes.c_size_t(self.n)
         self._c_values = (ctypes.c_int * self.n)()
         self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
             np.zeros(0, dtype=np.uint32)
@@ -295,13 +297,23 @@ def _unregister_sink(key) -> None:
 
 # --------------------------------------------------------------------------- raw calls
 
+_C_TRUE = ctypes.c_int(1)                # fmi2True (noSetFMUStatePriorToCurrentPoint)
+_BARE = ctypes.CFUNCTYPE(ctypes.c_int)   # int f(...): arguments passed as ctypes objects as-is
+
+
 def _raw_function(fmu, name: str):
-    """The ctypes function *name* of fmpy's loaded FMU (prototyped by fmpy: returns the int
-    status), or fmpy's checked wrapper method (raises FMICallException) as a fallback."""
+    """The C function *name* of fmpy's loaded FMU (as fmpy prototyped it: returns the int
+    status), re-bound without argtypes so ctypes skips its per-argument conversion (~0.5 us a
+    call; every caller passes ctypes objects of the exact C types), or fmpy's checked wrapper
+    method (raises FMICallException) as a fallback."""
     f = getattr(fmu, "_functions", {}).get(name) if fmu.fmiCallLogger is None else None
     if f is None or getattr(f, "argtypes", None) is None or f.restype is not ctypes.c_int:
         return getattr(fmu, name)
-    return f
+    return _BARE(ctypes.cast(f, ctypes.c_void_p).value)
+
+
+def _closed(*args):
+    raise RuntimeError("the FMU instance is closed")
 
 
 def _status_exception(function: str, status: int) -> Exception:
@@ -423,6 +435,7 @@ class FmuSlave:
             self.close()
             raise err from None
         self._component = fmu.component
+        self._c_component = ctypes.c_void_p(fmu.component)   # for the hot-path calls
         # hot path: the C functions as fmpy loaded and prototyped them (argtypes/restype set in
         # fmpy's _loadFunctions), called directly; the status is checked here.  Falls back to
         # fmpy's checked wrappers if that layout is not there.
@@ -449,7 +462,8 @@ class FmuSlave:
     def do_step(self, t: float, h: float) -> None:
         """fmi2DoStep(t, h).  Raises FmuError "NAME at t=T s: MESSAGE" on failure."""
         try:
-            status = self._c_do_step(self._component, t, h, 1)
+            status = self._c_do_step(self._c_component, ctypes.c_double(t), ctypes.c_double(h),
+                                     _C_TRUE)
         except Exception as exc:
             raise self._error(exc, t) from None
         if status > 1:   # fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending
@@ -484,6 +498,8 @@ class FmuSlave:
                     pass
         finally:
             self._component = None
+            # the hot-path C functions point into the (maybe unloaded) library: cut them off
+            self._c_do_step = self._c_set_real = self._c_get_real = self._c_get_integer = _closed
             _unregister_sink(getattr(self, "_env", None))
             if self._state != "fatal":
                 self._state = "closed"
@@ -558,9 +574,10 @@ class FmuSlave:
         if type(refs) is not RealRefs:
             refs = RealRefs([str(v) for v in refs], refs)
         buf = refs.values
-        buf[:] = values
+        if values is not buf:
+            buf[:] = values
         try:
-            status = self._c_set_real(self._component, refs._c_vrs, refs.n, refs._c_values)
+            status = self._c_set_real(self._c_component, refs._c_vrs, refs._c_n, refs._c_values)
         except Exception as exc:
             raise self._error(exc, self._t) from None
         if status > 1:
@@ -572,7 +589,7 @@ class FmuSlave:
         if type(refs) is not RealRefs:
             refs = RealRefs([str(v) for v in refs], refs)
         try:
-            status = self._c_get_real(self._component, refs._c_vrs, refs.n, refs._c_values)
+            status = self._c_get_real(self._c_component, refs._c_vrs, refs._c_n, refs._c_values)
         except Exception as exc:
             raise self._error(exc, self._t) from None
         if status > 1:
@@ -586,7 +603,8 @@ class FmuSlave:
     def get_integers(self, refs: IntRefs) -> np.ndarray:
         """Values of the Integer variables *refs* (the IntRefs buffer, overwritten next call)."""
         try:
-            status = self._c_get_integer(self._component, refs._c_vrs, refs.n, refs._c_values)
+            status = self._c_get_integer(self._c_component, refs._c_vrs, refs._c_n,
+                                         refs._c_values)
         except Exception as exc:
             raise self._error(exc, self._t) from None
         if status > 1:

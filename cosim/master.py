@@ -223,7 +223,7 @@ class Recorder:
         self._tbuf[k] = t
         row = self._buf[k]
         if self._contiguous:
-            np.take(values, self._var_idx, out=row)
+            values.take(self._var_idx, out=row)
         else:
             row[self._var_cols] = values[self._var_idx]
             for col, expr, idx in self._exprs:
@@ -263,7 +263,7 @@ class _Plan:
     int_hi: int = 0
     in_names: list = field(default_factory=list)
     in_refs: Any = None        # refs of the linked inputs (None: nothing to set)
-    in_buf: np.ndarray = None  # their values, filled every step
+    in_buf: np.ndarray = None  # their values, filled every step (the refs' own buffer if any)
     gather: np.ndarray = None  # value-vector index per input slot (plain connections)
     exprs: list = field(default_factory=list)   # (slot, expr, source indices)
 
@@ -406,7 +406,9 @@ class Master:
             p.in_names = names
             if names:
                 p.in_refs = s.real_refs(names)
-                p.in_buf = np.zeros(len(names))
+                buf = getattr(p.in_refs, "values", None)   # an FmuSlave RealRefs: fill in place
+                ok = isinstance(buf, np.ndarray) and buf.shape == (len(names),)
+                p.in_buf = buf if ok and buf.dtype == np.float64 else np.zeros(len(names))
                 gather = np.zeros(len(names), dtype=np.intp)
                 for slot, var in enumerate(names):
                     src = inputs[s.name][var]
@@ -452,7 +454,7 @@ class Master:
     def _fill_inputs(self, p: _Plan, t: float, init: Mapping | None = None) -> None:
         values = self._values
         buf = p.in_buf
-        np.take(values, p.gather, out=buf)
+        values.take(p.gather, out=buf)
         for slot, expr, idx in p.exprs:
             buf[slot] = expr(t, *values[idx])
         if init:
@@ -551,8 +553,17 @@ class Master:
             raise RuntimeError("call initialize() before stepping")
         h = self.h
         values = self._values
-        plans = self._plans
         observers = [o.observe for o in self.observers]
+        # per slave, in stepping order, its bound methods and buffers fetched once: (plan,
+        # set_reals or None, input refs, gather, input buffer, exprs, do_step, get_reals or None,
+        # output refs, output slice, get_integers or None, integer refs, integer slice)
+        calls = [(p, p.slave.set_reals if p.in_refs is not None else None, p.in_refs,
+                  p.gather, p.in_buf, p.exprs, p.slave.do_step,
+                  p.slave.get_reals if p.out_refs is not None else None, p.out_refs,
+                  slice(p.out_lo, p.out_hi),
+                  p.slave.get_integers if p.int_refs is not None else None, p.int_refs,
+                  slice(p.int_lo, p.int_hi)) for p in self._plans]
+        take = values.take
         jacobi = self.ordering == "jacobi"
         n = self._n
         end = n + n_steps
@@ -563,33 +574,28 @@ class Master:
         try:
             while n < end:
                 t = n * h
+                for (p, set_in, in_refs, gather, buf, exprs, do_step, get, out_refs, out_sl,
+                     get_int, int_refs, int_sl) in calls:
+                    if set_in is not None:
+                        take(gather, out=buf)
+                        for slot, expr, idx in exprs:
+                            buf[slot] = expr(t, *values[idx])
+                        set_in(in_refs, buf)
+                    if jacobi:
+                        continue            # every input is set before any slave steps
+                    do_step(t, h)
+                    if get is not None:
+                        values[out_sl] = get(out_refs)
+                    if get_int is not None:
+                        values[int_sl] = get_int(int_refs)
                 if jacobi:
-                    for p in plans:
-                        if p.in_refs is not None:
-                            buf = p.in_buf
-                            np.take(values, p.gather, out=buf)
-                            for slot, expr, idx in p.exprs:
-                                buf[slot] = expr(t, *values[idx])
-                            p.slave.set_reals(p.in_refs, buf)
-                    for p in plans:
-                        p.slave.do_step(t, h)
-                        if p.out_refs is not None:
-                            values[p.out_lo:p.out_hi] = p.slave.get_reals(p.out_refs)
-                        if p.int_refs is not None:
-                            values[p.int_lo:p.int_hi] = p.slave.get_integers(p.int_refs)
-                else:
-                    for p in plans:
-                        if p.in_refs is not None:
-                            buf = p.in_buf
-                            np.take(values, p.gather, out=buf)
-                            for slot, expr, idx in p.exprs:
-                                buf[slot] = expr(t, *values[idx])
-                            p.slave.set_reals(p.in_refs, buf)
-                        p.slave.do_step(t, h)
-                        if p.out_refs is not None:
-                            values[p.out_lo:p.out_hi] = p.slave.get_reals(p.out_refs)
-                        if p.int_refs is not None:
-                            values[p.int_lo:p.int_hi] = p.slave.get_integers(p.int_refs)
+                    for (p, _, _, _, _, _, do_step, get, out_refs, out_sl, get_int, int_refs,
+                         int_sl) in calls:
+                        do_step(t, h)
+                        if get is not None:
+                            values[out_sl] = get(out_refs)
+                        if get_int is not None:
+                            values[int_sl] = get_int(int_refs)
                 n += 1
                 self._n = n
                 p = None

@@ -28,6 +28,7 @@ import traceback
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Integer, Real
 
 EXIT_HOOKED: set = set()  # binaries whose exit hook is registered (per process)
 
@@ -167,6 +168,40 @@ def _guarded(name: str):
     return method
 
 
-for _name in ("get_real", "get_integer", "get_boolean", "get_string",
-              "set_real", "set_integer", "set_boolean", "set_string"):
+def _fast(name: str, vtype, is_get: bool):
+    """Fmi2Slave.<name> with the getters/setters of the variables of type ``vtype`` looked up
+    in a table built on first use (the base method does an isinstance test and an attribute
+    lookup per value: a measurable share of a macro step). A value reference that is not in the
+    table (wrong type, unknown) goes to the base method, which raises the TypeError the host
+    sees; any failure is logged and reported as by ``_guarded``."""
+    base = getattr(Fmi2Slave, name)
+    table = f"_fast_{name}"
+    conv = float if vtype is Real else int
+
+    def method(self, *args):
+        try:
+            fns = self.__dict__.get(table)
+            if fns is None:
+                fns = {vr: (v.getter if is_get else v.setter) for vr, v in self.vars.items()
+                       if isinstance(v, vtype)}
+                self.__dict__[table] = fns
+            try:
+                if is_get:
+                    return [conv(fns[vr]()) for vr in args[0]]
+                for vr, value in zip(*args):
+                    fns[vr](value)
+                return None
+            except KeyError:
+                return base(self, *args)
+        except Exception as exc:
+            self._raise_to_host(f"{name}: {describe(exc)}")
+
+    method.__name__ = method.__qualname__ = name
+    return method
+
+
+for _name in ("get_boolean", "get_string", "set_boolean", "set_string", "set_integer"):
     setattr(SlaveSupport, _name, _guarded(_name))
+SlaveSupport.get_real = _fast("get_real", Real, True)
+SlaveSupport.set_real = _fast("set_real", Real, False)
+SlaveSupport.get_integer = _fast("get_integer", Integer, True)

@@ -123,24 +123,25 @@ class ModalCatenary(SlaveSupport):
         """Static start for the parameters and inputs set so far (the modal basis is built on
         first use and reused at exit unless a parameter changes)."""
         if self._check_parameters() is None and self._check_inputs() is None:
-            self._build()
-            self._arms = None
-            self._model.set_static_contact(*self._xF)
-            self._outputs()
+            self._start()
 
     def exit_initialization_mode(self):
         self._initializing = False
         try:
             msg = self._check_parameters() or self._check_inputs()
             if msg is None:
-                self._build()
-                self._arms = None
-                self._model.set_static_contact(self._x(), self._F())
-                self._outputs()
+                self._start()
         except Exception as exc:
             msg = f"exit_initialization_mode: {describe(exc)}"
         if msg is not None:
             self._raise_to_host(msg)
+
+    def _start(self) -> None:
+        """Build the model (if needed) and put it in static equilibrium under the inputs."""
+        self._build()
+        self._arms = None
+        self._model.set_static_contact(*self._xF)
+        self._outputs()
 
     def _check_parameters(self) -> str | None:
         n = self.n_pantographs
@@ -171,16 +172,12 @@ class ModalCatenary(SlaveSupport):
         self.wave_speed = model.wave_speed_mps
         self.n_modes_contact, self.n_modes_messenger = model.n_modes_contact, model.n_modes_messenger
 
-    def _x(self) -> list[float]:
-        return [float(getattr(self, name)) for name in self._x_names[:self.n_pantographs]]
-
-    def _F(self) -> list[float]:
-        return [float(getattr(self, name)) for name in self._F_names[:self.n_pantographs]]
-
     def _check_inputs(self) -> str | None:
         """None if the inputs of the served pantographs are finite (they are then kept in
         self._xF for the step), else the message naming the first bad one."""
-        x, F = self._x(), self._F()
+        n = self.n_pantographs
+        x = [getattr(self, name) for name in self._x_names[:n]]   # floats: set by fmi2SetReal
+        F = [getattr(self, name) for name in self._F_names[:n]]
         if not math.isfinite(sum(x) + sum(F)):
             for k in range(1, len(x) + 1):
                 for name in (f"x_{k}", f"F_{k}"):
@@ -196,10 +193,10 @@ class ModalCatenary(SlaveSupport):
             x = model.support_x
             self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
         w, v = model.contact_height(self._xF[0])
-        for k, (wn, vn) in enumerate(self._names[:len(w)]):
-            setattr(self, wn, float(w[k]))
-            setattr(self, vn, float(v[k]))
-        self.uplift_max = float(model.support_uplift(self._arms).max()) if len(self._arms) else 0.0
+        for (wn, vn), wk, vk in zip(self._names, w.tolist(), v.tolist()):
+            setattr(self, wn, wk)
+            setattr(self, vn, vk)
+        self.uplift_max = max(model.support_uplift(self._arms).tolist(), default=0.0)
         self.n_slack = model.n_slack
 
     def _advance(self, dt: float) -> None:

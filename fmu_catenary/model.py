@@ -58,6 +58,12 @@ def expm_stack(A):
 TABLE_DX_M = 0.2  # grid spacing of the contact-wire shape tables [m] (cubic Hermite: error ~(k dx)^4/384)
 
 
+def _positions(x) -> np.ndarray:
+    """Contact positions as a 1-D float array [m]."""
+    x = np.asarray(x, dtype=float)
+    return x if x.ndim == 1 else x.reshape(-1)
+
+
 class CatenaryModel:
     """The catenary of ``cat`` with modes up to ``f_cutoff_hz``, serving ``n_pantographs`` (1-4)."""
 
@@ -384,7 +390,7 @@ class CatenaryModel:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r} s: must be finite and > 0")
         Cf, b1, d1, Cf3, bd = self._coefficients(dt)
-        x = np.atleast_1d(np.asarray(x, dtype=float))
+        x = _positions(x)
         P, ws = self._at(x)
         X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
         if contact is None:                                   # forces given (FMU)
@@ -463,8 +469,9 @@ class CatenaryModel:
     # ------------------------------------------------------------------ outputs
     def contact_height(self, x):
         """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""
-        P, ws = self._at(np.atleast_1d(np.asarray(x, dtype=float)))
-        return P @ self._X[0] + ws, P @ self._X[1]
+        P, ws = self._at(_positions(x))
+        wv = self._X[:2] @ P.T                                # (2, n_p): heights, velocities
+        return wv[0] + ws, wv[1]
 
     def support_uplift(self, arms=None):
         """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
@@ -488,7 +495,8 @@ class CatenaryModel:
 
     @property
     def n_slack(self) -> int:
-        return int(np.count_nonzero(self.g_slack))
+        """Droppers at their compression limit now."""
+        return int(np.count_nonzero(self.g_slack)) if self._any_slack else 0
 
     def static_response(self, x, F):
         """Static height change [m] at section positions x under constant upward forces F [N] at

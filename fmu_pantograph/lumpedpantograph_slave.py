@@ -131,28 +131,34 @@ class LumpedPantograph(SlaveSupport):
         core = _Core(params)
         core.set_static(w_wire=float(self.w_wire), k_contact=float(kc))
         self._core = core
+        self._fixed()
         self._outputs()
         return None
+
+    def _fixed(self) -> None:
+        """The parameters the step loop uses, converted once (fixed after initialisation)."""
+        self._x0, self._v = float(self.x0), float(self.speed_kmh) / 3.6
+        self._kc, self._internal = float(self.contact_stiffness), bool(self.internal_contact)
 
     def _outputs(self) -> None:
         core = self._core
         self.y_head = core.y_head
         self.v_head = core.v_head
-        self.F_contact = float(core.F_contact)
-        self.x = float(self.x0) + float(self.speed_kmh) / 3.6 * (self._time - self._t_start)
+        self.F_contact = core.F_contact
+        self.x = self._x0 + self._v * (self._time - self._t_start)
 
     def _advance(self, dt: float) -> None:
-        if self.internal_contact:
-            self._core.step_internal(dt, float(self.w_wire), float(self.contact_stiffness))
+        if self._internal:
+            self._core.step_internal(dt, self.w_wire, self._kc)
         else:
-            self._core.step(dt, float(self.F_contact_in))
+            self._core.step(dt, self.F_contact_in)
 
     def _ready(self) -> bool:
         return self._core is not None
 
     def _check_step(self, t, dt) -> str | None:
         msg = self._check_time(t, dt)
-        if msg is None:
+        if msg is None and not math.isfinite(self.w_wire + self.F_contact_in):
             for name in ("w_wire", "F_contact_in"):
                 v = getattr(self, name)
                 if not math.isfinite(v):
@@ -173,3 +179,4 @@ class LumpedPantograph(SlaveSupport):
         if self._core is None or self._core.params != PantographParams(**values):
             self._core = _Core(PantographParams(**values).validate())
         self._core.set_state(extra["core"])
+        self._fixed()

@@ -466,6 +466,11 @@ def test_fmu_slave_runs_and_maps_step_error(third_party_fmu):
         assert "division by zero" in str(err)      # the slave's own message, not just status 4
     finally:
         s.close()
+    # the hot-path calls are cut off from the freed instance: an error, not a crash
+    for call in (lambda: s.do_step(11 * h, h), lambda: s.get_reals(out),
+                 lambda: s.set_reals(inp, [1.0])):
+        with pytest.raises(FmuError, match="vendor_panto.*closed"):
+            call()
 
 
 def test_fmu_slave_messages_go_to_their_own_instance(third_party_fmu):
