@@ -192,11 +192,11 @@ class ModalCatenary(SlaveSupport):
         if self._arms is None:
             x = model.support_x
             self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
-        w, v = model.contact_height(self._xF[0])
+        w, v, uplift = model.probe(self._xF[0], self._arms)
         for (wn, vn), wk, vk in zip(self._names, w.tolist(), v.tolist()):
             setattr(self, wn, wk)
             setattr(self, vn, vk)
-        self.uplift_max = max(model.support_uplift(self._arms).tolist(), default=0.0)
+        self.uplift_max = max(uplift.tolist(), default=0.0)
         self.n_slack = model.n_slack
 
     def _advance(self, dt: float) -> None:

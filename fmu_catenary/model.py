@@ -336,7 +336,7 @@ class CatenaryModel:
         k = self.cat.droppers.stiffness_N_per_m
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
-        self._arm_cache = (None, None)
+        self._probe_cache = (None, None)
         self._any_slack = False
 
     eta = property(lambda self: self._X[0].copy(), doc="eigen-coordinates of the motion about the static state")
@@ -476,14 +476,24 @@ class CatenaryModel:
     def support_uplift(self, arms=None):
         """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
         them, or those of the index array ``arms`` (numbered along support_x)."""
-        B = self.B_arm if arms is None else self._arm_rows(arms)
+        B = self.B_arm if arms is None else self.B_arm[np.asarray(arms, dtype=int)]
         return B @ self._X[0]
 
-    def _arm_rows(self, arms):
-        """Rows of B_arm for the index array ``arms``, cached for the last array object."""
-        if self._arm_cache[0] is not arms:
-            self._arm_cache = (arms, np.ascontiguousarray(self.B_arm[np.asarray(arms, dtype=int)]))
-        return self._arm_cache[1]
+    def probe(self, x, arms):
+        """(w, v) = contact_height(x) and support_uplift(arms) from one matrix product: the
+        per-step outputs of a co-simulation slave. ``arms``: an index array kept by the caller
+        (the stacked shape rows are cached for that array object and the last x)."""
+        P, ws = self._at(_positions(x))
+        key, Q = self._probe_cache
+        if key is None or key[0] is not P or key[1] is not arms:
+            if key is None or key[1] is not arms or len(Q) != len(P) + len(arms):
+                Q = np.empty((len(P) + len(arms), self.n))
+                Q[len(P):] = self.B_arm[np.asarray(arms, dtype=int)]
+            Q[:len(P)] = P
+            self._probe_cache = ((P, arms), Q)
+        r = self._X[:2] @ Q.T                   # (2, n_p + n_arms): displacements, rates
+        n_p = len(P)
+        return r[0, :n_p] + ws, r[1, :n_p], r[0, n_p:]
 
     def dropper_forces(self):
         """Tension in every dropper [N] (positive = tension)."""

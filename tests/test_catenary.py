@@ -155,6 +155,21 @@ def test_zero_force_holds_the_static_profile():
     assert np.abs(w - m.design_height[10:12]).max() < 1e-4
 
 
+def test_probe_equals_contact_height_and_support_uplift():
+    """The one-product outputs equal the separate ones, as x, the state and the arm set change."""
+    m = CatenaryModel(catenary_from_dict(short_catenary_dict(3)), 20.0, n_pantographs=2)
+    arms_a, arms_b = np.array([1, 2]), np.array([0, 3])
+    for i, arms in enumerate([arms_a, arms_a, arms_b, arms_b, arms_a]):
+        x = [60.0 + 0.7 * i, 100.0 + (i // 2)]       # x repeats at some steps: cached rows
+        m.step(1e-3, x, [150.0, 90.0])
+        w, v, up = m.probe(x, arms)
+        w0, v0 = m.contact_height(x)
+        np.testing.assert_allclose(w, w0, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(v, v0, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(up, m.support_uplift(arms), rtol=1e-13, atol=1e-15)
+    assert np.abs(up).max() > 0 and np.abs(v).max() > 0
+
+
 def test_constant_force_converges_to_the_static_response():
     cat = catenary_from_dict(short_catenary_dict(3, {("contact_wire", "damping_alpha_per_s"): 3.0,
                                                         ("messenger", "damping_alpha_per_s"): 3.0}))
