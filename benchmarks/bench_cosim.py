@@ -1,15 +1,26 @@
 """Benchmark: `modalcat run scenarios/en50318_2002_250.toml` (co-simulation through the FMUs,
-fmpy master, 60 Hz modes, 0.5 ms macro step) against `--monolithic`, in the same process run.
+fmpy master, 60 Hz modes, the scenario's macro step) against `--monolithic`.
 
-    python benchmarks/bench_cosim.py [--repeat 3] [--step 0.5e-3]
+    python benchmarks/bench_cosim.py [--repeat 5] [--step 0.5e-3] [--no-cli]
 
-Wall times are for the time stepping (FMU instantiation and modal set-up excluded, reported
-separately as set-up); best of --repeat. Targets (issue 4): co-simulation >= 5x real time and
-<= 1.3x the monolithic wall time.
+Three measurements, each best of --repeat, co-simulation and monolithic interleaved so that both
+see the same machine load:
+
+1. stepping: wall time of the time-stepping loop in this process (FMU instantiation and the modal
+   set-up excluded; they are reported as set-up), as metrics.json's run.wall_s;
+2. command: the whole `modalcat run` command in a fresh process (interpreter start, imports,
+   FMU loading, modal set-up, stepping, metrics, timeseries.csv and report.png);
+3. FMI floor: a master step of the same call pattern (Gauss-Seidel; set 1 / step / get 3 on one
+   slave, set 2 / step / get 2 on the other; the recorder) over two pythonfmu slaves that do
+   nothing (benchmarks/null_slave.py): the boundary cost any pythonfmu co-simulation pays.
+
+Targets (issue 4): co-simulation >= 5x real time and <= 1.3x the monolithic wall time.
 """
 import argparse
 import dataclasses
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -21,37 +32,90 @@ from cosim.master import run_scenario_cosim  # noqa: E402
 from cosim.monolithic import run_monolithic  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
 
+SCENARIO = ROOT / "scenarios" / "en50318_2002_250.toml"
 
-def best(fn, repeat):
-    runs = []
+
+def stepping(sc, fmus, repeat):
+    """Best stepping wall time [s] of each, and the simulated time [s]."""
+    mono, co = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        r = fn()
-        runs.append((r.run["wall_s"], time.perf_counter() - t0, r))
-    return min(runs, key=lambda x: x[0])
+        mono.append(run_monolithic(sc).run["wall_s"])
+        r = run_scenario_cosim(sc, fmus)
+        co.append(r.run["wall_s"])
+    return min(mono), min(co), r.run["simulated_s"], r.run["macro_steps"]
+
+
+def command(repeat, extra):
+    """Best wall time [s] of the whole `modalcat run` command, co-simulation and --monolithic."""
+    best = {"co": float("inf"), "mono": float("inf")}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            for key, flags in (("mono", ["--monolithic"]), ("co", [])):
+                cmd = [sys.executable, "-m", "cosim.cli", "run", str(SCENARIO), "--out",
+                       str(Path(tmp) / key), *flags, *extra]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+                best[key] = min(best[key], time.perf_counter() - t0)
+    return best["mono"], best["co"]
+
+
+def fmi_floor(repeat, steps=20000):
+    """Best time [s] of one master macro step over two do-nothing pythonfmu slaves."""
+    from cosim.fmu import FmuSlave
+    from cosim.master import Master, Recorder
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                        str(ROOT / "benchmarks" / "null_slave.py"), "-d", tmp],
+                       check=True, capture_output=True, cwd=tmp)
+        path = Path(tmp) / "NullSlave.fmu"
+        pant, cat = FmuSlave(path, "pant"), FmuSlave(path, "cat")
+        try:
+            rec = Recorder([("pant", "y1"), ("pant", "y2"), ("pant", "y3"), ("cat", "y1"),
+                            ("cat", "y2")])
+            master = Master([cat, pant], 1e-3, ordering="gauss-seidel", order=["pant", "cat"],
+                            connections=[("pant", "y1", "cat", "u1"), ("pant", "y2", "cat", "u2"),
+                                         ("cat", "y1", "pant", "u1")], observers=[rec])
+            master.initialize(planned_steps=repeat * steps)
+            best = float("inf")
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                master.step(steps)
+                best = min(best, (time.perf_counter() - t0) / steps)
+            master.terminate()
+        finally:
+            pant.close()
+            cat.close()
+    return best
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--step", type=float, default=None, help="macro step [s] (default: scenario)")
+    ap.add_argument("--no-cli", action="store_true", help="skip the whole-command timing")
     args = ap.parse_args()
-    sc = load_scenario(ROOT / "scenarios" / "en50318_2002_250.toml")
+    sc = load_scenario(SCENARIO)
     if args.step:
-        sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, macro_step_s=args.step))
+        sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                   macro_step_s=args.step))
     fmus = cached_fmus()
-    rows = []
-    for _ in range(args.repeat):     # interleave so both see the same machine load
-        mono = best(lambda: run_monolithic(sc), 1)
-        co = best(lambda: run_scenario_cosim(sc, fmus), 1)
-        rows.append((mono, co))
-    mono = min((r[0] for r in rows), key=lambda x: x[0])
-    co = min((r[1] for r in rows), key=lambda x: x[0])
-    sim = co[2].run["simulated_s"]
-    print(f"scenario {sc.path.name}: {sim:.2f} s simulated, macro step {sc.simulation.macro_step_s * 1e3:g} ms")
-    for name, (wall, total, _r) in (("monolithic", mono), ("co-simulation", co)):
-        print(f"{name:14s} stepping {wall:6.3f} s  ({sim / wall:5.1f}x real time)  total {total:6.2f} s")
-    print(f"co-simulation / monolithic wall time: {co[0] / mono[0]:.2f}")
+    mono, co, sim, n = stepping(sc, fmus, args.repeat)
+    print(f"scenario {SCENARIO.name}: {sim:.2f} s simulated, {n} macro steps of "
+          f"{sc.simulation.macro_step_s * 1e3:g} ms ({sc.simulation.master})")
+    print("1. stepping loop (best of {}):".format(args.repeat))
+    for name, wall in (("monolithic", mono), ("co-simulation", co)):
+        print(f"   {name:14s} {wall:6.3f} s = {wall / n * 1e6:5.1f} us/step  "
+              f"({sim / wall:5.1f}x real time)")
+    print(f"   co-simulation / monolithic: {co / mono:.2f}")
+    if not args.no_cli and not args.step:
+        cm, cc = command(max(1, args.repeat // 2), [])
+        print("2. whole `modalcat run` command (best of {}):".format(max(1, args.repeat // 2)))
+        for name, wall in (("--monolithic", cm), ("co-simulation", cc)):
+            print(f"   {name:14s} {wall:6.2f} s  ({sim / wall:5.1f}x real time)")
+        print(f"   co-simulation / monolithic: {cc / cm:.2f}")
+    floor = fmi_floor(args.repeat)
+    print(f"3. FMI floor: {floor * 1e6:.1f} us per macro step over two do-nothing pythonfmu "
+          f"slaves = {floor / (mono / n):.0%} of a monolithic step")
 
 
 if __name__ == "__main__":
