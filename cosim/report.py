@@ -202,12 +202,13 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
             if window_m is not None:
                 ax.axvspan(float(window_m[0]), float(window_m[1]), color="tab:blue", alpha=0.10,
                            lw=0, label="analysis window" if ax is ax1 else None)
-            for k, sx in enumerate(np.asarray(support_x, dtype=float)):
-                ax.axvline(sx, color="0.55", lw=0.9, ls="-",
-                           label="support" if (k == 0 and ax is ax1) else None)
-            for k, dx in enumerate(np.asarray(dropper_x, dtype=float)):
-                ax.axvline(dx, color="0.7", lw=0.6, ls=":",
-                           label="dropper" if (k == 0 and ax is ax1) else None)
+            # one collection per kind (hundreds of axvline artists make the figure slow)
+            for xs, label, style in ((support_x, "support", dict(color="0.55", lw=0.9, ls="-")),
+                                     (dropper_x, "dropper", dict(color="0.7", lw=0.6, ls=":"))):
+                xs = np.asarray(xs, dtype=float)
+                if xs.size:
+                    ax.vlines(xs, 0, 1, transform=ax.get_xaxis_transform(), **style,
+                              label=label if ax is ax1 else None)
         ax1.plot(x, F, color="tab:blue", alpha=0.35, lw=0.6, label="raw")
         if p.get("F_filtered_N") is not None:
             ax1.plot(x, np.asarray(p["F_filtered_N"], dtype=float), color="navy", lw=1.1,
