@@ -630,6 +630,7 @@ class Master:
 
 #: Reference force of the second static probe of a force-input pantograph [N].
 _PROBE_FORCE_N = 100.0
+_PROBE_HEIGHT_M = 0.05     # second wire height of the static probes of a force-output pantograph
 #: Variables of the LumpedPantograph.fmu contract (DESIGN §2) the runner uses.
 _LP_PARAMETERS = ("m1", "k1", "c1", "m2", "k2", "c2", "m3", "k3", "c3", "F_static", "speed_kmh",
                   "x0", "contact_stiffness", "internal_contact")
@@ -682,7 +683,9 @@ class _Pant:
     position: str | None = None  # FMU output giving x, or None: x = x0 + v t by the master
     x0: float = 0.0
     k_c: float = DEFAULT_CONTACT_STIFFNESS
-    F_static: float = 0.0       # static contact force for the catenary's initial state [N]
+    F_static: float = 0.0       # static contact force against a wire at height 0 [N]
+    F_start: float = 0.0        # static contact force in equilibrium with the catenary [N]
+    slope: float = 0.0          # internal / displacement_in: dF_static/dw [N/m] (probes)
     a: float = 0.0              # force_in: static head height at zero force [m]
     b: float = 0.0              # force_in: static compliance -dy/dF [m/N]
     static_init: str = ""
@@ -727,19 +730,19 @@ def _probe(p: _Pant, inp: str, value: float, out: str) -> float:
 
 
 def _static_state(p: _Pant) -> None:
-    """Static contact force of pantograph p against a wire at height 0 (and, for force_in, the
-    linear law y_static(F) = a − b·F), from probe instances of its FMU."""
+    """Static law of pantograph p pressed against a wire at height w, from probe instances of
+    its FMU: F_static(w) = F_static + slope·w (force output; probes at w = 0 and 5 cm) or, for
+    force_in, the linear law y_static(F) = a − b·F with the master's contact law."""
     once = bool(getattr(p.slave, "can_instantiate_once", False))
-    if p.kind == "internal":
+    if p.kind in ("internal", "displacement_in"):
+        inp, out = ("w_wire", "F_contact") if p.kind == "internal" else (p.disp, p.force)
         if once:
-            p.F_static, p.static_init = float(p.parameters.get("F_static", 0.0)), "parameter"
+            p.F_static = float(p.parameters.get("F_static", 0.0)) if p.kind == "internal" else 0.0
+            p.static_init = "parameter" if p.kind == "internal" else "none"
         else:
-            p.F_static, p.static_init = _probe(p, "w_wire", 0.0, "F_contact"), "probe"
-    elif p.kind == "displacement_in":
-        if once:
-            p.F_static, p.static_init = 0.0, "none"
-        else:
-            p.F_static, p.static_init = _probe(p, p.disp, 0.0, p.force), "probe"
+            p.F_static = _probe(p, inp, 0.0, out)
+            p.slope = (_probe(p, inp, _PROBE_HEIGHT_M, out) - p.F_static) / _PROBE_HEIGHT_M
+            p.static_init = "probe"
     else:   # force_in: y(F) from two probes, then F = k_c (y(F) - w) solved for w = 0
         if once:
             p.a, p.b, p.F_static, p.static_init = 0.0, 0.0, 0.0, "none"
@@ -748,6 +751,36 @@ def _static_state(p: _Pant) -> None:
         y1 = _probe(p, p.force, _PROBE_FORCE_N, p.disp)
         p.a, p.b = y0, (y0 - y1) / _PROBE_FORCE_N
         p.F_static, p.static_init = _force_in_static(p, 0.0), "probe"
+
+
+def _static_force(p: _Pant, w: float) -> float:
+    """Static contact force [N] of pantograph p pressed against a wire at height w [m]
+    (F_static whatever w if its FMU could not be probed)."""
+    if p.static_init in ("parameter", "none"):
+        return p.F_static
+    if p.kind == "force_in":
+        return _force_in_static(p, w)
+    return max(0.0, p.F_static + p.slope * w)
+
+
+def _equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 50) -> list[float]:
+    """Static contact forces F_k that the pantographs' static laws give at the catenary's static
+    heights w_k(F), by fixed-point iteration with the catenary in initialization mode (whose
+    outputs are the static state for the inputs set so far). The loop gain is the pantograph's
+    static stiffness times the catenary's elasticity (~50 N/m × 0.2-0.5 mm/N): 5-6 rounds.
+    A catenary FMU whose outputs do not follow its inputs before initialisation ends just gives
+    the laws' values at w = 0."""
+    for p in pants:
+        cat.set(f"x_{p.k}", p.x0)
+    F = [_static_force(p, 0.0) for p in pants]
+    for _ in range(max_iter):
+        for p, f in zip(pants, F):
+            cat.set(f"F_{p.k}", f)
+        new = [_static_force(p, float(cat.get(f"w_{p.k}"))) for p in pants]
+        if max(abs(a - b) for a, b in zip(new, F)) <= tol_N:
+            return new
+        F = new
+    return F
 
 
 def _force_in_static(p: _Pant, w: float) -> float:
@@ -863,15 +896,18 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
     Orderings: "jacobi"; "gauss-seidel" steps the pantographs first (in scenario order), then the
     catenary, which thus gets the end-of-step positions and forces.
 
-    Initialisation (no start-up spike): the static contact force of each pantograph against a
-    wire at height 0 is found from throw-away *probe* instances of its FMU (built-in: exit
-    initialisation with w_wire = 0 and read F_contact; displacement_in: likewise with its wire
-    height input; force_in: head height at 0 N and at 100 N, which gives its linear static law
-    y = a − b·F and F = k_c (a − w)/(1 + k_c b)).  The catenary leaves initialisation first, with
-    x_k = x0 and F_k = that force, and reports w_k; each pantograph then leaves initialisation
-    pressed against that w_k (a force-input one with the force of its static law at w_k).  An
-    FMU that can be instantiated only once per process is not probed (the built-in contract's
-    F_static parameter, or 0 N, is used; a start-up transient follows).
+    Initialisation (no start-up spike): the static law of each pantograph pressed against a
+    wire at height w is found from throw-away *probe* instances of its FMU (built-in: exit
+    initialisation with w_wire = 0 and 5 cm and read F_contact, F(w) is linear;
+    displacement_in: likewise with its wire height input; force_in: head height at 0 N and at
+    100 N, which gives its linear static law y = a − b·F and F = k_c (a − w)/(1 + k_c b)).  The
+    contact forces in static equilibrium with the catenary follow by fixed-point iteration
+    against the catenary in initialization mode (its outputs are the static state for the
+    inputs set so far; _equilibrium).  The catenary leaves initialisation first, with x_k = x0
+    and those forces, and reports w_k; each pantograph then leaves initialisation pressed
+    against that w_k, with the same force.  An FMU that can be instantiated only once per
+    process is not probed (the built-in contract's F_static parameter, or 0 N, is used; a
+    start-up transient follows).
 
     Duration: ``simulation.duration_s``, else until the leading pantograph (largest x0) reaches
     the end of the section: the catenary FMU's output ``section_end`` [m] if it has one, else
@@ -938,13 +974,23 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
         for pant in pants:
             _static_state(pant)
 
+        start: dict[int, float] = {}
+
+        def start_force(k: int) -> float:
+            """Contact force k of the static start; computed when the catenary's inputs are set
+            at initialisation (it is then in initialization mode, see _equilibrium)."""
+            if not start:
+                for pant, f in zip(pants, _equilibrium(cat, pants)):
+                    start[pant.k] = pant.F_start = f
+            return start[k]
+
         connections, computed, init = [], [], {}
         signals, sig_names = [], []
         for pant in pants:
             k, pn = pant.k, pant.name
             w_k = (cat_name, f"w_{k}")
             init[(cat_name, f"x_{k}")] = pant.x0
-            init[(cat_name, f"F_{k}")] = pant.F_static
+            init[(cat_name, f"F_{k}")] = lambda master, k=k: start_force(k)
             if pant.kind == "internal":
                 connections += [(pn, "x", cat_name, f"x_{k}"),
                                 (pn, "F_contact", cat_name, f"F_{k}"),
@@ -1046,7 +1092,7 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
             "modes_messenger": _int_or_none(extra.get("n_modes_messenger")),
             "section_end_m": section_end, "section_end_source": source,
             "pantographs": [{"name": pant.name, "kind": pant.kind,
-                             "static_init": pant.static_init, "F_static_N": pant.F_static}
+                             "static_init": pant.static_init, "F_static_N": pant.F_start}
                             for pant in pants],
             "fmus": {s.name: s.path for s in slaves},
             "uplift_source": uplift_source,

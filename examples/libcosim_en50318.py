@@ -183,13 +183,23 @@ def figures_of(series: dict, start_m: float = 240.0, end_m: float = 360.0,
     return {key: fig[key] for key in metrics.FIGURES}
 
 
-def modalcat_figures(out_dir: Path) -> dict:
-    """Figures of ``modalcat run scenarios/en50318_2002_250.toml`` (our master, through fmpy),
-    run as a separate process: pythonfmu FMUs share one interpreter per process, and an FMU
-    loaded a second time from another unpacked folder (libcosim's, deleted when its execution
-    ends) would find the first copy's modules in sys.modules."""
+def modalcat_figures(out_dir: Path, step_s: float) -> dict:
+    """Figures of ``modalcat run scenarios/en50318_2002_250.toml`` (our master, through fmpy)
+    coupled as libcosim couples: Jacobi at ``step_s`` (a copy of the scenario with those two
+    keys changed). Run as a separate process: pythonfmu FMUs share one interpreter per process,
+    and an FMU loaded a second time from another unpacked folder (libcosim's, deleted when its
+    execution ends) would find the first copy's modules in sys.modules."""
+    import re
     import subprocess
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(SCENARIO), "--out",
+    text = SCENARIO.read_text()
+    for key, value in (("master", '"jacobi"'), ("macro_step_s", repr(float(step_s)))):
+        text, n = re.subn(rf"^{key}\s*=.*$", f"{key} = {value}", text, flags=re.M)
+        if n != 1:
+            raise RuntimeError(f"{SCENARIO}: expected one {key} line, found {n}")
+    scenario = Path(out_dir).with_suffix(".toml")
+    scenario.parent.mkdir(parents=True, exist_ok=True)
+    scenario.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out",
                            str(out_dir), "--no-plot"], capture_output=True, text=True,
                           cwd=str(ROOT))
     if proc.returncode != 0:
@@ -242,7 +252,7 @@ def main(argv=None) -> int:
     if args.compare:
         import tempfile
         with tempfile.TemporaryDirectory(prefix="modalcat_run_") as tmp:
-            ours = modalcat_figures(Path(tmp) / "out")
+            ours = modalcat_figures(Path(tmp) / "out", args.step)
         report["modalcat"] = ours
         report["relative"] = {k: (lib[k] - ours[k]) / abs(ours[k]) if ours[k] else None
                               for k in metrics.FIGURES}

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -136,6 +137,19 @@ def test_builtin_run_info(builtin_run):
     assert 100.0 < r.F[0, 0] < 120.0
 
 
+def test_static_start_equals_the_monolithic_one(builtin_run):
+    """The FMUs' start (probes + fixed point through the FMI) is the monolithic reference's
+    joint static equilibrium of the cores (fixed point on the cores directly)."""
+    from cosim.monolithic import run_monolithic
+    sc, r = builtin_run
+    short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                   duration_s=10 * H))
+    m = run_monolithic(short)
+    assert r.F[0, 0] == pytest.approx(m.F[0, 0], rel=1e-9)
+    assert r.w[0, 0] == pytest.approx(m.w[0, 0], rel=1e-9, abs=1e-12)
+    assert r.y_head[0, 0] == pytest.approx(m.y_head[0, 0], rel=1e-9, abs=1e-12)
+
+
 @pytest.mark.parametrize("mode", ["force_in", "displacement_in"])
 def test_third_party_pantograph_matches_builtin(env, builtin_run, mode):
     sc_b, r_b = builtin_run
@@ -156,15 +170,18 @@ def test_third_party_pantograph_matches_builtin(env, builtin_run, mode):
 def test_start_is_static_no_spike(env, panto):
     """At walking speed the contact force stays at its static value from the first step: the
     pantograph starts pressed against the wire in equilibrium (an unpressed start would jump by
-    k_c × 36 mm ≈ 1800 N)."""
+    k_c × 36 mm ≈ 1800 N; equilibrium against the undeflected wire alone left ~1.8 N)."""
     text = BUILTIN.format(x0=60.0) if panto == "builtin" else TP_FORCE.format(name="P", x0=60.0)
     sc = _scenario(env, f"static_{panto}", text, h=5e-4, duration=0.05, speed=1.0,
                    window=(60.0, 60.01))
     r = run_scenario_cosim(sc, env["fmus"])
     F = r.F[:, 0]
     assert 100.0 < F[0] < 125.0
-    assert np.max(np.abs(F - F[0])) < 3.0       # the ~1.8 N static mismatch of the catenary
-    assert np.max(np.abs(F[1:3] - F[0])) < 0.05  # first steps: no jump at all
+    # pantograph and catenary start in their joint static equilibrium (fixed point at
+    # initialisation): what remains is the 5 cm walk along the static profile (~7 mN)
+    assert np.max(np.abs(F - F[0])) < 0.05
+    assert np.max(np.abs(F[1:3] - F[0])) < 1e-3  # first steps: no jump at all
+    assert r.run["pantographs"][0]["F_static_N"] == pytest.approx(F[0], rel=1e-9)
 
 
 def test_two_pantographs_mixed_gauss_seidel(env):

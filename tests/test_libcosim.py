@@ -6,8 +6,9 @@ cat.w_1 -> pant.w_wire, steps 17280 x 0.5 ms and observes the series with a time
 observer; the figures come from cosim.metrics.  Facts checked here:
 
 * the process exits with status 0 and no glibc heap abort (DESIGN §4), also over repeated runs;
-* mean and σ agree with `modalcat run scenarios/en50318_2002_250.toml` within 2 % (measured:
-  0.00 % and 0.00 %; every figure within 0.01 %);
+* mean and σ agree with `modalcat run scenarios/en50318_2002_250.toml` within 2 % (measured,
+  both Jacobi 0.5 ms: 0.00 % and 0.02 %; every figure within 0.31 %, the actual minimum being
+  the one that feels libcosim's less exact start);
 * the start is static in libcosim too: the FMUs report the static start as their outputs during
   initialisation mode, which libcosim exchanges, so there is no start-up spike; from the start on
   libcosim and our Jacobi master agree to a few newtons and converge.
