@@ -4,7 +4,8 @@
 
 Macro step: co-simulation (Jacobi and Gauss-Seidel, through the FMUs) at 2, 1, 0.5 and 0.25 ms
 against the monolithic reference at 0.25 ms. Cutoff: the monolithic reference at 20..80 Hz.
-Writes a Markdown report with the tables.
+Writes a Markdown report with the tables; a "## What to pick" section already in the file
+(hand-written guidance) is kept after them: check its figures against the new tables.
 """
 import argparse
 import dataclasses
@@ -65,7 +66,11 @@ def main():
         sc = with_sim(base, f_cutoff_hz=f, macro_step_s=0.5e-3)
         lines.append(row(f"{f:g} Hz", figures(run_monolithic(sc), sc)))
         print(lines[-1], flush=True)
-    Path(args.out).write_text("\n".join(lines) + "\n")
+    out = Path(args.out)
+    old = out.read_text() if out.is_file() else ""
+    cut = old.find("\n## What to pick")      # the hand-written guidance after the tables is kept
+    prose = old[cut:] if cut >= 0 else ""
+    out.write_text("\n".join(lines) + "\n" + prose)
     print(f"written {args.out}")
 
 
