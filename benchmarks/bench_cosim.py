@@ -7,7 +7,9 @@ Three measurements, each best of --repeat, co-simulation and monolithic interlea
 see the same machine load:
 
 1. stepping: wall time of the time-stepping loop in this process (FMU instantiation and the modal
-   set-up excluded; they are reported as set-up), as metrics.json's run.wall_s;
+   set-up excluded), as metrics.json's run.wall_s; also the median time per step over the ~1 %
+   blocks between progress calls of all runs, which a load burst on the shared machine moves
+   less than the best run;
 2. command: the whole `modalcat run` command in a fresh process (interpreter start, imports,
    FMU loading, modal set-up, stepping, metrics, timeseries.csv and report.png);
 3. FMI floor: a master step of the same call pattern (Gauss-Seidel; set 1 / step / get 3 on one
@@ -18,6 +20,7 @@ Targets (issue 4): co-simulation >= 5x real time and <= 1.3x the monolithic wall
 """
 import argparse
 import dataclasses
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,14 +38,34 @@ from cosim.scenario import load_scenario  # noqa: E402
 SCENARIO = ROOT / "scenarios" / "en50318_2002_250.toml"
 
 
+class Blocks:
+    """Progress callback that times the ~1 % blocks of steps between its calls."""
+
+    def __init__(self):
+        self.last, self.blocks = None, []      # blocks: (fraction of the run, seconds)
+
+    def __call__(self, fraction):
+        now = time.perf_counter()
+        if self.last is not None and fraction > self.last[0]:
+            self.blocks.append((fraction - self.last[0], now - self.last[1]))
+        self.last = (fraction, now)
+
+    def median_per_step(self, n_steps):
+        return statistics.median(dt / (df * n_steps) for df, dt in self.blocks)
+
+
 def stepping(sc, fmus, repeat):
-    """Best stepping wall time [s] of each, and the simulated time [s]."""
-    mono, co = [], []
+    """Best stepping wall times [s], median per-step times over all ~1 % blocks of all runs
+    [s] (robust against load bursts), the simulated time [s] and the number of steps."""
+    mono, co, mono_blocks, co_blocks = [], [], Blocks(), Blocks()
     for _ in range(repeat):
-        mono.append(run_monolithic(sc).run["wall_s"])
-        r = run_scenario_cosim(sc, fmus)
+        mono_blocks.last = co_blocks.last = None
+        mono.append(run_monolithic(sc, progress=mono_blocks).run["wall_s"])
+        r = run_scenario_cosim(sc, fmus, progress=co_blocks)
         co.append(r.run["wall_s"])
-    return min(mono), min(co), r.run["simulated_s"], r.run["macro_steps"]
+    n = r.run["macro_steps"]
+    return (min(mono), min(co), mono_blocks.median_per_step(n), co_blocks.median_per_step(n),
+            r.run["simulated_s"], n)
 
 
 def command(repeat, extra):
@@ -99,14 +122,16 @@ def main():
         sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
                                                                    macro_step_s=args.step))
     fmus = cached_fmus()
-    mono, co, sim, n = stepping(sc, fmus, args.repeat)
+    mono, co, mono_med, co_med, sim, n = stepping(sc, fmus, args.repeat)
     print(f"scenario {SCENARIO.name}: {sim:.2f} s simulated, {n} macro steps of "
           f"{sc.simulation.macro_step_s * 1e3:g} ms ({sc.simulation.master})")
-    print("1. stepping loop (best of {}):".format(args.repeat))
-    for name, wall in (("monolithic", mono), ("co-simulation", co)):
+    print("1. stepping loop (best of {}; median over the 1 % blocks of all runs):".format(
+        args.repeat))
+    for name, wall, med in (("monolithic", mono, mono_med), ("co-simulation", co, co_med)):
         print(f"   {name:14s} {wall:6.3f} s = {wall / n * 1e6:5.1f} us/step  "
-              f"({sim / wall:5.1f}x real time)")
-    print(f"   co-simulation / monolithic: {co / mono:.2f}")
+              f"({sim / wall:5.1f}x real time); median block {med * 1e6:5.1f} us/step")
+    print(f"   co-simulation / monolithic: {co / mono:.2f} (best runs), "
+          f"{co_med / mono_med:.2f} (median blocks)")
     if not args.no_cli and not args.step:
         cm, cc = command(max(1, args.repeat // 2), [])
         print("2. whole `modalcat run` command (best of {}):".format(max(1, args.repeat // 2)))
