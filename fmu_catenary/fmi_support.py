@@ -123,6 +123,9 @@ class SlaveSupport(Fmi2Slave):
 
     def _check_time(self, t, dt) -> str | None:
         """None, or why a do_step(t, dt) cannot be taken."""
+        now = self._time
+        if 0.0 < dt < math.inf and abs(t - now) <= 1e-9 * max(1.0, abs(now)) and self._ready():
+            return None                     # the usual case, in one test (NaN fails it too)
         if not self._ready():
             return "do_step called before exit_initialization_mode succeeded"
         if not (math.isfinite(dt) and dt > 0):
