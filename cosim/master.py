@@ -763,24 +763,55 @@ def _static_force(p: _Pant, w: float) -> float:
     return max(0.0, p.F_static + p.slope * w)
 
 
-def _equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 50) -> list[float]:
-    """Static contact forces F_k that the pantographs' static laws give at the catenary's static
-    heights w_k(F), by fixed-point iteration with the catenary in initialization mode (whose
-    outputs are the static state for the inputs set so far). The loop gain is the pantograph's
-    static stiffness times the catenary's elasticity (~50 N/m × 0.2-0.5 mm/N): 5-6 rounds.
-    A catenary FMU whose outputs do not follow its inputs before initialisation ends just gives
-    the laws' values at w = 0."""
+def _static_slope(p: _Pant) -> float:
+    """d F_static / d w [N/m] of pantograph p's static law while in contact (0 without a law)."""
+    if p.static_init in ("parameter", "none"):
+        return 0.0
+    if p.kind == "force_in":
+        denominator = 1.0 + p.k_c * p.b
+        return -p.k_c / denominator if denominator > 0 else -p.k_c
+    return p.slope
+
+
+def _equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 20) -> list[float]:
+    """Static contact forces F_k in equilibrium: each pantograph's static law at the catenary's
+    static height w_k(F), with the catenary in initialization mode (its outputs are the static
+    state for the inputs set so far).
+
+    The catenary's static heights are linear in the forces, w = w0 + C·F (droppers linear in
+    statics), and so are the pantographs' laws while in contact, F = f0 + s·w: w0 and C come
+    from n + 1 evaluations and F from one linear solve, then checked (and refined by fixed-point
+    rounds for a law that is not linear, e.g. a pantograph that leaves the wire). The forces with
+    the smallest residual are returned. A catenary FMU whose outputs do not follow its inputs
+    before initialisation ends gives C = 0: the laws at its reported heights."""
+    n = len(pants)
     for p in pants:
         cat.set(f"x_{p.k}", p.x0)
-    F = [_static_force(p, 0.0) for p in pants]
-    for _ in range(max_iter):
+
+    def heights(F) -> np.ndarray:
         for p, f in zip(pants, F):
-            cat.set(f"F_{p.k}", f)
-        new = [_static_force(p, float(cat.get(f"w_{p.k}"))) for p in pants]
-        if max(abs(a - b) for a, b in zip(new, F)) <= tol_N:
-            return new
+            cat.set(f"F_{p.k}", float(f))
+        return np.array([float(cat.get(f"w_{p.k}")) for p in pants])
+
+    w0 = heights(np.zeros(n))
+    C = np.column_stack([(heights(_PROBE_FORCE_N * np.eye(n)[j]) - w0) / _PROBE_FORCE_N
+                         for j in range(n)])
+    f0 = np.array([_static_force(p, 0.0) for p in pants])
+    slope = np.array([_static_slope(p) for p in pants])
+    try:
+        F = np.maximum(np.linalg.solve(np.eye(n) - slope[:, None] * C, f0 + slope * w0), 0.0)
+    except np.linalg.LinAlgError:
+        F = f0
+    best, best_res = F, math.inf
+    for _ in range(max_iter):
+        new = np.array([_static_force(p, w) for p, w in zip(pants, heights(F))])
+        res = float(np.max(np.abs(new - F)))
+        if res < best_res:
+            best, best_res = F, res
+        if res <= tol_N:
+            break
         F = new
-    return F
+    return [float(f) for f in best]
 
 
 def _force_in_static(p: _Pant, w: float) -> float:
@@ -901,9 +932,9 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
     initialisation with w_wire = 0 and 5 cm and read F_contact, F(w) is linear;
     displacement_in: likewise with its wire height input; force_in: head height at 0 N and at
     100 N, which gives its linear static law y = a − b·F and F = k_c (a − w)/(1 + k_c b)).  The
-    contact forces in static equilibrium with the catenary follow by fixed-point iteration
-    against the catenary in initialization mode (its outputs are the static state for the
-    inputs set so far; _equilibrium).  The catenary leaves initialisation first, with x_k = x0
+    contact forces in static equilibrium with the catenary follow from one linear solve against
+    the catenary in initialization mode (its outputs are the static state for the inputs set so
+    far, linear in the forces), checked and refined by fixed-point rounds (_equilibrium).  The catenary leaves initialisation first, with x_k = x0
     and those forces, and reports w_k; each pantograph then leaves initialisation pressed
     against that w_k, with the same force.  An FMU that can be instantiated only once per
     process is not probed (the built-in contract's F_static parameter, or 0 N, is used; a

@@ -502,3 +502,34 @@ def test_fmu_slave_bad_files(tmp_path):
     bad.write_text("not a zip")
     with pytest.raises(FmuError, match="not a valid FMU"):
         FmuSlave(bad)
+
+
+# --------------------------------------------------------------------------- static start
+
+class _StaticCatenary:
+    """Initialization-mode stand-in of a catenary: static heights linear in the forces."""
+
+    def __init__(self, w0, C):
+        self.w0, self.C, self.v = np.asarray(w0, float), np.asarray(C, float), {}
+
+    def set(self, name, value):
+        self.v[name] = float(value)
+
+    def get(self, name):
+        n = len(self.w0)
+        F = np.array([self.v.get(f"F_{k}", 0.0) for k in range(1, n + 1)])
+        return float((self.w0 + self.C @ F)[int(name.split("_")[1]) - 1])
+
+
+@pytest.mark.parametrize("slope", [-50.0, -2000.0])   # the second: plain iteration diverges
+def test_static_start_solves_the_joint_equilibrium(slope):
+    from cosim.master import _equilibrium, _Pant
+    cat = _StaticCatenary([0.01, -0.02], [[2e-3, 1e-4], [1e-4, 1e-3]])   # soft: 2 and 1 mm/N
+    pants = [_Pant(name=f"P{k}", k=k, key="", slave=None, kind="internal", parameters={},
+                   x0=10.0 * k, F_static=120.0, slope=slope, static_init="probe")
+             for k in (1, 2)]
+    F = np.array(_equilibrium(cat, pants))
+    w = cat.w0 + cat.C @ F
+    assert np.all(F > 0)                                    # both in contact: linear laws
+    np.testing.assert_allclose(F, 120.0 + slope * w, rtol=1e-12)    # each law holds at its w
+    assert cat.v["x_1"] == 10.0 and cat.v["x_2"] == 20.0
