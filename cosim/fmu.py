@@ -107,56 +107,45 @@ class Variable:
     description: str | None = None
 
 
-class RealRefs:
-    """Precomputed Real value references of one slave, with their value buffer.
+class _Refs:
+    """Precomputed value references of one slave with their value buffer (RealRefs, IntRefs).
 
-    (:class:`IntRefs` is the same for Integer variables.)
-
-    ``names`` (tuple of str), ``vrs`` (numpy uint32), ``n``; ``values`` is a float64 numpy view of
-    the ctypes buffer passed to fmi2Get/SetReal.  Build with :meth:`FmuSlave.real_refs`.
+    ``names`` (tuple of str), ``vrs`` (numpy uint32), ``n``; ``values`` is a numpy view of the
+    ctypes buffer passed to fmi2Get/Set<Type>.
     """
 
     __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_n", "_c_values")
+    _CTYPE, _DTYPE = ctypes.c_double, np.float64
 
     def __init__(self, names: Sequence[str], vrs: Sequence[int]):
         self.names = tuple(names)
         self.n = len(self.names)
         self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
         self._c_n = ctypes.c_size_t(self.n)
-        self._c_values = (ctypes.c_double * self.n)()
+        self._c_values = (self._CTYPE * self.n)()
         self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
             np.zeros(0, dtype=np.uint32)
-        self.values = np.frombuffer(self._c_values, dtype=np.float64) if self.n else \
-            np.zeros(0, dtype=np.float64)
+        self.values = np.frombuffer(self._c_values, dtype=self._DTYPE) if self.n else \
+            np.zeros(0, dtype=self._DTYPE)
 
     def __len__(self) -> int:
         return self.n
 
     def __repr__(self) -> str:
-        return f"RealRefs({list(self.names)!r})"
+        return f"{type(self).__name__}({list(self.names)!r})"
 
 
-class IntRefs:
-    """Precomputed Integer value references with their buffer (``values``: int32 numpy view)."""
+class RealRefs(_Refs):
+    """Real value references with a float64 buffer.  Build with :meth:`FmuSlave.real_refs`."""
 
-    __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_n", "_c_values")
+    __slots__ = ()
 
-    def __init__(self, names: Sequence[str], vrs: Sequence[int]):
-        self.names = tuple(names)
-        self.n = len(self.names)
-        self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
-        self._c_n = ctypes.c_size_t(self.n)
-        self._c_values = (ctypes.c_int * self.n)()
-        self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
-            np.zeros(0, dtype=np.uint32)
-        self.values = np.frombuffer(self._c_values, dtype=np.int32) if self.n else \
-            np.zeros(0, dtype=np.int32)
 
-    def __len__(self) -> int:
-        return self.n
+class IntRefs(_Refs):
+    """Integer value references with an int32 buffer.  Build with :meth:`FmuSlave.int_refs`."""
 
-    def __repr__(self) -> str:
-        return f"IntRefs({list(self.names)!r})"
+    __slots__ = ()
+    _CTYPE, _DTYPE = ctypes.c_int, np.int32
 
 
 # --------------------------------------------------------------------------- extraction cache

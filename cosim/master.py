@@ -753,24 +753,20 @@ def _static_state(p: _Pant) -> None:
         p.F_static, p.static_init = _force_in_static(p, 0.0), "probe"
 
 
+def _static_law(p: _Pant) -> tuple[float, float]:
+    """(f0 [N], s [N/m]): pantograph p's static law F = max(0, f0 + s·w) against a wire at
+    height w (F_static whatever w if its FMU could not be probed)."""
+    if p.static_init in ("parameter", "none"):
+        return p.F_static, 0.0
+    if p.kind == "force_in":
+        return _force_in_law(p)
+    return p.F_static, p.slope
+
+
 def _static_force(p: _Pant, w: float) -> float:
-    """Static contact force [N] of pantograph p pressed against a wire at height w [m]
-    (F_static whatever w if its FMU could not be probed)."""
-    if p.static_init in ("parameter", "none"):
-        return p.F_static
-    if p.kind == "force_in":
-        return _force_in_static(p, w)
-    return max(0.0, p.F_static + p.slope * w)
-
-
-def _static_slope(p: _Pant) -> float:
-    """d F_static / d w [N/m] of pantograph p's static law while in contact (0 without a law)."""
-    if p.static_init in ("parameter", "none"):
-        return 0.0
-    if p.kind == "force_in":
-        denominator = 1.0 + p.k_c * p.b
-        return -p.k_c / denominator if denominator > 0 else -p.k_c
-    return p.slope
+    """Static contact force [N] of pantograph p pressed against a wire at height w [m]."""
+    f0, s = _static_law(p)
+    return max(0.0, f0 + s * w)
 
 
 def _equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 20) -> list[float]:
@@ -796,8 +792,7 @@ def _equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 20) -> l
     w0 = heights(np.zeros(n))
     C = np.column_stack([(heights(_PROBE_FORCE_N * np.eye(n)[j]) - w0) / _PROBE_FORCE_N
                          for j in range(n)])
-    f0 = np.array([_static_force(p, 0.0) for p in pants])
-    slope = np.array([_static_slope(p) for p in pants])
+    f0, slope = np.array([_static_law(p) for p in pants]).T
     try:
         F = np.maximum(np.linalg.solve(np.eye(n) - slope[:, None] * C, f0 + slope * w0), 0.0)
     except np.linalg.LinAlgError:
@@ -814,12 +809,18 @@ def _equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 20) -> l
     return [float(f) for f in best]
 
 
+def _force_in_law(p: _Pant) -> tuple[float, float]:
+    """(f0, s) of a linear force-input pantograph (y = a − b·F) pressed against a wire at w by
+    the master's contact law: F = k_c (a − w)/(1 + k_c b) = f0 + s·w."""
+    denominator = 1.0 + p.k_c * p.b
+    s = -p.k_c / denominator if denominator > 0 else -p.k_c
+    return -s * p.a, s
+
+
 def _force_in_static(p: _Pant, w: float) -> float:
     """Static contact force of a linear force-input pantograph pressed against a wire at w."""
-    denominator = 1.0 + p.k_c * p.b
-    if not denominator > 0:
-        return max(0.0, p.k_c * (p.a - w))
-    return max(0.0, p.k_c * (p.a - w) / denominator)
+    f0, s = _force_in_law(p)
+    return max(0.0, f0 + s * w)
 
 
 def _setup_pantograph(k: int, p, scenario, fmus: Mapping) -> _Pant:
