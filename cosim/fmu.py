@@ -288,17 +288,20 @@ def _unregister_sink(key) -> None:
 
 _C_TRUE = ctypes.c_int(1)                # fmi2True (noSetFMUStatePriorToCurrentPoint)
 _BARE = ctypes.CFUNCTYPE(ctypes.c_int)   # int f(...): arguments passed as ctypes objects as-is
+_BARE_GIL = ctypes.PYFUNCTYPE(ctypes.c_int)   # the same, called with the GIL held
 
 
-def _raw_function(fmu, name: str):
+def _raw_function(fmu, name: str, keep_gil: bool = False):
     """The C function *name* of fmpy's loaded FMU (as fmpy prototyped it: returns the int
     status), re-bound without argtypes so ctypes skips its per-argument conversion (~0.5 us a
     call; every caller passes ctypes objects of the exact C types), or fmpy's checked wrapper
-    method (raises FMICallException) as a fallback."""
+    method (raises FMICallException) as a fallback. ``keep_gil``: call without releasing the
+    GIL, for FMUs that run Python themselves (pythonfmu: every call takes the GIL at once, so
+    releasing it first only costs a hand-over, ~0.15 us a call)."""
     f = getattr(fmu, "_functions", {}).get(name) if fmu.fmiCallLogger is None else None
     if f is None or getattr(f, "argtypes", None) is None or f.restype is not ctypes.c_int:
         return getattr(fmu, name)
-    return _BARE(ctypes.cast(f, ctypes.c_void_p).value)
+    return (_BARE_GIL if keep_gil else _BARE)(ctypes.cast(f, ctypes.c_void_p).value)
 
 
 def _closed(*args):
@@ -428,10 +431,12 @@ class FmuSlave:
         # hot path: the C functions as fmpy loaded and prototyped them (argtypes/restype set in
         # fmpy's _loadFunctions), called directly; the status is checked here.  Falls back to
         # fmpy's checked wrappers if that layout is not there.
-        self._c_set_real = _raw_function(fmu, "fmi2SetReal")
-        self._c_get_real = _raw_function(fmu, "fmi2GetReal")
-        self._c_do_step = _raw_function(fmu, "fmi2DoStep")
-        self._c_get_integer = _raw_function(fmu, "fmi2GetInteger")
+        # a pythonfmu binary is single-threaded and enters Python on every call: keep the GIL
+        gil = str(self.generation_tool or "").startswith("PythonFMU")
+        self._c_set_real = _raw_function(fmu, "fmi2SetReal", gil)
+        self._c_get_real = _raw_function(fmu, "fmi2GetReal", gil)
+        self._c_do_step = _raw_function(fmu, "fmi2DoStep", gil)
+        self._c_get_integer = _raw_function(fmu, "fmi2GetInteger", gil)
         self._state = "instantiated"
 
     def setup_experiment(self, start_time: float = 0.0, stop_time: float | None = None,

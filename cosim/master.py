@@ -1054,9 +1054,12 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
         if has_uplift:
             signals.append((cat_name, "uplift_max"))
             sig_names.append("uplift_max")
-        has_slack = cat.has("n_slack", "output") and cat.variables["n_slack"].type == "Integer"
+        # the Real twin is read in the same fmi2GetReal as w_k (one FMI call less per step)
+        slack_var = next((name for name, vtype in (("n_slack_real", "Real"), ("n_slack", "Integer"))
+                          if cat.has(name, "output") and cat.variables[name].type == vtype), None)
+        has_slack = slack_var is not None
         if has_slack:
-            signals.append((cat_name, "n_slack"))
+            signals.append((cat_name, slack_var))
             sig_names.append("n_slack")
         rec = Recorder(signals, sig_names)
 

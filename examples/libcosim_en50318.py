@@ -95,7 +95,7 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
         raise RuntimeError("libcosim could not add the FMUs as slaves")
 
     def refs(index):
-        return {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+        return {v.name.decode(): v.reference for v in execution.slave_variables(index)}  # noqa: F821
 
     rc, rp = refs(cat), refs(pan)
 

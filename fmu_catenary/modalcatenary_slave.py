@@ -10,6 +10,7 @@ Error reporting and the pythonfmu 0.7.0 work-arounds: fmu_catenary/fmi_support.p
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
@@ -43,12 +44,16 @@ class ModalCatenary(SlaveSupport):
         self.uplift_end_m = 1.0e9
         self.uplift_max = 0.0
         self.n_slack = 0
+        self.n_slack_real = 0.0
         self.section_start = 0.0
         self.section_end = 0.0
         self.wave_speed = 0.0
         self.n_modes_contact = 0
         self.n_modes_messenger = 0
-        self._names = [(f"w_{k}", f"v_{k}") for k in range(1, N_MAX + 1)]
+        # output names for n contact points: w_1..w_n, v_1..v_n
+        self._wv_names = {n: [f"w_{k}" for k in range(1, n + 1)] + [f"v_{k}" for k in range(1, n + 1)]
+                          for n in range(1, N_MAX + 1)}
+        self._inputs = (None, None)     # (n, getter of x_1..x_n, F_1..F_n)
         self._x_names = [f"x_{k}" for k in range(1, N_MAX + 1)]
         self._F_names = [f"F_{k}" for k in range(1, N_MAX + 1)]
         self._arms = None
@@ -110,6 +115,10 @@ class ModalCatenary(SlaveSupport):
             "n_slack", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
             variability=Fmi2Variability.discrete,
             description="number of droppers at their compression limit, now [-]"))
+        self.register_variable(Real(
+            "n_slack_real", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+            description="n_slack as a Real, so that one fmi2GetReal reads it with w_k and "
+                        "uplift_max [-]"))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -176,15 +185,16 @@ class ModalCatenary(SlaveSupport):
         """None if the inputs of the served pantographs are finite (they are then kept in
         self._xF for the step), else the message naming the first bad one."""
         n = self.n_pantographs
-        x = [getattr(self, name) for name in self._x_names[:n]]   # floats: set by fmi2SetReal
-        F = [getattr(self, name) for name in self._F_names[:n]]
-        if not math.isfinite(sum(x) + sum(F)):
-            for k in range(1, len(x) + 1):
+        if self._inputs[0] != n:
+            self._inputs = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
+        xF = self._inputs[1](self)          # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
+        if not math.isfinite(sum(xF)):
+            for k in range(1, n + 1):
                 for name in (f"x_{k}", f"F_{k}"):
                     v = getattr(self, name)
                     if not math.isfinite(v):
                         return f"input {name} = {v!r}: must be finite"
-        self._xF = (x, F)
+        self._xF = (xF[:n], xF[n:])
         return None
 
     def _outputs(self) -> None:
@@ -193,11 +203,11 @@ class ModalCatenary(SlaveSupport):
             x = model.support_x
             self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
         w, v, uplift = model.probe(self._xF[0], self._arms)
-        for (wn, vn), wk, vk in zip(self._names, w.tolist(), v.tolist()):
-            setattr(self, wn, wk)
-            setattr(self, vn, vk)
+        for name, value in zip(self._wv_names[len(w)], w.tolist() + v.tolist()):
+            setattr(self, name, value)
         self.uplift_max = max(uplift.tolist(), default=0.0)
-        self.n_slack = model.n_slack
+        self.n_slack = slack = model.n_slack
+        self.n_slack_real = float(slack)
 
     def _advance(self, dt: float) -> None:
         self._model.step(dt, *self._xF)

@@ -335,7 +335,7 @@ class CatenaryModel:
         self._tol = -1e-9 * (1.0 + np.abs(self.T0))
         k = self.cat.droppers.stiffness_N_per_m
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
-        self._at_cache = (None, None, None)
+        self._at_cache = (None, None, None, None)
         self._probe_cache = (None, None)
         self._any_slack = False
 
@@ -343,12 +343,19 @@ class CatenaryModel:
     deta = property(lambda self: self._X[1].copy(), doc="their rates")
 
     def _at(self, x):
-        """(shapes P (n_p, n), static heights (n_p,)) at positions x, cached for the last x."""
+        """(shapes P (n_p, n), static heights (n_p,)) at positions x [m] (a sequence), cached for
+        the last x: by value, and a tuple (immutable) also by identity, which is what a slave
+        passes to step() and then probe()."""
+        cache = self._at_cache                  # (last x if a tuple, its bytes, P, ws)
+        if x is cache[0] and type(x) is tuple:
+            return cache[2], cache[3]
+        src, x = x, _positions(x)
         key = x.tobytes()
-        if self._at_cache[0] != key:
+        if cache[1] != key:
             ext = self._shape_ext(x[0])[None, :] if len(x) == 1 else np.array([self._shape_ext(xk) for xk in x])
-            self._at_cache = (key, ext[:, :self.n], ext[:, self.n])
-        return self._at_cache[1], self._at_cache[2]
+            cache = (None, key, ext[:, :self.n], ext[:, self.n])
+        self._at_cache = (src if type(src) is tuple else None, *cache[1:])
+        return cache[2], cache[3]
 
     def _coefficients(self, dt):
         """Exact first-order-hold step of every eigen-oscillator for this dt: (Cf (2, 4, n), b1, d1)
@@ -390,11 +397,10 @@ class CatenaryModel:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r} s: must be finite and > 0")
         Cf, b1, d1, Cf3, bd = self._coefficients(dt)
-        x = _positions(x)
         P, ws = self._at(x)
         X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
         if contact is None:                                   # forces given (FMU)
-            F = np.asarray(F, dtype=float).reshape(len(x))
+            F = np.asarray(F, dtype=float).reshape(len(P))
             np.dot(F, P, out=X[3])
             new = np.einsum("ijn,jn->in", Cf, X)               # [eta, deta] at the end of the step
         else:                                                 # forces solved with the step
@@ -469,7 +475,7 @@ class CatenaryModel:
     # ------------------------------------------------------------------ outputs
     def contact_height(self, x):
         """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""
-        P, ws = self._at(_positions(x))
+        P, ws = self._at(x)
         wv = self._X[:2] @ P.T                                # (2, n_p): heights, velocities
         return wv[0] + ws, wv[1]
 
@@ -483,7 +489,7 @@ class CatenaryModel:
         """(w, v) = contact_height(x) and support_uplift(arms) from one matrix product: the
         per-step outputs of a co-simulation slave. ``arms``: an index array kept by the caller
         (the stacked shape rows are cached for that array object and the last x)."""
-        P, ws = self._at(_positions(x))
+        P, ws = self._at(x)
         key, Q = self._probe_cache
         if key is None or key[0] is not P or key[1] is not arms:
             if key is None or key[1] is not arms or len(Q) != len(P) + len(arms):
@@ -491,9 +497,9 @@ class CatenaryModel:
                 Q[len(P):] = self.B_arm[np.asarray(arms, dtype=int)]
             Q[:len(P)] = P
             self._probe_cache = ((P, arms), Q)
-        r = self._X[:2] @ Q.T                   # (2, n_p + n_arms): displacements, rates
+        r = np.dot(Q, self._X[:2].T)            # (n_p + n_arms, 2): displacements, rates
         n_p = len(P)
-        return r[0, :n_p] + ws, r[1, :n_p], r[0, n_p:]
+        return r[:n_p, 0] + ws, r[:n_p, 1], r[n_p:, 0]
 
     def dropper_forces(self):
         """Tension in every dropper [N] (positive = tension)."""

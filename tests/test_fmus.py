@@ -302,16 +302,17 @@ def test_start_time_is_the_fmu_time(pan_fmu):
     p.free()
 
 
-def _cat_inputs(i, n):
-    """Positions (two pantographs 40 m apart, moving) and forces at step i."""
+def _cat_inputs(i, n, amp=25.0):
+    """Positions (two pantographs 40 m apart, moving) and forces at step i [m], [N]."""
     x = [45.0 + V * i * DT + 40.0 * k for k in range(n)]
-    F = [120.0 + 25.0 * math.sin(0.03 * i + k) for k in range(n)]
+    F = [120.0 + amp * math.sin(0.03 * i + k) for k in range(n)]
     return x, F
 
 
-def test_catenary_fmu_equals_core(cat_fmu, short_cat):
+@pytest.mark.parametrize("amp", [25.0, 400.0])   # 400 N: droppers slacken
+def test_catenary_fmu_equals_core(cat_fmu, short_cat, amp):
     n = 2
-    x0, F0 = _cat_inputs(0, n)
+    x0, F0 = _cat_inputs(0, n, amp)
     fmu = Slave(cat_fmu, "cat", params=dict(catenary_file=str(short_cat), f_cutoff_hz=F_CUT,
                                             n_pantographs=n),
                 inputs={"x_1": x0[0], "x_2": x0[1], "F_1": F0[0], "F_2": F0[1]}).init()
@@ -325,18 +326,19 @@ def test_catenary_fmu_equals_core(cat_fmu, short_cat):
 
     got, want, slack = [fmu.get(*outs)], [core_out(x0)], []
     for i in range(1, 301):
-        x, F = _cat_inputs(i, n)
+        x, F = _cat_inputs(i, n, amp)
         fmu.step(x_1=x[0], x_2=x[1], F_1=F[0], F_2=F[1])
         core.step(DT, x, F)
         got.append(fmu.get(*outs))
         want.append(core_out(x))
-        slack.append((fmu.get("n_slack")[0], core.n_slack))
+        slack.append((*fmu.get("n_slack", "n_slack_real"), core.n_slack))
     fmu.free()
     got, want = np.array(got), np.array(want)
     for j, name in enumerate(outs[:5]):
         _close(got[:, j], want[:, j])
     assert np.all(got[:, 5:] == 0.0)
-    assert all(a == b for a, b in slack)
+    assert all(a == c and b == c for a, b, c in slack)   # the Real twin too
+    assert any(c > 0 for _, _, c in slack) == (amp > 100.0)
     assert np.ptp(want[:, 0]) > 1e-3   # the wire really moves
 
 
