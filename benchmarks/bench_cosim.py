@@ -7,9 +7,10 @@ Three measurements, each best of --repeat, co-simulation and monolithic interlea
 see the same machine load:
 
 1. stepping: wall time of the time-stepping loop in this process (FMU instantiation and the modal
-   set-up excluded), as metrics.json's run.wall_s; also the median time per step over the ~1 %
-   blocks between progress calls of all runs, which a load burst on the shared machine moves
-   less than the best run;
+   set-up excluded), as metrics.json's run.wall_s; also the median and the fastest time per
+   step over the ~1 % blocks (86 steps) between progress calls of all runs, which a load burst
+   on the shared machine moves less than the best run (the fastest block: what a step costs
+   when nothing else runs);
 2. command: the whole `modalcat run` command in a fresh process (interpreter start, imports,
    FMU loading, modal set-up, stepping, metrics, timeseries.csv and report.png);
 3. FMI floor: a master step of the same call pattern (Gauss-Seidel; set 1 / step / get 3 on one
@@ -53,10 +54,14 @@ class Blocks:
     def median_per_step(self, n_steps):
         return statistics.median(dt / (df * n_steps) for df, dt in self.blocks)
 
+    def best_per_step(self, n_steps):
+        """Fastest block [s per step]: the cost of a step when nothing else runs."""
+        return min(dt / (df * n_steps) for df, dt in self.blocks)
+
 
 def stepping(sc, fmus, repeat):
-    """Best stepping wall times [s], median per-step times over all ~1 % blocks of all runs
-    [s] (robust against load bursts), the simulated time [s] and the number of steps."""
+    """Best stepping wall times [s], median and fastest per-step times over all ~1 % blocks of
+    all runs [s] (robust against load bursts), the simulated time [s] and the number of steps."""
     mono, co, mono_blocks, co_blocks = [], [], Blocks(), Blocks()
     for _ in range(repeat):
         mono_blocks.last = co_blocks.last = None
@@ -65,7 +70,7 @@ def stepping(sc, fmus, repeat):
         co.append(r.run["wall_s"])
     n = r.run["macro_steps"]
     return (min(mono), min(co), mono_blocks.median_per_step(n), co_blocks.median_per_step(n),
-            r.run["simulated_s"], n)
+            mono_blocks.best_per_step(n), co_blocks.best_per_step(n), r.run["simulated_s"], n)
 
 
 def command(repeat, extra):
@@ -122,16 +127,18 @@ def main():
         sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
                                                                    macro_step_s=args.step))
     fmus = cached_fmus()
-    mono, co, mono_med, co_med, sim, n = stepping(sc, fmus, args.repeat)
+    mono, co, mono_med, co_med, mono_best, co_best, sim, n = stepping(sc, fmus, args.repeat)
     print(f"scenario {SCENARIO.name}: {sim:.2f} s simulated, {n} macro steps of "
           f"{sc.simulation.macro_step_s * 1e3:g} ms ({sc.simulation.master})")
-    print("1. stepping loop (best of {}; median over the 1 % blocks of all runs):".format(
+    print("1. stepping loop (best of {}; median and fastest of the 1 % blocks of all runs):".format(
         args.repeat))
-    for name, wall, med in (("monolithic", mono, mono_med), ("co-simulation", co, co_med)):
+    for name, wall, med, best in (("monolithic", mono, mono_med, mono_best),
+                                  ("co-simulation", co, co_med, co_best)):
         print(f"   {name:14s} {wall:6.3f} s = {wall / n * 1e6:5.1f} us/step  "
-              f"({sim / wall:5.1f}x real time); median block {med * 1e6:5.1f} us/step")
+              f"({sim / wall:5.1f}x real time); blocks: median {med * 1e6:5.1f}, "
+              f"fastest {best * 1e6:5.1f} us/step")
     print(f"   co-simulation / monolithic: {co / mono:.2f} (best runs), "
-          f"{co_med / mono_med:.2f} (median blocks)")
+          f"{co_med / mono_med:.2f} (median blocks), {co_best / mono_best:.2f} (fastest blocks)")
     if not args.no_cli and not args.step:
         cm, cc = command(max(1, args.repeat // 2), [])
         print("2. whole `modalcat run` command (best of {}):".format(max(1, args.repeat // 2)))

@@ -14,7 +14,8 @@ build-time module in ``sys.modules`` instead of the FMU's own).
 ``cached_fmus()`` builds on first use into ``~/.cache/modalcat/fmus/<hash>`` (``$XDG_CACHE_HOME`` is
 honoured), keyed by a hash of the shipped sources, this file and the pythonfmu version, and reuses
 that directory afterwards.  It builds into a temporary sibling directory and renames it into place
-(atomic), so concurrent runs never see half-written FMUs.
+(atomic), so concurrent runs never see half-written FMUs.  After a build it removes all but the
+``KEEP_BUILDS`` most recently used builds (each about 1.4 MB), so upgrades do not pile up.
 """
 from __future__ import annotations
 
@@ -154,6 +155,24 @@ def default_cache_dir() -> Path:
     return Path(base) / "modalcat" / "fmus"
 
 
+KEEP_BUILDS = 3   # cached builds kept (most recently used first)
+
+
+def _prune(base: Path, keep: int = KEEP_BUILDS) -> list[Path]:
+    """Remove the cached builds under base but the ``keep`` most recently used (directory
+    mtime); only directories named like a source hash and holding nothing but FMUs. Returns
+    the removed directories."""
+    builds = []
+    for d in base.iterdir():
+        if (len(d.name) == 20 and all(c in "0123456789abcdef" for c in d.name) and d.is_dir()
+                and all(f.suffix == ".fmu" for f in d.iterdir())):
+            builds.append((d.stat().st_mtime, d))
+    removed = [d for _, d in sorted(builds, reverse=True)[keep:]]
+    for d in removed:
+        shutil.rmtree(d, ignore_errors=True)
+    return removed
+
+
 def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
     """Both FMUs from cache_dir/<source_hash()> (default base: default_cache_dir()), built on
     first use.  Safe against concurrent callers: the build goes to a temporary sibling directory
@@ -162,6 +181,10 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
     final = base / source_hash()
     wanted = {name: final / f"{name}.fmu" for name in FMUS}
     if all(p.is_file() for p in wanted.values()):
+        try:
+            os.utime(final)             # most recently used: kept by _prune
+        except OSError:
+            pass                        # a read-only cache still serves its FMUs
         return wanted
     base.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=base))
@@ -177,6 +200,7 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+    _prune(base)
     return wanted
 
 

@@ -635,6 +635,27 @@ def test_cached_fmus_builds_once_and_is_race_safe(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in results[0].values()} == mtimes   # reused, not rebuilt
 
 
+def test_cache_keeps_the_most_recently_used_builds(tmp_path):
+    """Old builds are removed after a new one (KEEP_BUILDS kept, by last use); anything that
+    is not a build of ours stays."""
+    from cosim.build import KEEP_BUILDS, _prune
+    builds = []
+    for i in range(KEEP_BUILDS + 2):
+        d = tmp_path / f"{i:020x}"
+        d.mkdir()
+        (d / "ModalCatenary.fmu").write_bytes(b"x")
+        os.utime(d, (1000.0 + i, 1000.0 + i))
+        builds.append(d)
+    os.utime(builds[0], (5000.0, 5000.0))                     # the oldest build, used last
+    foreign = tmp_path / ("f" * 20)
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")                # not only FMUs: not ours
+    (tmp_path / ".0123.tmp").mkdir()                          # a build in progress
+    removed = _prune(tmp_path)
+    assert sorted(removed) == builds[1:3]
+    assert all(d.exists() for d in [builds[0], *builds[3:], foreign, tmp_path / ".0123.tmp"])
+
+
 # --------------------------------------------------------------------------- process exit
 
 _CHILD = r"""
