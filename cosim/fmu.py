@@ -117,16 +117,24 @@ class _Refs:
     __slots__ = ("names", "vrs", "n", "values", "_c_vrs", "_c_n", "_c_values")
     _CTYPE, _DTYPE = ctypes.c_double, np.float64
 
-    def __init__(self, names: Sequence[str], vrs: Sequence[int]):
+    def __init__(self, names: Sequence[str], vrs: Sequence[int], buffer: np.ndarray | None = None):
         self.names = tuple(names)
         self.n = len(self.names)
         self._c_vrs = (ctypes.c_uint * self.n)(*[int(v) for v in vrs])
         self._c_n = ctypes.c_size_t(self.n)
-        self._c_values = (self._CTYPE * self.n)()
         self.vrs = np.frombuffer(self._c_vrs, dtype=np.uint32) if self.n else \
             np.zeros(0, dtype=np.uint32)
-        self.values = np.frombuffer(self._c_values, dtype=self._DTYPE) if self.n else \
-            np.zeros(0, dtype=self._DTYPE)
+        if buffer is not None and self.n:   # the caller's memory: the FMU reads/writes it directly
+            if not (buffer.dtype == self._DTYPE and buffer.shape == (self.n,)
+                    and buffer.flags.c_contiguous and buffer.flags.writeable):
+                raise ValueError(f"buffer: need a writeable contiguous {self._DTYPE.__name__} "
+                                 f"array of {self.n} values")
+            self._c_values = (self._CTYPE * self.n).from_buffer(buffer)
+            self.values = buffer
+        else:
+            self._c_values = (self._CTYPE * self.n)()
+            self.values = np.frombuffer(self._c_values, dtype=self._DTYPE) if self.n else \
+                np.zeros(0, dtype=self._DTYPE)
 
     def __len__(self) -> int:
         return self.n
@@ -558,10 +566,15 @@ class FmuSlave:
         v = self.variables.get(variable)
         return v is not None and (causality is None or v.causality == causality)
 
-    def real_refs(self, names: Sequence[str]) -> RealRefs:
-        """Precompute the Real value references of *names* (FmuError if one is not Real)."""
+    #: real_refs accepts ``buffer`` (the master then shares its value vector with the FMI calls)
+    refs_share_buffers = True
+
+    def real_refs(self, names: Sequence[str], buffer: np.ndarray | None = None) -> RealRefs:
+        """Precompute the Real value references of *names* (FmuError if one is not Real).
+        ``buffer``: a float64 array of len(names) (e.g. a slice of the caller's value vector)
+        that fmi2GetReal writes into and fmi2SetReal reads from, instead of a private one."""
         vrs = [self.check(n, type="Real").vr for n in names]
-        return RealRefs(names, vrs)
+        return RealRefs(names, vrs, buffer)
 
     def set_reals(self, refs, values) -> None:
         """Set the Real variables *refs* (a RealRefs, or value references) to *values*."""

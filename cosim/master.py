@@ -266,6 +266,10 @@ class _Plan:
     in_buf: np.ndarray = None  # their values, filled every step (the refs' own buffer if any)
     gather: np.ndarray = None  # value-vector index per input slot (plain connections)
     exprs: list = field(default_factory=list)   # (slot, expr, source indices)
+    out_shared: bool = False   # out_refs' buffer is the value-vector slice (no copy after get)
+    step_refs: Any = None      # in_refs, in_buf, gather as the step loop uses them: refs whose
+    step_buf: np.ndarray = None    # buffer is the value vector itself when the inputs are one
+    step_gather: np.ndarray = None  # run of it (then step_gather is None: nothing to gather)
 
 
 class Master:
@@ -386,8 +390,6 @@ class Master:
         for s in self.slaves:
             names = read_vars[s.name]
             p = _Plan(slave=s, out_lo=k, out_hi=k + len(names))
-            if names:
-                p.out_refs = s.real_refs(names)
             for var in names:
                 self._yindex[(s.name, var)] = k
                 k += 1
@@ -400,6 +402,15 @@ class Master:
                 k += 1
             plans[s.name] = p
         self._values = np.zeros(max(k, 1))   # never empty: gather slots of Exprs read [0]
+        for s in self.slaves:
+            p = plans[s.name]
+            names = read_vars[s.name]
+            if names and getattr(s, "refs_share_buffers", False):
+                # fmi2GetReal writes straight into the value vector
+                p.out_refs = s.real_refs(names, buffer=self._values[p.out_lo:p.out_hi])
+                p.out_shared = True
+            elif names:
+                p.out_refs = s.real_refs(names)
         for s in self.slaves:
             p = plans[s.name]
             names = list(inputs[s.name])
@@ -418,6 +429,15 @@ class Master:
                     else:
                         gather[slot] = self._yindex[src]
                 p.gather = gather
+                p.step_refs, p.step_buf, p.step_gather = p.in_refs, p.in_buf, gather
+                run = gather[0] + np.arange(len(names))
+                if not p.exprs and getattr(s, "refs_share_buffers", False) and \
+                        np.array_equal(gather, run):
+                    # the inputs are one run of the value vector: in the step loop fmi2SetReal
+                    # reads them from it (initialisation keeps in_refs, whose buffer is private)
+                    view = self._values[run[0]:run[0] + len(names)]
+                    p.step_refs, p.step_buf, p.step_gather = \
+                        s.real_refs(names, buffer=view), view, None
         self._plans = [plans[name] for name in self.order]
         self._plan_by_name = plans
         for obs in self.observers:
@@ -557,10 +577,10 @@ class Master:
         # per slave, in stepping order, its bound methods and buffers fetched once: (plan,
         # set_reals or None, input refs, gather, input buffer, exprs, do_step, get_reals or None,
         # output refs, output slice, get_integers or None, integer refs, integer slice)
-        calls = [(p, p.slave.set_reals if p.in_refs is not None else None, p.in_refs,
-                  p.gather, p.in_buf, p.exprs, p.slave.do_step,
+        calls = [(p, p.slave.set_reals if p.in_refs is not None else None, p.step_refs,
+                  p.step_gather, p.step_buf, p.exprs, p.slave.do_step,
                   p.slave.get_reals if p.out_refs is not None else None, p.out_refs,
-                  slice(p.out_lo, p.out_hi),
+                  None if p.out_shared else slice(p.out_lo, p.out_hi),
                   p.slave.get_integers if p.int_refs is not None else None, p.int_refs,
                   slice(p.int_lo, p.int_hi)) for p in self._plans]
         take = values.take
@@ -577,15 +597,19 @@ class Master:
                 for (p, set_in, in_refs, gather, buf, exprs, do_step, get, out_refs, out_sl,
                      get_int, int_refs, int_sl) in calls:
                     if set_in is not None:
-                        take(gather, out=buf)
-                        for slot, expr, idx in exprs:
-                            buf[slot] = expr(t, *values[idx])
+                        if gather is not None:
+                            take(gather, out=buf)
+                            for slot, expr, idx in exprs:
+                                buf[slot] = expr(t, *values[idx])
                         set_in(in_refs, buf)
                     if jacobi:
                         continue            # every input is set before any slave steps
                     do_step(t, h)
                     if get is not None:
-                        values[out_sl] = get(out_refs)
+                        if out_sl is None:
+                            get(out_refs)   # straight into the value vector
+                        else:
+                            values[out_sl] = get(out_refs)
                     if get_int is not None:
                         values[int_sl] = get_int(int_refs)
                 if jacobi:
@@ -593,7 +617,10 @@ class Master:
                          int_sl) in calls:
                         do_step(t, h)
                         if get is not None:
-                            values[out_sl] = get(out_refs)
+                            if out_sl is None:
+                                get(out_refs)
+                            else:
+                                values[out_sl] = get(out_refs)
                         if get_int is not None:
                             values[int_sl] = get_int(int_refs)
                 n += 1
