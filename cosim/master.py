@@ -51,6 +51,7 @@ import math
 import time as _time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
@@ -250,6 +251,20 @@ class Recorder:
 
 
 # --------------------------------------------------------------------------- algorithm
+
+def _reader(values: np.ndarray, get, refs, sl: slice | None):
+    """Call without arguments that reads ``refs`` after a step into ``values[sl]`` (None if
+    there is nothing to read); ``sl`` None: the refs' buffer is that slice already, so ``get``
+    alone fills it."""
+    if refs is None:
+        return None
+    if sl is None:
+        return partial(get, refs)
+
+    def read():
+        values[sl] = get(refs)
+    return read
+
 
 @dataclass
 class _Plan:
@@ -575,14 +590,14 @@ class Master:
         values = self._values
         observers = [o.observe for o in self.observers]
         # per slave, in stepping order, its bound methods and buffers fetched once: (plan,
-        # set_reals or None, input refs, gather, input buffer, exprs, do_step, get_reals or None,
-        # output refs, output slice, get_integers or None, integer refs, integer slice)
+        # set_reals or None, input refs, gather, input buffer, exprs, do_step, read Reals or
+        # None, read Integers or None); the reads are calls without arguments
         calls = [(p, p.slave.set_reals if p.in_refs is not None else None, p.step_refs,
                   p.step_gather, p.step_buf, p.exprs, p.slave.do_step,
-                  p.slave.get_reals if p.out_refs is not None else None, p.out_refs,
-                  None if p.out_shared else slice(p.out_lo, p.out_hi),
-                  p.slave.get_integers if p.int_refs is not None else None, p.int_refs,
-                  slice(p.int_lo, p.int_hi)) for p in self._plans]
+                  _reader(values, p.slave.get_reals, p.out_refs,
+                          None if p.out_shared else slice(p.out_lo, p.out_hi)),
+                  _reader(values, getattr(p.slave, "get_integers", None), p.int_refs,
+                          slice(p.int_lo, p.int_hi))) for p in self._plans]
         take = values.take
         jacobi = self.ordering == "jacobi"
         n = self._n
@@ -594,8 +609,7 @@ class Master:
         try:
             while n < end:
                 t = n * h
-                for (p, set_in, in_refs, gather, buf, exprs, do_step, get, out_refs, out_sl,
-                     get_int, int_refs, int_sl) in calls:
+                for p, set_in, in_refs, gather, buf, exprs, do_step, read, read_int in calls:
                     if set_in is not None:
                         if gather is not None:
                             take(gather, out=buf)
@@ -605,24 +619,17 @@ class Master:
                     if jacobi:
                         continue            # every input is set before any slave steps
                     do_step(t, h)
-                    if get is not None:
-                        if out_sl is None:
-                            get(out_refs)   # straight into the value vector
-                        else:
-                            values[out_sl] = get(out_refs)
-                    if get_int is not None:
-                        values[int_sl] = get_int(int_refs)
+                    if read is not None:
+                        read()
+                    if read_int is not None:
+                        read_int()
                 if jacobi:
-                    for (p, _, _, _, _, _, do_step, get, out_refs, out_sl, get_int, int_refs,
-                         int_sl) in calls:
+                    for p, _, _, _, _, _, do_step, read, read_int in calls:
                         do_step(t, h)
-                        if get is not None:
-                            if out_sl is None:
-                                get(out_refs)
-                            else:
-                                values[out_sl] = get(out_refs)
-                        if get_int is not None:
-                            values[int_sl] = get_int(int_refs)
+                        if read is not None:
+                            read()
+                        if read_int is not None:
+                            read_int()
                 n += 1
                 self._n = n
                 p = None

@@ -53,7 +53,7 @@ class ModalCatenary(SlaveSupport):
         # output names for n contact points: w_1..w_n, v_1..v_n
         self._wv_names = {n: [f"w_{k}" for k in range(1, n + 1)] + [f"v_{k}" for k in range(1, n + 1)]
                           for n in range(1, N_MAX + 1)}
-        self._inputs = (None, None)     # (n, getter of x_1..x_n, F_1..F_n)
+        self._input_getter = (None, None)   # (n, getter of x_1..x_n, F_1..F_n)
         self._x_names = [f"x_{k}" for k in range(1, N_MAX + 1)]
         self._F_names = [f"F_{k}" for k in range(1, N_MAX + 1)]
         self._arms = None
@@ -185,9 +185,9 @@ class ModalCatenary(SlaveSupport):
         """None if the inputs of the served pantographs are finite (they are then kept in
         self._xF for the step), else the message naming the first bad one."""
         n = self.n_pantographs
-        if self._inputs[0] != n:
-            self._inputs = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
-        xF = self._inputs[1](self)          # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
+        if self._input_getter[0] != n:
+            self._input_getter = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
+        xF = self._input_getter[1](self)    # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
         if not math.isfinite(sum(xF)):
             for k in range(1, n + 1):
                 for name in (f"x_{k}", f"F_{k}"):
