@@ -105,6 +105,7 @@ class Variable:
     initial: str | None = None
     start: str | None = None
     description: str | None = None
+    unit: str | None = None
 
 
 class _Refs:
@@ -383,7 +384,8 @@ class FmuSlave:
             variables[v.name] = Variable(
                 name=v.name, vr=int(v.valueReference), type=vtype,
                 causality=v.causality or "local", variability=v.variability or "continuous",
-                initial=v.initial, start=v.start, description=v.description)
+                initial=v.initial, start=v.start, description=v.description,
+                unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None))
         self.variables = variables
         self._instantiate(logging_on)
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from fmu_catenary import CatenaryModel, load_catenary
 from fmu_pantograph import LumpedPantograph, load_pantograph
+from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 
 from .results import RunResult, n_steps_for
 
@@ -17,7 +18,7 @@ from .results import RunResult, n_steps_for
 def builtin_pantograph(params: dict, speed_kmh: float):
     """Reference pantograph with scenario overrides -> (PantographParams, contact stiffness [N/m])."""
     over = dict(params)
-    k_c = float(over.pop("contact_stiffness", 50e3))
+    k_c = float(over.pop("contact_stiffness", DEFAULT_CONTACT_STIFFNESS))
     return load_pantograph(None).replace(speed_kmh=speed_kmh, **over), k_c
 
 

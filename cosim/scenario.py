@@ -3,7 +3,7 @@
 A scenario is a TOML file, read with :mod:`tomllib` and validated once, here, into frozen
 dataclasses.  Every problem raises :class:`cosim.errors.InputError` whose one-line message names the
 file, the dotted key and the offending value.  Unknown tables and keys are errors, not ignored.
-This module is pure Python: no numpy, no FMI.
+No FMI here; the variable names come from the FMUs' contract modules.
 
 File format (all keys; units in the key names)::
 
@@ -44,19 +44,22 @@ Third-party pantograph FMUs (``fmu`` a path) describe their variables in ``[pant
   ``force`` names its force *input*, ``displacement`` its head-displacement *output*.
 - ``mode = "displacement_in"``: the FMU takes the wire height and returns the force;
   ``displacement`` names its wire-height *input*, ``force`` its contact-force *output*.
-- ``position`` (optional): name of an FMU output giving x [m]; otherwise x = x0_m + v·t.
+- ``position`` (optional): name of an FMU output giving x [m]; otherwise x = x0_m + v·t.  The
+  master checks it against x0_m + v·t after every step (more than 1 mm off is an error).
+- ``speed`` (optional): name of the FMU's speed parameter [km/h], set to ``speed_kmh``.
+- ``x0`` (optional): name of the FMU's start-position parameter [m], set to ``x0_m``.
 - ``parameters`` (optional table): FMU variable name → value, set before initialisation.
 
 Only the shape of the mapping is checked here; whether the variables exist with the right
 causality is checked against the FMU's modelDescription by the FMU loader.  An ``fmu`` path without
-a mapping means an FMU following the ``LumpedPantograph.fmu`` contract (DESIGN §2); ``params``
+a mapping means an FMU following the ``LumpedPantograph.fmu`` contract (fmu_pantograph/contract.py); ``params``
 overrides apply to it as to the built-in one.  ``params`` together with ``mapping`` is an error
 (third-party parameters go in ``mapping.parameters``).
 
 Choices made here (documented defaults):
 
 - ``[analysis]`` missing (or its ``start_m``/``end_m`` missing) with the built-in catenary: the
-  window is 240–360 m, spans 5–6 of the 10-span 0–600 m EN 50318:2002 section (DESIGN §3), and
+  window is 240–360 m, spans 5–6 of the 10-span 0–600 m EN 50318:2002 section (docs/architecture.md §3), and
   ``lowpass_hz`` 20.  With a ``[catenary] file`` the window must be given: that default is only
   meaningful for the built-in section.
 - ``[output] dir`` missing: ``results/<scenario file stem>``.  Output directories, given or default,
@@ -81,6 +84,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fmu_catenary.contract import N_MAX
+from fmu_pantograph.contract import OVERRIDABLE
+
 from .errors import InputError
 
 __all__ = [
@@ -90,18 +96,17 @@ __all__ = [
     "DEFAULT_ANALYSIS_START_M", "DEFAULT_ANALYSIS_END_M", "DEFAULT_LOWPASS_HZ", "MAX_PANTOGRAPHS",
 ]
 
-MAX_PANTOGRAPHS = 4
+MAX_PANTOGRAPHS = N_MAX
 MASTERS = ("jacobi", "gauss-seidel")
 MAPPING_MODES = ("force_in", "displacement_in")
 #: Overridable parameters of the built-in pantograph (SI units).  Masses, stiffnesses and dampings
 #: must be >= 0 (m1 and contact_stiffness > 0); the pantograph core makes the full check.
-PANTOGRAPH_PARAM_KEYS = ("m1", "k1", "c1", "m2", "k2", "c2", "m3", "k3", "c3",
-                         "F_static", "c_aero", "contact_stiffness")
+PANTOGRAPH_PARAM_KEYS = OVERRIDABLE
 _NONNEGATIVE_PARAMS = ("m2", "m3", "k1", "k2", "k3", "c1", "c2", "c3")
 _POSITIVE_PARAMS = ("m1", "contact_stiffness")
 #: Standards with acceptance ranges, and the cases those ranges are defined for.
 KNOWN_STANDARDS = {"EN 50318:2002": {"speeds_kmh": (250.0, 300.0), "n_pantographs": 1}}
-DEFAULT_ANALYSIS_START_M = 240.0   # spans 5-6 of the built-in 10 x 60 m section (DESIGN §3)
+DEFAULT_ANALYSIS_START_M = 240.0   # spans 5-6 of the built-in 10 x 60 m section
 DEFAULT_ANALYSIS_END_M = 360.0
 DEFAULT_LOWPASS_HZ = 20.0
 DEFAULT_MACRO_STEP_S = 0.5e-3
@@ -113,7 +118,7 @@ _TOP_KEYS = ("simulation", "catenary", "pantograph", "analysis", "acceptance", "
 _SIMULATION_KEYS = ("speed_kmh", "macro_step_s", "f_cutoff_hz", "duration_s", "master")
 _CATENARY_KEYS = ("file",)
 _PANTOGRAPH_KEYS = ("name", "fmu", "x0_m", "params", "mapping")
-_MAPPING_KEYS = ("mode", "force", "displacement", "position", "parameters")
+_MAPPING_KEYS = ("mode", "force", "displacement", "position", "speed", "x0", "parameters")
 _ANALYSIS_KEYS = ("start_m", "end_m", "lowpass_hz")
 _ACCEPTANCE_KEYS = ("standard",)
 _OUTPUT_KEYS = ("dir",)
@@ -404,10 +409,9 @@ def _mapping(r: _Reader, t: dict, p: str) -> dict[str, Any]:
     mode = r.string(t, "mode", p, choices=MAPPING_MODES)
     force = r.string(t, "force", p)
     displacement = r.string(t, "displacement", p)
-    position = r.string(t, "position", p, None)
     names = {"force": force, "displacement": displacement}
-    if position is not None:
-        names["position"] = position
+    optional = {key: r.string(t, key, p, None) for key in ("position", "speed", "x0")}
+    names.update({key: name for key, name in optional.items() if name is not None})
     seen: dict[str, str] = {}
     for key, name in names.items():
         if name in seen:
@@ -426,8 +430,8 @@ def _mapping(r: _Reader, t: dict, p: str) -> dict[str, Any]:
         if name in seen:
             raise r.error(key, value, f"{name!r} is mapped as {p}{seen[name]}, not a parameter")
         parameters[name] = value
-    return {"mode": mode, "force": force, "displacement": displacement,
-            "position": position, "parameters": parameters}
+    return {"mode": mode, "force": force, "displacement": displacement, **optional,
+            "parameters": parameters}
 
 
 def _analysis(r: _Reader, data: dict, sim: Simulation, catenary_file: str | None) -> Analysis:

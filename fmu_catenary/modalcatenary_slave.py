@@ -16,9 +16,9 @@ import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
 
 from fmu_catenary import CatenaryModel, load_catenary
+from fmu_catenary.contract import N_MAX
 from fmu_catenary.fmi_support import SlaveSupport, describe, hook_exit
 
-N_MAX = 4  # contact points served by one instance
 
 
 class ModalCatenary(SlaveSupport):

@@ -13,10 +13,10 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Real
 
 from fmu_pantograph import LumpedPantograph as _Core
 from fmu_pantograph import PantographParams, load_pantograph
+from fmu_pantograph.contract import CORE_PARAMETERS as _CORE_PARAMS
+from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 from fmu_pantograph.fmi_support import SlaveSupport, describe, hook_exit
 
-_CORE_PARAMS = ("m1", "k1", "c1", "m2", "k2", "c2", "m3", "k3", "c3", "F_static", "c_aero",
-                "speed_kmh")
 _UNITS = {"m1": "kg", "k1": "N/m", "c1": "N s/m", "m2": "kg", "k2": "N/m", "c2": "N s/m",
           "m3": "kg", "k3": "N/m", "c3": "N s/m"}
 _DOC = {
@@ -42,7 +42,7 @@ class LumpedPantograph(SlaveSupport):
         for name in _CORE_PARAMS:
             setattr(self, name, float(getattr(ref, name)))
         self.x0 = 0.0
-        self.contact_stiffness = 50e3
+        self.contact_stiffness = DEFAULT_CONTACT_STIFFNESS
         self.internal_contact = False
         self.w_wire = 0.0
         self.F_contact_in = 0.0

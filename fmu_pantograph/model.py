@@ -29,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .contract import CORE_PARAMETERS, DEFAULT_CONTACT_STIFFNESS
+
 BUILTIN_PANTOGRAPH = str(Path(__file__).with_name("data") / "en50318_2002.toml")
 
-_FIELDS = ("m1", "k1", "c1", "m2", "k2", "c2", "m3", "k3", "c3", "F_static", "c_aero", "speed_kmh")
+_FIELDS = CORE_PARAMETERS
 _REQUIRED = ("m1", "k1", "c1", "m2", "k2", "c2", "F_static")
 
 
@@ -278,7 +280,7 @@ class LumpedPantograph:
         self._finish(dt, y_free + F * g, F)
         return F
 
-    def set_static(self, w_wire: float = 0.0, k_contact: float = 50e3) -> float:
+    def set_static(self, w_wire: float = 0.0, k_contact: float = DEFAULT_CONTACT_STIFFNESS) -> float:
         """Static equilibrium pressed against a rigid wire at w_wire [m] with the penalty contact
         k_contact [N/m]; velocities and accelerations 0. Returns the static F_contact [N]
         (0 if the free pantograph stays below the wire)."""

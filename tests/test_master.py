@@ -23,6 +23,13 @@ HERE = Path(__file__).resolve().parent
 
 # --------------------------------------------------------------------------- mock slaves
 
+class _Var:
+    """What check() returns: the variable's name and type."""
+
+    def __init__(self, name, type):
+        self.name, self.type = name, type
+
+
 class MockSlave:
     """A slave with named Real inputs/outputs held in a dict; ``step_fn(self, t, h)`` updates the
     outputs from the inputs.  Every call is appended to ``log`` (shared between slaves)."""
@@ -37,6 +44,8 @@ class MockSlave:
         self.log = log if log is not None else []
         self.steps = []          # communication points received
 
+    refs_share_buffers = False
+
     def check(self, variable, causality=None, type=None):
         if variable not in self.causality:
             raise FmuError(f"{self.name}: variable {variable!r} not found", slave=self.name,
@@ -46,10 +55,16 @@ class MockSlave:
             raise FmuError(f"{self.name}: variable {variable!r} has causality "
                            f"{self.causality[variable]!r}, expected {causality!r}",
                            slave=self.name, variable=variable)
-        return variable
+        return _Var(variable, "Real")
 
-    def real_refs(self, names):
+    def real_refs(self, names, buffer=None):
         return tuple(names)
+
+    def int_refs(self, names):
+        return tuple(names)
+
+    def get_integers(self, refs):
+        return np.array([self.v[name] for name in refs], dtype=float)
 
     def set_reals(self, refs, values):
         for name, value in zip(refs, values):
@@ -523,7 +538,8 @@ class _StaticCatenary:
 
 @pytest.mark.parametrize("slope", [-50.0, -2000.0])   # the second: plain iteration diverges
 def test_static_start_solves_the_joint_equilibrium(slope):
-    from cosim.master import _equilibrium, _Pant
+    from cosim.static import equilibrium as _equilibrium
+    from cosim.system import PantographLink as _Pant
     cat = _StaticCatenary([0.01, -0.02], [[2e-3, 1e-4], [1e-4, 1e-3]])   # soft: 2 and 1 mm/N
     pants = [_Pant(name=f"P{k}", k=k, key="", slave=None, kind="internal", parameters={},
                    x0=10.0 * k, F_static=120.0, slope=slope, static_init="probe")

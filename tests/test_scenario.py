@@ -135,7 +135,7 @@ end_m = 200.0
     p = sc.pantographs[0]
     assert p.fmu == str((tmp_path / "third.fmu").resolve())
     assert p.mapping == {"mode": "force_in", "force": "F_in", "displacement": "z_head",
-                         "position": "x_pos",
+                         "position": "x_pos", "speed": None, "x0": None,
                          "parameters": {"mass": 7.5, "n": 2, "on": True, "label": "a"}}
     assert sc.analysis == Analysis(100.0, 200.0, 20.0)
 
@@ -173,7 +173,7 @@ m1 = 8.0
     sc = load_scenario(write(tmp_path, text))
     a, b = sc.pantographs
     assert a.mapping == {"mode": "displacement_in", "force": "F_out", "displacement": "w_in",
-                         "position": None, "parameters": {}}
+                         "position": None, "speed": None, "x0": None, "parameters": {}}
     assert not a.is_builtin
     assert b.mapping is None and b.params == {"m1": 8.0}
 

@@ -1,0 +1,665 @@
+"""The generic co-simulation step engine: fixed-step coupling algorithm, computed inputs,
+observers.  It knows nothing of catenaries or pantographs (cosim/system.py describes those).
+
+libcosim-like split: the *slaves* (:class:`cosim.fmu.FmuSlave`, or any object with the same small
+interface, see :class:`SlaveLike`) know nothing of each other; the *algorithm* (:class:`Master`)
+moves values between them once per macro step; *observers* (:class:`Observer`, e.g.
+:class:`Recorder`) look at the values after every step.
+
+Time
+    Fixed macro step ``h``; the master keeps the integer step count ``n`` and the time is always
+    computed as ``t_n = n·h`` (never accumulated, so 10^5 steps of 1e-4 s end at exactly
+    ``100000·1e-4``).  ``do_step(t_n, h)`` is called with that communication point.  The run
+    starts at t = 0.
+
+Values
+    Every value the master moves is a Real.  A *connection* copies an output of one slave to an
+    input of another.  A *computed input* (:class:`Expr`: the contact law :class:`ContactLaw`, the
+    prescribed position :class:`Position`, any :class:`Function`) evaluates a function of slave
+    outputs (and of t) and sets the result on one or several inputs.  After each slave's step
+    its outputs of interest are read with one ``get_reals`` call into the master's value vector;
+    before each step the slave's linked inputs are gathered from that vector and set with one
+    ``set_reals`` call.
+
+Orderings
+    ``"jacobi"``: the inputs of all slaves are computed from the outputs at t_n, then every slave
+    steps t_n → t_n+1 (in the given order), then all outputs are read.
+    ``"gauss-seidel"``: the slaves are stepped one after the other in the given order; each takes
+    its inputs from the freshest values: outputs at t_n+1 of the slaves already stepped in this
+    macro step, at t_n of the others.  A computed input is evaluated for each destination slave
+    when that slave is about to step (so in Gauss–Seidel the two ends of a contact force may see
+    different values, as the ordering prescribes).
+
+Initialisation (:meth:`Master.initialize`)
+    setupExperiment and enterInitializationMode on every slave; read all outputs; then, slave by
+    slave in the initialisation order: set its linked inputs from the current values (with
+    ``init_values`` overriding — constants or callables ``f(master)`` evaluated at that moment),
+    exitInitializationMode, read its outputs.  This lets a slave's static state depend on the
+    outputs of the slaves initialised before it (the catenary first, then the pantographs pressed
+    against the wire it computed).
+
+Errors
+    Any exception of a slave during a step (or initialisation) surfaces as
+    :class:`cosim.fmu.FmuError` ``"NAME at t=T s: MESSAGE"`` with the slave's name and the
+    communication point; an FmuError raised by the slave itself (or an InputError of an
+    observer) passes unchanged.  After an error the master refuses to step further.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Any, Protocol
+
+import numpy as np
+
+from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, penalty_force
+
+from .errors import InputError
+from .fmu import FmuError
+
+__all__ = ["SlaveLike", "Observer", "Expr", "Function", "ContactLaw", "Position", "contact_force",
+           "Recorder", "Master", "ORDERINGS"]
+
+ORDERINGS = ("jacobi", "gauss-seidel")
+
+
+class SlaveLike(Protocol):
+    """The interface the master uses (FmuSlave implements it; test mocks imitate it).
+
+    ``check`` returns the variable's description, whose ``type`` is "Real", "Integer", ...;
+    ``refs_share_buffers``: True if ``real_refs(names, buffer=view)`` makes refs whose value
+    buffer is that view (fmi2GetReal then writes into it, fmi2SetReal reads from it)."""
+    name: str
+    refs_share_buffers: bool
+
+    def check(self, variable: str, causality=None, type=None) -> Any: ...
+    def real_refs(self, names: Sequence[str], buffer: np.ndarray | None = None) -> Any: ...
+    def int_refs(self, names: Sequence[str]) -> Any: ...
+    def set_reals(self, refs: Any, values: np.ndarray) -> None: ...
+    def get_reals(self, refs: Any) -> np.ndarray: ...
+    def get_integers(self, refs: Any) -> np.ndarray: ...
+    def set(self, name: str, value: Any) -> None: ...
+    def setup_experiment(self, start_time: float = 0.0, stop_time: float | None = None) -> None: ...
+    def enter_initialization_mode(self) -> None: ...
+    def exit_initialization_mode(self) -> None: ...
+    def do_step(self, t: float, h: float) -> None: ...
+    def terminate(self) -> None: ...
+
+
+# --------------------------------------------------------------------------- computed inputs
+
+class Expr:
+    """A value computed by the master from slave outputs and the time.
+
+    ``sources``: tuple of (slave name, variable) read before the evaluation;
+    ``__call__(t, *values)`` returns the value (float).  ``name`` labels it in a Recorder.
+    """
+    sources: tuple[tuple[str, str], ...] = ()
+    name: str = "expr"
+
+    def __call__(self, t: float, *values: float) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class Function(Expr):
+    """``Function(fn, sources, name)``: value = fn(t, *source values)."""
+
+    def __init__(self, fn: Callable[..., float], sources: Iterable[tuple[str, str]] = (),
+                 name: str = "function"):
+        self.fn = fn
+        self.sources = tuple(tuple(s) for s in sources)
+        self.name = name
+
+    def __call__(self, t, *values):
+        return self.fn(t, *values)
+
+
+#: The penalty contact law F = k_c·max(0, y_head − w_wire) [N] (fmu_pantograph.contract).
+contact_force = penalty_force
+
+
+class ContactLaw(Expr):
+    """The master's contact element for force-input pantographs:
+    ``F = k_c·max(0, y_head − w_wire)`` from the pantograph's head height output ``head`` and the
+    catenary's wire height output ``wire`` (each a (slave, variable) pair)."""
+
+    def __init__(self, head: tuple[str, str], wire: tuple[str, str],
+                 k_c: float = DEFAULT_CONTACT_STIFFNESS, name: str = "contact_force"):
+        if not (math.isfinite(k_c) and k_c > 0):
+            raise ValueError(f"k_c = {k_c!r}: contact stiffness must be finite and > 0 N/m")
+        self.head, self.wire, self.k_c = tuple(head), tuple(wire), float(k_c)
+        self.sources = (self.head, self.wire)
+        self.name = name
+
+    def __call__(self, t, y_head, w_wire):
+        return penalty_force(y_head, w_wire, self.k_c)
+
+
+class Position(Expr):
+    """Prescribed position ``x = x0 + v·(t + lead)`` [m] (no sources).
+
+    ``lead = 0``: the position at the communication point t_n; ``lead = h``: at the end of the
+    step (what a pantograph stepped before the catenary in Gauss–Seidel order reports)."""
+
+    def __init__(self, x0: float, v: float, name: str = "x", lead: float = 0.0):
+        self.x0, self.v, self.name, self.lead = float(x0), float(v), name, float(lead)
+        self.sources = ()
+
+    def __call__(self, t):
+        return self.x0 + self.v * (t + self.lead)
+
+
+# --------------------------------------------------------------------------- observers
+
+class Observer(Protocol):
+    """What the master calls on an observer: ``signals`` ((slave, variable) pairs or Exprs the
+    master must keep up to date), ``attach(master)`` once at construction, ``start(planned
+    steps or None)`` after initialisation, then ``observe(n, t_n, values)`` for row 0 and after
+    every macro step (``values``: the master's value vector; raise to stop the run)."""
+    signals: Sequence
+
+    def attach(self, master: "Master") -> None: ...
+    def start(self, planned_steps: int | None) -> None: ...
+    def observe(self, n: int, t: float, values: np.ndarray) -> None: ...
+
+
+class Recorder:
+    """Records chosen values after initialisation (row 0, t = 0) and after every macro step.
+
+    ``signals``: (slave, variable) pairs (any variable the slave can read: outputs, inputs,
+    parameters) or :class:`Expr` instances (evaluated from the current values).  ``names``
+    defaults to ``"slave.variable"`` / ``expr.name``.  Storage is a preallocated float array of
+    ``capacity`` rows (default: the number of steps the master plans, see Master.initialize);
+    it grows by doubling if the run goes further.
+
+    After the run: ``rec.t`` (n_rows,) [s], ``rec.data`` (n_rows × n_signals), ``rec[name]``
+    (one column), ``rec.as_dict()``.
+    """
+
+    def __init__(self, signals: Sequence, names: Sequence[str] | None = None,
+                 capacity: int | None = None):
+        self.signals = list(signals)
+        if names is None:
+            names = [s.name if isinstance(s, Expr) else f"{s[0]}.{s[1]}" for s in self.signals]
+        if len(names) != len(self.signals):
+            raise ValueError(f"names: {len(names)} given for {len(self.signals)} signals")
+        self.names = list(names)
+        self._col = {n: i for i, n in enumerate(self.names)}
+        self._capacity = capacity
+        self._rows = 0
+        self._buf = np.zeros((0, len(self.signals)))
+        self._tbuf = np.zeros(0)
+        self._var_cols = np.zeros(0, dtype=np.intp)
+        self._var_idx = np.zeros(0, dtype=np.intp)
+        self._exprs: list = []
+
+    # protocol used by Master
+    def attach(self, master: "Master") -> None:
+        var_cols, var_idx, exprs = [], [], []
+        for col, s in enumerate(self.signals):
+            if isinstance(s, Expr):
+                exprs.append((col, s, np.array([master._index_of(*src) for src in s.sources],
+                                               dtype=np.intp)))
+            else:
+                var_cols.append(col)
+                var_idx.append(master._index_of(*s))
+        self._var_cols = np.array(var_cols, dtype=np.intp)
+        self._var_idx = np.array(var_idx, dtype=np.intp)
+        self._contiguous = bool(len(var_cols) == len(self.signals))
+        self._exprs = exprs
+
+    def start(self, planned_steps: int | None) -> None:
+        cap = self._capacity if self._capacity is not None else (planned_steps or 1023) + 1
+        self._buf = np.zeros((max(int(cap), 1), len(self.signals)))
+        self._tbuf = np.zeros(max(int(cap), 1))
+        self._rows = 0
+
+    def reserve(self, rows: int) -> None:
+        """Make room for at least *rows* rows in total (avoids growing during the run)."""
+        if rows > self._tbuf.shape[0]:
+            buf = np.zeros((int(rows), self._buf.shape[1]))
+            buf[: self._rows] = self._buf[: self._rows]
+            tbuf = np.zeros(int(rows))
+            tbuf[: self._rows] = self._tbuf[: self._rows]
+            self._buf, self._tbuf = buf, tbuf
+
+    def observe(self, n: int, t: float, values: np.ndarray) -> None:
+        k = self._rows
+        if k >= self._tbuf.shape[0]:
+            self._grow()
+        self._tbuf[k] = t
+        row = self._buf[k]
+        if self._contiguous:
+            values.take(self._var_idx, out=row)
+        else:
+            row[self._var_cols] = values[self._var_idx]
+            for col, expr, idx in self._exprs:
+                row[col] = expr(t, *values[idx])
+        self._rows = k + 1
+
+    def _grow(self) -> None:
+        self.reserve(max(2 * self._tbuf.shape[0], 16))
+
+    # results
+    @property
+    def t(self) -> np.ndarray:
+        return self._tbuf[: self._rows]
+
+    @property
+    def data(self) -> np.ndarray:
+        return self._buf[: self._rows]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self._buf[: self._rows, self._col[name]]
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {n: self[n] for n in self.names}
+
+
+# --------------------------------------------------------------------------- algorithm
+
+def _reader(values: np.ndarray, get, refs, sl: slice | None):
+    """Call without arguments that reads ``refs`` after a step into ``values[sl]`` (None if
+    there is nothing to read); ``sl`` None: the refs' buffer is that slice already, so ``get``
+    alone fills it."""
+    if refs is None:
+        return None
+    if sl is None:
+        return partial(get, refs)
+
+    def read():
+        values[sl] = get(refs)
+    return read
+
+
+@dataclass
+class _Plan:
+    """Per-slave precomputed data of the step loop."""
+    slave: Any
+    out_refs: Any = None       # refs of the Real variables read after each step (None: none)
+    out_lo: int = 0            # their slice in the value vector
+    out_hi: int = 0
+    int_refs: Any = None       # refs of the Integer variables read after each step (None: none)
+    int_lo: int = 0
+    int_hi: int = 0
+    in_names: list = field(default_factory=list)
+    in_refs: Any = None        # refs of the linked inputs (None: nothing to set)
+    in_buf: np.ndarray = None  # their values, filled every step (the refs' own buffer if any)
+    gather: np.ndarray = None  # value-vector index per input slot (plain connections)
+    exprs: list = field(default_factory=list)   # (slot, expr, source indices)
+    out_shared: bool = False   # out_refs' buffer is the value-vector slice (no copy after get)
+    step_refs: Any = None      # in_refs, in_buf, gather as the step loop uses them: refs whose
+    step_buf: np.ndarray = None    # buffer is the value vector itself when the inputs are one
+    step_gather: np.ndarray = None  # run of it (then step_gather is None: nothing to gather)
+
+
+class Master:
+    """Fixed-step co-simulation master over a list of slaves (see the module docstring).
+
+    Parameters
+    ----------
+    slaves : the slaves (unique ``name``), also the default stepping order.
+    step_size : macro step h [s], > 0.
+    connections : (src slave, src output, dst slave, dst input) tuples.
+    computed : (Expr, targets) pairs, targets a list of (dst slave, dst input).
+    ordering : "jacobi" or "gauss-seidel".
+    order : slave names in stepping order (default: the order of ``slaves``).
+    observers : e.g. Recorder instances.
+    progress : optional ``progress(fraction)`` (0 < fraction <= 1 of the steps of a
+        :meth:`run`), called every ~1 % of the steps and at the end.
+    reads : extra (slave, variable) pairs to keep up to date in the value vector (for
+        :meth:`value` and ``init_values`` callables).
+    """
+
+    def __init__(self, slaves: Sequence, step_size: float, *,
+                 connections: Iterable[tuple[str, str, str, str]] = (),
+                 computed: Iterable[tuple[Expr, Sequence[tuple[str, str]]]] = (),
+                 ordering: str = "jacobi", order: Sequence[str] | None = None,
+                 observers: Iterable = (), progress: Callable[[float], Any] | None = None,
+                 reads: Iterable[tuple[str, str]] = ()):
+        h = float(step_size)
+        if not (math.isfinite(h) and h > 0):
+            raise ValueError(f"step_size = {step_size!r}: must be a finite time > 0 s")
+        if ordering not in ORDERINGS:
+            raise ValueError(f"ordering = {ordering!r}: must be one of {', '.join(ORDERINGS)}")
+        self.slaves = list(slaves)
+        if not self.slaves:
+            raise ValueError("slaves: at least one slave is needed")
+        self._by_name: dict[str, Any] = {}
+        for s in self.slaves:
+            if s.name in self._by_name:
+                raise ValueError(f"slaves: two slaves named {s.name!r}")
+            self._by_name[s.name] = s
+        self.h = h
+        self.ordering = ordering
+        if order is None:
+            order = [s.name for s in self.slaves]
+        order = list(order)
+        if sorted(order) != sorted(self._by_name):
+            raise ValueError(f"order = {order!r}: must name every slave exactly once")
+        self.order = order
+        self.connections = [tuple(c) for c in connections]
+        self.computed = [(e, [tuple(t) for t in targets]) for e, targets in computed]
+        self.observers = list(observers)
+        self.progress = progress
+        self._n = 0
+        self._failed: BaseException | None = None
+        self._initialized = False
+        self._build(list(reads))
+
+    # ------------------------------------------------------------------- set-up
+    def _slave(self, name: str):
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise ValueError(f"no slave named {name!r} (slaves: "
+                             f"{', '.join(self._by_name)})") from None
+
+    def _build(self, reads: list) -> None:
+        read_vars: dict[str, list[str]] = {s.name: [] for s in self.slaves}
+        int_vars: dict[str, list[str]] = {s.name: [] for s in self.slaves}
+
+        def want(slave: str, var: str, causality=None) -> None:
+            s = self._slave(slave)
+            vtype = s.check(var, causality).type
+            if vtype == "Integer":
+                if var not in int_vars[slave]:
+                    int_vars[slave].append(var)
+            elif vtype == "Real":
+                if var not in read_vars[slave]:
+                    read_vars[slave].append(var)
+            else:
+                raise ValueError(f"{slave}.{var} is {vtype}: the master reads Real and Integer "
+                                 "variables only")
+
+        inputs: dict[str, dict[str, Any]] = {s.name: {} for s in self.slaves}
+
+        def target(slave: str, var: str, source) -> None:
+            s = self._slave(slave)
+            s.check(var, "input")
+            if var in inputs[slave]:
+                raise ValueError(f"input {slave}.{var} is the target of two links")
+            inputs[slave][var] = source
+
+        for src, svar, dst, dvar in self.connections:
+            want(src, svar, "output")
+            target(dst, dvar, (src, svar))
+        for expr, targets in self.computed:
+            if not isinstance(expr, Expr):
+                raise TypeError(f"computed: {expr!r} is not an Expr")
+            for src, svar in expr.sources:
+                want(src, svar, "output")
+            if not targets:
+                raise ValueError(f"computed: {expr.name} has no target")
+            for dst, dvar in targets:
+                target(dst, dvar, expr)
+        for slave, var in reads:
+            want(slave, var)
+        for obs in self.observers:
+            for sig in obs.signals:
+                if isinstance(sig, Expr):
+                    for src, svar in sig.sources:
+                        want(src, svar)
+                else:
+                    want(*sig)
+
+        # value vector layout: one contiguous slice per slave
+        self._yindex: dict[tuple[str, str], int] = {}
+        plans: dict[str, _Plan] = {}
+        k = 0
+        for s in self.slaves:
+            names = read_vars[s.name]
+            p = _Plan(slave=s, out_lo=k, out_hi=k + len(names))
+            for var in names:
+                self._yindex[(s.name, var)] = k
+                k += 1
+            ints = int_vars[s.name]
+            p.int_lo, p.int_hi = k, k + len(ints)
+            if ints:
+                p.int_refs = s.int_refs(ints)
+            for var in ints:
+                self._yindex[(s.name, var)] = k
+                k += 1
+            plans[s.name] = p
+        self._values = np.zeros(max(k, 1))   # never empty: gather slots of Exprs read [0]
+        for s in self.slaves:
+            p = plans[s.name]
+            names = read_vars[s.name]
+            if names and s.refs_share_buffers:
+                # fmi2GetReal writes straight into the value vector
+                p.out_refs = s.real_refs(names, buffer=self._values[p.out_lo:p.out_hi])
+                p.out_shared = True
+            elif names:
+                p.out_refs = s.real_refs(names)
+        for s in self.slaves:
+            p = plans[s.name]
+            names = list(inputs[s.name])
+            p.in_names = names
+            if names:
+                p.in_refs = s.real_refs(names)
+                # refs that share buffers are filled in place (their ``values``)
+                p.in_buf = p.in_refs.values if s.refs_share_buffers else np.zeros(len(names))
+                gather = np.zeros(len(names), dtype=np.intp)
+                for slot, var in enumerate(names):
+                    src = inputs[s.name][var]
+                    if isinstance(src, Expr):
+                        idx = np.array([self._yindex[x] for x in src.sources], dtype=np.intp)
+                        p.exprs.append((slot, src, idx))
+                    else:
+                        gather[slot] = self._yindex[src]
+                p.gather = gather
+                p.step_refs, p.step_buf, p.step_gather = p.in_refs, p.in_buf, gather
+                run = gather[0] + np.arange(len(names))
+                if not p.exprs and s.refs_share_buffers and \
+                        np.array_equal(gather, run):
+                    # the inputs are one run of the value vector: in the step loop fmi2SetReal
+                    # reads them from it (initialisation keeps in_refs, whose buffer is private)
+                    view = self._values[run[0]:run[0] + len(names)]
+                    p.step_refs, p.step_buf, p.step_gather = \
+                        s.real_refs(names, buffer=view), view, None
+        self._plans = [plans[name] for name in self.order]
+        self._plan_by_name = plans
+        for obs in self.observers:
+            obs.attach(self)
+
+    def _index_of(self, slave: str, var: str) -> int:
+        try:
+            return self._yindex[(slave, var)]
+        except KeyError:
+            raise ValueError(f"{slave}.{var} is not read by the master "
+                             "(add it to reads or to an observer)") from None
+
+    # ------------------------------------------------------------------- state
+    @property
+    def n(self) -> int:
+        """Macro steps done."""
+        return self._n
+
+    @property
+    def time(self) -> float:
+        """Current time t = n·h [s]."""
+        return self._n * self.h
+
+    def value(self, slave: str, var: str) -> float:
+        """Current value of a variable the master reads (after the last step / exit of init)."""
+        return float(self._values[self._index_of(slave, var)])
+
+    @property
+    def values(self) -> dict[tuple[str, str], float]:
+        return {key: float(self._values[i]) for key, i in self._yindex.items()}
+
+    # ------------------------------------------------------------------- helpers (loop)
+    def _fill_inputs(self, p: _Plan, t: float, init: Mapping | None = None) -> None:
+        values = self._values
+        buf = p.in_buf
+        values.take(p.gather, out=buf)
+        for slot, expr, idx in p.exprs:
+            buf[slot] = expr(t, *values[idx])
+        if init:
+            name = p.slave.name
+            for slot, var in enumerate(p.in_names):
+                if (name, var) in init:
+                    v = init[(name, var)]
+                    buf[slot] = float(v(self) if callable(v) else v)
+
+    def _read(self, p: _Plan) -> None:
+        if p.out_refs is not None:
+            self._values[p.out_lo:p.out_hi] = p.slave.get_reals(p.out_refs)
+        if p.int_refs is not None:
+            self._values[p.int_lo:p.int_hi] = p.slave.get_integers(p.int_refs)
+
+    def _wrap(self, exc: BaseException, slave, t: float) -> FmuError:
+        if isinstance(exc, (FmuError, InputError)):   # already names what failed
+            return exc
+        name = slave.name if slave is not None else "master"
+        detail = " ".join(str(exc).split()) or type(exc).__name__
+        return FmuError(f"{name} at t={t:.6f} s: {detail}", slave=name, time=t, detail=detail)
+
+    # ------------------------------------------------------------------- initialisation
+    def initialize(self, *, planned_steps: int | None = None,
+                   init_values: Mapping[tuple[str, str], Any] | None = None,
+                   init_order: Sequence[str] | None = None,
+                   parameters: Mapping[tuple[str, str], Any] | None = None) -> None:
+        """Initialise every slave (see the module docstring) and record row 0.
+
+        ``planned_steps``: number of macro steps that will be run (sets stopTime = n·h and the
+        recorders' capacity).  ``init_values``: {(slave, input): value or callable(master)}
+        overriding the linked inputs of that slave at its exit of initialisation (and setting
+        unlinked inputs, which are then set by name).  ``init_order``: slave names, default the
+        stepping order.  ``parameters``: {(slave, variable): value} set by name (``slave.set``)
+        before setupExperiment / enterInitializationMode.
+        """
+        if self._initialized:
+            raise RuntimeError("initialize() was already called")
+        init = dict(init_values or {})
+        order = list(init_order) if init_order is not None else list(self.order)
+        if sorted(order) != sorted(self._by_name):
+            raise ValueError(f"init_order = {order!r}: must name every slave exactly once")
+        stop = planned_steps * self.h if planned_steps else None
+        slave = None
+        try:
+            for (sname, var), value in (parameters or {}).items():
+                slave = self._slave(sname)
+                slave.set(var, value)
+            for slave in self.slaves:
+                slave.setup_experiment(0.0, stop)
+            for slave in self.slaves:
+                slave.enter_initialization_mode()
+            for p in self._plans:
+                slave = p.slave
+                self._read(p)
+            for name in order:
+                p = self._plan_by_name[name]
+                slave = p.slave
+                if p.in_refs is not None:
+                    self._fill_inputs(p, 0.0, init)
+                    slave.set_reals(p.in_refs, p.in_buf)
+                for (sname, var), v in init.items():   # unlinked inputs given a start value
+                    if sname == name and var not in p.in_names:
+                        slave.set(var, float(v(self) if callable(v) else v))
+                slave.exit_initialization_mode()
+                self._read(p)
+        except Exception as exc:
+            self._failed = exc
+            raise self._wrap(exc, slave, 0.0) from None
+        self._initialized = True
+        for obs in self.observers:
+            obs.start(planned_steps)
+            obs.observe(0, 0.0, self._values)
+
+    # ------------------------------------------------------------------- stepping
+    def step(self, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` macro steps (no progress callback)."""
+        self._advance(int(n_steps), None, 0, 0)
+
+    def run(self, n_steps: int) -> None:
+        """Advance ``n_steps`` macro steps, calling the progress callback every ~1 %."""
+        n_steps = int(n_steps)
+        if n_steps < 0:
+            raise ValueError(f"n_steps = {n_steps}: must be >= 0")
+        every = max(1, n_steps // 100)
+        self._advance(n_steps, self.progress, every, n_steps)
+        if self.progress is not None:
+            self.progress(1.0)
+
+    def _advance(self, n_steps: int, progress, every: int, total: int) -> None:
+        if self._failed is not None:
+            raise FmuError(f"master at t={self.time:.6f} s: a slave failed before, "
+                           f"cannot continue ({self._failed})")
+        if not self._initialized:
+            raise RuntimeError("call initialize() before stepping")
+        h = self.h
+        values = self._values
+        observers = [o.observe for o in self.observers]
+        # per slave, in stepping order, its bound methods and buffers fetched once: (plan,
+        # set_reals or None, input refs, gather, input buffer, exprs, do_step, read Reals or
+        # None, read Integers or None); the reads are calls without arguments
+        calls = [(p, p.slave.set_reals if p.in_refs is not None else None, p.step_refs,
+                  p.step_gather, p.step_buf, p.exprs, p.slave.do_step,
+                  _reader(values, p.slave.get_reals, p.out_refs,
+                          None if p.out_shared else slice(p.out_lo, p.out_hi)),
+                  _reader(values, p.slave.get_integers, p.int_refs,
+                          slice(p.int_lo, p.int_hi))) for p in self._plans]
+        take = values.take
+        jacobi = self.ordering == "jacobi"
+        n = self._n
+        end = n + n_steps
+        done = 0
+        countdown = every
+        p = None
+        t = n * h
+        try:
+            while n < end:
+                t = n * h
+                for p, set_in, in_refs, gather, buf, exprs, do_step, read, read_int in calls:
+                    if set_in is not None:
+                        if gather is not None:
+                            take(gather, out=buf)
+                            for slot, expr, idx in exprs:
+                                buf[slot] = expr(t, *values[idx])
+                        set_in(in_refs, buf)
+                    if jacobi:
+                        continue            # every input is set before any slave steps
+                    do_step(t, h)
+                    if read is not None:
+                        read()
+                    if read_int is not None:
+                        read_int()
+                if jacobi:
+                    for p, _, _, _, _, _, do_step, read, read_int in calls:
+                        do_step(t, h)
+                        if read is not None:
+                            read()
+                        if read_int is not None:
+                            read_int()
+                n += 1
+                self._n = n
+                p = None
+                t1 = n * h
+                for observe in observers:
+                    observe(n, t1, values)
+                if progress is not None:
+                    done += 1
+                    countdown -= 1
+                    if countdown == 0:
+                        countdown = every
+                        progress(done / total)
+        except Exception as exc:
+            self._failed = exc
+            raise self._wrap(exc, p.slave if p is not None else None, t) from None
+
+    # ------------------------------------------------------------------- end
+    def terminate(self) -> None:
+        """fmi2Terminate on every slave (errors of slaves that already failed are ignored)."""
+        first = None
+        for s in self.slaves:
+            try:
+                s.terminate()
+            except Exception as exc:  # keep terminating the others
+                if first is None and self._failed is None:
+                    first = self._wrap(exc, s, self.time)
+        if first is not None:
+            raise first
