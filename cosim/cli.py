@@ -34,7 +34,7 @@ def _run(args) -> int:
         from .master import run_scenario_cosim
         bar = Progress("co-simulation")
         results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
-                                              dropper_x=cat.dropper_x)
+                                              dropper_x=cat.dropper_x, ordering=args.master)
         bar.done()
     main = results["monolithic" if args.monolithic else "cosim"]
     figures, acceptance = evaluate(main, scenario)
@@ -64,9 +64,12 @@ def _build(args) -> int:
 
 def _export_ssp(args) -> int:
     from .scenario import load_scenario
-    from .ssp import export_ssp
+    from .ssp import export_ssp, jacobi_step
     scenario = load_scenario(args.scenario)
     path = export_ssp(scenario, args.out)
+    _step, warning = jacobi_step(scenario)
+    if warning:
+        print(f"modalcat: warning: {warning}", file=sys.stderr)
     print(f"SSP package: {path}")
     if scenario.catenary_file:
         cat = path.with_name(path.stem + "_catenary.toml")
@@ -86,6 +89,8 @@ def main(argv=None) -> int:
     p.add_argument("--compare-monolithic", action="store_true",
                    help="also run the monolithic reference and report the co-simulation error")
     p.add_argument("--no-plot", action="store_true", help="do not write report.png")
+    p.add_argument("--master", choices=("jacobi", "gauss-seidel"),
+                   help="coupling algorithm, overriding the scenario's simulation.master")
     p.set_defaults(func=_run)
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")

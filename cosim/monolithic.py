@@ -12,6 +12,7 @@ from fmu_catenary import CatenaryModel, load_catenary
 from fmu_pantograph import LumpedPantograph, load_pantograph
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 
+from .errors import InputError
 from .results import RunResult, n_steps_for
 
 
@@ -48,8 +49,21 @@ def solve_penalty(y_free, comp, w_free, C, k_c):
     return np.maximum(F, 0.0)
 
 
+def check_monolithic(scenario) -> None:
+    """The monolithic reference steps the built-in pantograph core: any other pantograph FMU is
+    an InputError naming it (never substituted)."""
+    for k, p in enumerate(scenario.pantographs, start=1):
+        if not p.is_builtin:
+            raise InputError.at(str(scenario.path), f"[[pantograph]][{k}].fmu", p.fmu,
+                                f"pantograph {p.name!r}: the monolithic reference "
+                                "(--monolithic, --compare-monolithic) runs only the built-in "
+                                "pantograph, not an FMU")
+
+
 def run_monolithic(scenario, progress=None) -> RunResult:
-    """Run a scenario with the cores directly. ``progress(fraction)`` is called now and then."""
+    """Run a scenario with the cores directly. ``progress(fraction)`` is called now and then.
+    Only built-in pantographs (check_monolithic)."""
+    check_monolithic(scenario)
     sim = scenario.simulation
     cat = load_catenary(scenario.catenary_file)
     t_setup = time.perf_counter()

@@ -1,26 +1,35 @@
 """Export a scenario as an SSP 1.0 package (System Structure and Parameterization) and run one.
 
 ``export_ssp(scenario, "OUT.ssp", fmus)`` (CLI: ``modalcat export-ssp SCENARIO.toml OUT.ssp``)
-writes a zip holding
+serialises the system that ``modalcat run`` executes (:func:`cosim.system.open_system`: the same
+components, parameters, connections and static start).  The zip holds
 
 * ``SystemStructure.ssd``: one system with a component ``catenary`` (``ModalCatenary.fmu``)
   and one component per ``[[pantograph]]`` (named as in the scenario), their connectors, the
-  connections, every parameter value (inline ``ssv:ParameterSet`` per component, names = FMU
-  variable names), a ``DefaultExperiment`` (start 0, stop = the scenario's duration) and an OSP
-  annotation with the fixed step (``osp:FixedStepAlgorithm baseStepSize``, read by libcosim);
+  connections, and per component one inline ``ssv:ParameterSet`` named
+  :data:`PARAMETER_SET` (``initialValues``; names = FMU variable names) with every parameter and
+  the start value of every coupling input; a ``DefaultExperiment`` (start 0, stop = the
+  scenario's duration) with two annotations: the fixed step (``osp:FixedStepAlgorithm
+  baseStepSize``, read by libcosim) and the algorithm (``org.modalcat.cosimulation``:
+  ``<mc:CoSimulation algorithm="jacobi" stepSize=... scenarioMaster=... scenarioStepSize=...>``);
 * ``resources/ModalCatenary.fmu``, ``resources/LumpedPantograph.fmu`` (shared by all built-in
   pantographs) and any contract-following or third-party pantograph FMU of the scenario.
 
-Connections, for pantograph k = 1..n (the plain connections of DESIGN.md §2)::
+Connections, for pantograph k = 1..n (the plain connections, fmu_*/contract.py)::
 
     P_k.x -> catenary.x_k     P_k.F_contact -> catenary.F_k     catenary.w_k -> P_k.w_wire
 
-Parameters: catenary ``f_cutoff_hz``, ``n_pantographs`` and, with a ``[catenary] file``,
-``catenary_file``; pantographs ``speed_kmh``, ``x0``, ``internal_contact = true`` and the
-``[pantograph.params]`` overrides (what ``modalcat run`` sets).
+Parameters: catenary ``f_cutoff_hz``, ``n_pantographs``, the uplift window and, with a
+``[catenary] file``, ``catenary_file``; pantographs ``speed_kmh``, ``x0``,
+``internal_contact = true`` and the ``[pantograph.params]`` overrides.  Start values (the static
+start of ``modalcat run``, computed at export through the FMUs): catenary ``x_k`` = x0 and
+``F_k`` = the equilibrium contact force, pantograph ``w_wire`` = the wire's static height there.
 
 Choices (documented in docs/use_in_your_tool.md):
 
+* **Algorithm.** SSP tools step all components from the previous values (Jacobi).  A
+  Gauss–Seidel scenario is exported as Jacobi at half its step, which matches its accuracy
+  (:func:`jacobi_step`, whose warning the CLI prints).
 * **Catenary file.** The FMU takes a *path* (relative paths resolve against the host's working
   directory, which is not the unpacked SSP).  The file is therefore copied next to the package,
   as ``OUT_catenary.toml``, and ``catenary_file`` is its absolute path: move both together and
@@ -29,13 +38,9 @@ Choices (documented in docs/use_in_your_tool.md):
 * **Pantographs.** Built-in ones and FMUs following the LumpedPantograph.fmu contract export as
   above.  A third-party FMU with ``mode = "displacement_in"`` *and* a ``position`` output needs
   only plain connections (catenary.w_k -> its wire-height input, its force output -> F_k, its
-  position -> x_k) and its ``mapping.parameters``; it is exported so.  Any other third-party
+  position -> x_k) and its mapped parameters; it is exported so.  Any other third-party
   pantograph needs something a plain connection cannot express (``force_in``: the master's
   contact law; no position output: the master's x = x0 + v·t) and is an InputError naming it.
-* **Start.** Plain masters leave initialisation without the static start of ``modalcat run``
-  (there the catenary starts under the pantographs' static forces); expect a start-up transient
-  at x0 (see examples/libcosim_en50318.py).  The scenario's ``master`` ordering is not exported:
-  SSP has no such notion and both tools step all components from the previous values (Jacobi).
 
 Runners (one process each: pythonfmu FMUs share an interpreter, and an FMU freed by one tool
 leaves its modules in ``sys.modules`` pointing to a deleted folder for the next one):
@@ -43,12 +48,12 @@ leaves its modules in ``sys.modules`` pointing to a deleted folder for the next 
 * :func:`run_with_libcosim` -- ``libcosimpy.CosimExecution.from_ssp_file``; libcosim applies the
   parameter bindings and takes the step from the OSP annotation.
 * :func:`run_with_fmpy` -- ``fmpy.ssp.simulation.simulate_ssp``, which (fmpy 0.3.32) ignores the
-  SSD's ParameterBindings, cannot set String variables and steps until ``time < stop_time``
-  with a float time sum.  The wrapper passes the bindings as its ``parameter_set``
-  (:func:`fmpy_parameter_set`), adds String support for the duration of the call, and gives an
-  exact number of steps.  It also feeds the first step with zeros on every input (fmpy's
-  connector start value) where libcosim passes the outputs after initialisation; to compare the
-  two, :func:`run_with_libcosim` can do the same (``fmpy_start=True``).
+  SSD's ParameterBindings, cannot set String variables, starts every connector at 0.0 (so the
+  first step sees zeros on every input) and steps until ``time < stop_time`` with a float time
+  sum.  The wrapper passes the bindings as its ``parameter_set`` (:func:`fmpy_parameter_set`),
+  adds String support, starts the input connectors at the SSD's start values, and gives an exact
+  number of steps (all for the duration of the call).  ``zero_start=True`` keeps fmpy's zeros;
+  :func:`run_with_libcosim` can imitate them (``fmpy_start=True``).
 
 ``python -m cosim.ssp libcosim|fmpy OUT.ssp [--json FILE]`` runs a package with either tool and
 prints the final values of every output connector.
@@ -66,9 +71,11 @@ from pathlib import Path
 from typing import Any, Mapping
 from xml.sax.saxutils import quoteattr
 
+from fmu_catenary import contract as cat_c
+
 from .errors import InputError
 
-__all__ = ["export_ssp", "read_ssd_parameters", "fmpy_parameter_set", "run_with_fmpy",
+__all__ = ["export_ssp", "jacobi_step", "read_ssd_parameters", "fmpy_parameter_set", "run_with_fmpy",
            "run_with_libcosim", "CATENARY_COMPONENT", "SSD_NAMESPACES"]
 
 CATENARY_COMPONENT = "catenary"
@@ -77,20 +84,21 @@ SSD_NAMESPACES = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "mc": "urn:modalcat:ssp:cosimulation",
 }
+#: Name of every component's parameter set.  Tools that apply one parameter set by name (Ecos:
+#: ``EcosSimulation.init(parameter_set=...)``) merge the sets of one name across components, so
+#: one shared name applies them all; libcosim and fmpy (through fmpy_parameter_set) apply every
+#: binding.
+PARAMETER_SET = "initialValues"
+#: The annotation type stating the co-simulation algorithm of the package.
+ALGORITHM_ANNOTATION = "org.modalcat.cosimulation"
 _FMU_MIME = "application/x-fmu-sharedlibrary"
-_CAT_EXTRA_OUTPUTS = ("v_{k}",)          # per contact point, recorded by the tools
-_CAT_GLOBAL_OUTPUTS = ("uplift_max", "n_slack")
+_CAT_GLOBAL_OUTPUTS = (cat_c.UPLIFT_OUTPUT, "n_slack")     # recorded by the tools
 _LP_EXTRA_OUTPUTS = ("y_head", "v_head")
 
 
 # --------------------------------------------------------------------------- helpers
-
-def _model_variables(path: str | os.PathLike) -> dict[str, Any]:
-    from fmpy import read_model_description
-    md = read_model_description(str(path), validate=False)
-    return {v.name: v for v in md.modelVariables}
-
 
 def _format(vtype: str, value: Any) -> str:
     if vtype == "Real":
@@ -131,7 +139,7 @@ class _Component:
         if self.parameters:
             out += [f"{i1}<ssd:ParameterBindings>", f"{i2}<ssd:ParameterBinding>",
                     f"{i3}<ssd:ParameterValues>",
-                    f'{i3}  <ssv:ParameterSet version="1.0" name={quoteattr(self.name)}>',
+                    f'{i3}  <ssv:ParameterSet version="1.0" name="{PARAMETER_SET}">',
                     f"{i3}    <ssv:Parameters>"]
             for name, vtype, value in self.parameters:
                 out.append(f"{i3}      <ssv:Parameter name={quoteattr(name)}><ssv:{vtype} "
@@ -161,21 +169,39 @@ def _load(scenario) -> Any:
 
 # --------------------------------------------------------------------------- export
 
+def jacobi_step(scenario) -> tuple[float, str | None]:
+    """(macro step [s] of the exported Jacobi system, warning or None).
+
+    SSP tools step every component from the previous values (Jacobi).  A Gauss–Seidel scenario
+    is exported at half its step, which has its accuracy: the co-simulation error is first
+    order in the step and Jacobi at h/2 matches Gauss–Seidel at h (docs/accuracy.md: actual
+    minimum +2.36 % Jacobi 0.5 ms, +2.28 % Gauss–Seidel 1 ms)."""
+    sim = scenario.simulation
+    h = float(sim.macro_step_s)
+    if sim.master != "gauss-seidel":
+        return h, None
+    return h / 2, (f"{scenario.path}: simulation.master = \"gauss-seidel\" at {h:g} s is "
+                   f"exported as Jacobi at {h / 2:g} s (SSP tools step Jacobi; that step "
+                   "matches its accuracy, docs/accuracy.md)")
+
+
 def export_ssp(scenario, out_path: str | os.PathLike,
                fmus: Mapping[str, Any] | None = None) -> Path:
-    """Write the scenario as an SSP 1.0 package at ``out_path`` (must end in ``.ssp``).
+    """Write the scenario's system (cosim.system, as ``modalcat run`` builds it) as an SSP 1.0
+    package at ``out_path`` (must end in ``.ssp``).
 
     ``scenario``: a :class:`cosim.scenario.Scenario` or the path of a scenario file.
     ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path}; None = cosim.build.cached_fmus().
     Returns the absolute path of the package.  With a ``[catenary] file`` the catenary is copied
-    to ``<OUT stem>_catenary.toml`` beside the package (see the module docstring).
+    to ``<OUT stem>_catenary.toml`` beside the package (see the module docstring).  The step is
+    :func:`jacobi_step`'s (the caller shows its warning).
 
     Raises InputError (one line naming file, key, value) for a bad scenario, an output path that
     is not a writable ``.ssp`` file, and a pantograph that cannot be exported.
     """
-    from .master import _fmu_path
     from .results import n_steps_for
     from .run import check_scenario
+    from .system import computed_by_master, open_system
 
     scenario = _load(scenario)
     out = Path(out_path).expanduser().absolute()
@@ -187,121 +213,29 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     if not out.parent.is_dir():
         raise InputError.at(str(out_path), reason=f"directory {out.parent} does not exist")
     cat_desc = check_scenario(scenario)         # wave speed, window inside the section
-    if fmus is None:
-        from .build import cached_fmus
-        fmus = cached_fmus()
     file = str(scenario.path)
-    sim = scenario.simulation
-    n_p = len(scenario.pantographs)
-    h = float(sim.macro_step_s)
-    n_steps = n_steps_for(scenario, cat_desc.section_length_m)
-    stop = n_steps * h
-
-    resources: dict[str, Path] = {}
-    cat_fmu = Path(_fmu_path(fmus, "ModalCatenary")).resolve()
-    cat = _Component(CATENARY_COMPONENT, "resources/" + _resource_name(cat_fmu, resources),
-                     _model_variables(cat_fmu))
-    names = {p.name for p in scenario.pantographs}
-    while cat.name in names:
-        cat.name += "_"
-    catenary_copy = None
-    if scenario.catenary_file:
-        catenary_copy = out.with_name(out.stem + "_catenary.toml")
-        cat.parameter("catenary_file", str(catenary_copy))
-    cat.parameter("f_cutoff_hz", float(sim.f_cutoff_hz))
-    cat.parameter("n_pantographs", n_p)
-    if {"uplift_start_m", "uplift_end_m"} <= set(cat.variables):
-        cat.parameter("uplift_start_m", float(scenario.analysis.start_m))
-        cat.parameter("uplift_end_m", float(scenario.analysis.end_m))
-
-    components, connections = [cat], []
-    lp_fmu = Path(_fmu_path(fmus, "LumpedPantograph")).resolve()
-    lp_vars = None
     for k, p in enumerate(scenario.pantographs, start=1):
-        key = f"[[pantograph]][{k}]"
-        w_k, x_k, f_k = f"w_{k}", f"x_{k}", f"F_{k}"
-        if p.mapping is None:
-            path = lp_fmu if p.is_builtin else Path(p.fmu).resolve()
-            variables = lp_vars if p.is_builtin and lp_vars is not None else None
-            if variables is None:
-                try:
-                    variables = _model_variables(path)
-                except Exception as exc:
-                    raise InputError.at(file, f"{key}.fmu", p.fmu,
-                                        f"cannot read the FMU's modelDescription: {exc}") from None
-                if p.is_builtin:
-                    lp_vars = variables
-            missing = [v for v in ("x", "F_contact", "w_wire", "speed_kmh", "x0",
-                                   "internal_contact") if v not in variables]
-            if missing:
-                raise InputError.at(file, f"{key}.fmu", p.fmu,
-                                    f"pantograph {p.name!r}: not a LumpedPantograph.fmu-contract "
-                                    f"FMU (no {', '.join(missing)}); a third-party FMU needs a "
-                                    "[pantograph.mapping]")
-            comp = _Component(p.name, "resources/" + _resource_name(path, resources), variables)
-            comp.parameter("speed_kmh", float(sim.speed_kmh))
-            comp.parameter("x0", float(p.x0_m))
-            comp.parameter("internal_contact", True)
-            for name, value in p.params.items():
-                if name not in variables:
-                    raise InputError.at(file, f"{key}.params.{name}", value,
-                                        f"pantograph {p.name!r}: the FMU has no such parameter")
-                comp.parameter(name, value)
-            links = [(p.name, "x", cat.name, x_k), (p.name, "F_contact", cat.name, f_k),
-                     (cat.name, w_k, p.name, "w_wire")]
-            extra = [v for v in _LP_EXTRA_OUTPUTS if v in variables]
-        else:
-            m = p.mapping
-            if m["mode"] != "displacement_in" or not m.get("position"):
-                why = ("the master's contact law F = k_c*max(0, y_head - w) between its "
-                       "displacement output and its force input" if m["mode"] == "force_in"
-                       else "the master's position x = x0 + v*t (it has no position output)")
-                raise InputError.at(file, f"{key}.mapping.mode", m["mode"],
-                                    f"pantograph {p.name!r} cannot be exported: it needs {why}, "
-                                    "which a plain SSP connection cannot express (exportable: "
-                                    "built-in and LumpedPantograph-contract FMUs, and "
-                                    "displacement_in FMUs with a position output)")
-            path = Path(p.fmu).resolve()
-            try:
-                variables = _model_variables(path)
-            except Exception as exc:
-                raise InputError.at(file, f"{key}.fmu", p.fmu,
-                                    f"cannot read the FMU's modelDescription: {exc}") from None
-            for role, causality in (("displacement", "input"), ("force", "output"),
-                                    ("position", "output")):
-                name = m[role]
-                v = variables.get(name)
-                if v is None or v.causality != causality or v.type != "Real":
-                    raise InputError.at(file, f"{key}.mapping.{role}", name,
-                                        f"pantograph {p.name!r}: must be a Real {causality} of "
-                                        f"{path.name}")
-            comp = _Component(p.name, "resources/" + _resource_name(path, resources), variables)
-            for name, value in (m.get("parameters") or {}).items():
-                v = variables.get(name)
-                if v is None or v.causality not in ("parameter", "input"):
-                    raise InputError.at(file, f"{key}.mapping.parameters.{name}", value,
-                                        f"pantograph {p.name!r}: not a parameter or input of "
-                                        f"{path.name}")
-                comp.parameter(name, value)
-            links = [(p.name, m["position"], cat.name, x_k), (p.name, m["force"], cat.name, f_k),
-                     (cat.name, w_k, p.name, m["displacement"])]
-            extra = []
-        for src, svar, dst, dvar in links:
-            by_name = {c.name: c for c in components + [comp]}
-            by_name[src].connector(svar)
-            by_name[dst].connector(dvar)
-            connections.append((src, svar, dst, dvar))
-        for var in extra:
-            comp.connector(var)
-        for var in _CAT_EXTRA_OUTPUTS:
-            if var.format(k=k) in cat.variables:
-                cat.connector(var.format(k=k))
-        components.append(comp)
-    for var in _CAT_GLOBAL_OUTPUTS:
-        if var in cat.variables:
-            cat.connector(var)
+        why = computed_by_master(p)
+        if why is not None:
+            raise InputError.at(file, f"[[pantograph]][{k}].mapping.mode", p.mapping["mode"],
+                                f"pantograph {p.name!r} cannot be exported: it needs {why}, "
+                                "which a plain SSP connection cannot express (exportable: "
+                                "built-in and LumpedPantograph-contract FMUs, and "
+                                "displacement_in FMUs with a position output)")
+    h, _warning = jacobi_step(scenario)
+    stop = n_steps_for(scenario, cat_desc.section_length_m) * float(scenario.simulation.macro_step_s)
 
-    ssd = _ssd_text(scenario, components, connections, stop, h)
+    system = open_system(scenario, fmus, ordering="jacobi")
+    try:
+        catenary_copy = (out.with_name(out.stem + "_catenary.toml") if scenario.catenary_file
+                         else None)
+        components, resources = _components(system, catenary_copy)
+        for (comp, var), value in system.static_start().items():
+            components[comp].parameter(var, value)
+    finally:
+        system.close()
+
+    ssd = _ssd_text(scenario, list(components.values()), system.connections, stop, h)
     tmp = Path(tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)[1])
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -320,7 +254,41 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     return out
 
 
+def _components(system, catenary_copy: Path | None) -> tuple[dict, dict]:
+    """({name: _Component} with connectors and parameters, {resource name: FMU path})."""
+    resources: dict[str, Path] = {}
+    components: dict[str, _Component] = {}
+    for slave in system.slaves:
+        path = Path(slave.path).resolve()
+        components[slave.name] = _Component(slave.name, "resources/" +
+                                            _resource_name(path, resources), slave.variables)
+    for comp, params in system.parameters().items():
+        for name, value in params.items():
+            if name == "catenary_file" and comp == system.catenary.name:
+                if catenary_copy is None:
+                    continue            # the built-in catenary: the start value "" applies
+                value = str(catenary_copy)
+            components[comp].parameter(name, value)
+    for src, svar, dst, dvar in system.connections:
+        components[src].connector(svar)
+        components[dst].connector(dvar)
+    cat = components[system.catenary.name]
+    for p in system.pantographs:
+        if p.kind == "internal":
+            for var in _LP_EXTRA_OUTPUTS:
+                components[p.name].connector(var)
+        if cat_c.v(p.k) in cat.variables:
+            cat.connector(cat_c.v(p.k))
+    for var in _CAT_GLOBAL_OUTPUTS:
+        if var in cat.variables:
+            cat.connector(var)
+    return components, resources
+
+
 def _ssd_text(scenario, components, connections, stop: float, h: float) -> str:
+    """The SystemStructure.ssd text: the system, a DefaultExperiment with the step (OSP
+    annotation, read by libcosim) and the algorithm (modalcat annotation: Jacobi at h, and the
+    scenario's own master and step)."""
     from importlib.metadata import PackageNotFoundError, version
     try:
         tool = f"modalcat {version('modalcat')}"
@@ -328,9 +296,10 @@ def _ssd_text(scenario, components, connections, stop: float, h: float) -> str:
         tool = "modalcat"
     now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     sim = scenario.simulation
-    desc = (f"{scenario.path.name}: {sim.speed_kmh:g} km/h, macro step {h:g} s, modes to "
-            f"{sim.f_cutoff_hz:g} Hz, {len(scenario.pantographs)} pantograph(s); exported by "
-            f"modalcat export-ssp")
+    desc = (f"{scenario.path.name}: {sim.speed_kmh:g} km/h, Jacobi co-simulation (every "
+            f"component steps from the values after the previous step) at a fixed step of "
+            f"{h:g} s, starting in static equilibrium, modes to {sim.f_cutoff_hz:g} Hz, "
+            f"{len(scenario.pantographs)} pantograph(s); exported by modalcat export-ssp")
     ns = " ".join(f'xmlns:{k}="{v}"' for k, v in SSD_NAMESPACES.items())
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssd:SystemStructureDescription {ns} version="1.0" '
@@ -351,6 +320,11 @@ def _ssd_text(scenario, components, connections, stop: float, h: float) -> str:
               '      <ssc:Annotation type="com.opensimulationplatform">',
               f'        <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{h!r}"/>'
               "</osp:Algorithm>",
+              "      </ssc:Annotation>",
+              f'      <ssc:Annotation type="{ALGORITHM_ANNOTATION}">',
+              f'        <mc:CoSimulation algorithm="jacobi" stepSize="{h!r}" '
+              f'scenarioMaster="{sim.master}" scenarioStepSize="{float(sim.macro_step_s)!r}" '
+              'start="static equilibrium"/>',
               "      </ssc:Annotation>",
               "    </ssd:Annotations>",
               "  </ssd:DefaultExperiment>",
@@ -377,6 +351,8 @@ def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
     out["stop"] = float(exp.get("stopTime")) if exp is not None and exp.get("stopTime") else None
     algo = root.find(".//osp:FixedStepAlgorithm", q)
     out["step"] = float(algo.get("baseStepSize")) if algo is not None else None
+    cs = root.find(".//mc:CoSimulation", q)
+    out["algorithm"] = dict(cs.attrib) if cs is not None else None
     for c in root.findall("ssd:System/ssd:Elements/ssd:Component", q):
         params = {}
         for p in c.findall(".//ssv:Parameter", q):
@@ -416,14 +392,19 @@ def fmpy_parameter_set(ssp_path: str | os.PathLike):
 
 # --------------------------------------------------------------------------- runners
 
-def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None) -> dict:
+def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
+                  zero_start: bool = False) -> dict:
     """Run the package with ``fmpy.ssp.simulation.simulate_ssp``; return
     {"t": list, "<component>.<connector>": list, ...} (one row per step, after the step).
 
     ``n_steps`` default: stop / step of the SSD.  See the module docstring for what this wrapper
-    adds to fmpy 0.3.32 (parameter bindings, String parameters, an exact step count)."""
+    adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
+    connectors unless ``zero_start``, an exact step count)."""
     import fmpy.ssp.simulation as fsim
     info = read_ssd_parameters(ssp_path)
+    starts = {(comp, name): value for comp, c in info["components"].items()
+              for name, value in c["parameters"].items()
+              if c["connectors"].get(name, ("",))[0] == "input"}
     h = info["step"]
     if n_steps is None:
         n_steps = int(round((info["stop"] - info["start"]) / h))
@@ -437,12 +418,20 @@ def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None) -> di
         else:
             original(component, name, value)
 
-    fsim.set_value = set_value
+    instantiate = fsim.instantiate_fmu
+
+    def instantiate_fmu(component, *args, **kwargs):
+        instantiate(component, *args, **kwargs)
+        for connector in component.connectors:   # fmpy set them all to 0.0 before
+            if not zero_start and (component.name, connector.name) in starts:
+                connector.value = starts[(component.name, connector.name)]
+
+    fsim.set_value, fsim.instantiate_fmu = set_value, instantiate_fmu
     try:
         result = fsim.simulate_ssp(str(ssp_path), start_time=info["start"], stop_time=stop,
                                    step_size=h, parameter_set=fmpy_parameter_set(ssp_path))
     finally:
-        fsim.set_value = original
+        fsim.set_value, fsim.instantiate_fmu = original, instantiate
     if len(result) != n_steps:
         raise RuntimeError(f"fmpy ran {len(result)} steps, expected {n_steps}")
     out = {"t": [float(t) + h for t in result["time"]]}   # fmpy records t_n, values at t_n+1
@@ -520,12 +509,14 @@ def _main(argv=None) -> int:
     parser.add_argument("--steps", type=int, help="number of steps (default: stop/step of the SSD)")
     parser.add_argument("--fmpy-start", action="store_true",
                         help="libcosim only: zeros on the inputs in step 1, as fmpy does")
+    parser.add_argument("--zero-start", action="store_true",
+                        help="fmpy only: keep fmpy's zeros on the inputs in step 1")
     parser.add_argument("--json", help="write the series to this JSON file")
     args = parser.parse_args(argv)
     from .fmu_exit import install_exit_guard
     install_exit_guard()
     if args.tool == "fmpy":
-        series = run_with_fmpy(args.ssp, args.steps)
+        series = run_with_fmpy(args.ssp, args.steps, zero_start=args.zero_start)
     else:
         series = run_with_libcosim(args.ssp, args.steps, fmpy_start=args.fmpy_start)
     if args.json:

@@ -53,7 +53,7 @@ from .fmu import FmuError, FmuSlave
 from .static import equilibrium, force_in_static, static_state
 
 __all__ = ["System", "PantographLink", "PositionCheck", "open_system", "fmu_path",
-           "POSITION_TOLERANCE_M"]
+           "computed_by_master", "POSITION_TOLERANCE_M"]
 
 #: Largest difference between a pantograph FMU's position output and x0 + v·t [m].
 POSITION_TOLERANCE_M = 1e-3
@@ -212,6 +212,19 @@ class PositionCheck:
                                 f"{x[i]:.6g} m at t = {t:.6g} s, the scenario's x0_m + v*t is "
                                 f"{expected[i]:.6g} m (set its speed and start position, e.g. "
                                 "with mapping.speed and mapping.x0)")
+
+
+def computed_by_master(p) -> str | None:
+    """What scenario pantograph *p* needs the master to compute each step (None: plain
+    connections suffice), as :func:`_wire` wires it."""
+    if p.mapping is None:
+        return None
+    if p.mapping["mode"] == "force_in":
+        return ("the master's contact law F = k_c*max(0, y_head - w) between its displacement "
+                "output and its force input")
+    if not p.mapping.get("position"):
+        return "the master's position x = x0 + v*t (it has no position output)"
+    return None
 
 
 # --------------------------------------------------------------------------- building

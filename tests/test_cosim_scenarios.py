@@ -1,6 +1,6 @@
 """Short scenarios through the real FMUs and the master (catenary of 3 spans, modes to 20 Hz).
 
-* The independent third-party pantograph FMU (tests/third_party_pantograph.py, 2-stage setting of
+* The independent third-party pantograph FMU (examples/third_party_pantograph/three_stage_panto.py, 2-stage setting of
   its 3-stage model), in both mapping modes, gives the EN 50318 figures of the equivalent
   built-in configuration within 1 %.  Macro step 0.125 ms: at the default 0.5 ms the master's
   explicit contact law (force_in) differs from the built-in pantograph's implicit internal
@@ -42,7 +42,7 @@ def env(tmp_path_factory):
     d = tmp_path_factory.mktemp("cosim_scen")
     fmus = build_fmus(d / "fmus")
     proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                           str(HERE / "third_party_pantograph.py"), "-d", str(d)],
+                           str(ROOT / "examples" / "third_party_pantograph" / "three_stage_panto.py"), "-d", str(d)],
                           cwd=d, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     text = (ROOT / "fmu_catenary" / "data" / "en50318_2002.toml").read_text()

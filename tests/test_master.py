@@ -19,6 +19,7 @@ from cosim.fmu import FmuError
 from cosim.master import (ContactLaw, Function, Master, Position, Recorder, contact_force)
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 
 
 # --------------------------------------------------------------------------- mock slaves
@@ -417,7 +418,7 @@ def test_recorder_grows_and_names():
 def third_party_fmu(tmp_path_factory):
     out = tmp_path_factory.mktemp("tp_fmu")
     proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                           str(HERE / "third_party_pantograph.py"), "-d", str(out)],
+                           str(ROOT / "examples" / "third_party_pantograph" / "three_stage_panto.py"), "-d", str(out)],
                           cwd=out, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     path = out / "ThreeStagePanto.fmu"

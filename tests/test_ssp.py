@@ -2,10 +2,11 @@
 tables of docs/use_in_your_tool.md (generated from the FMUs by cosim.vartable).
 
 The short scenario: a 3-span catenary file, modes to 20 Hz, 0.5 s at 250 km/h from x0 = 60 m.
-Measured: both tools end at F ≈ 103.9 N (static force 120 N); fmpy's simulate_ssp feeds the
-first step with zeros on all inputs where libcosim passes the outputs after initialisation,
-which changes the final force by 1.3e-4 (relative); with libcosim given fmpy's first step the
-two agree to ~3e-11.  Each tool runs in its own process (see cosim/ssp.py).
+Measured: fmpy (through cosim.ssp.run_with_fmpy, inputs starting at the SSD's static start),
+libcosim and `modalcat run` of the same scenario (Jacobi, same step) all end at
+F = 103.5687078 N (static force 120 N), fmpy and libcosim within 3e-11 of each other; feeding
+the first step with fmpy's own zeros instead changes the final force by 3.6 %.  Each tool runs
+in its own process (see cosim/ssp.py).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import short_catenary_dict, write_toml
@@ -118,11 +120,63 @@ def test_ssd_connections_parameters_and_experiment(short):
     assert copy.read_bytes() == (short["dir"] / "cat3.toml").read_bytes()
     assert cat["parameters"]["f_cutoff_hz"] == 20.0
     assert cat["parameters"]["n_pantographs"] == 1
-    assert pan["parameters"] == {"speed_kmh": 250.0, "x0": X0, "internal_contact": True,
-                                 "F_static": F_STATIC}
+    starts = {"w_wire"}                       # start values of the coupling inputs (below)
+    assert {k: v for k, v in pan["parameters"].items() if k not in starts} == {
+        "speed_kmh": 250.0, "x0": X0, "internal_contact": True, "F_static": F_STATIC}
+    assert set(cat["parameters"]) - {"catenary_file", "f_cutoff_hz", "n_pantographs",
+                                     "uplift_start_m", "uplift_end_m"} == {"x_1", "F_1"}
     assert pan["connectors"]["w_wire"] == ("input", "Real")
     assert cat["connectors"]["w_1"] == ("output", "Real")
     assert "x_2" not in cat["connectors"]          # only the contact points in use
+
+
+def test_start_values_are_the_static_start_of_modalcat_run(short, fmus):
+    """The coupling inputs start at the static point that `modalcat run` starts from (its row
+    t = 0): x_1 = x0, F_1 = the equilibrium force, w_wire = the wire's static height there."""
+    from cosim.master import run_scenario_cosim
+    from cosim.scenario import load_scenario
+    sc = load_scenario(short["scenario"])
+    r = run_scenario_cosim(sc, fmus)
+    info = read_ssd_parameters(short["ssp"])
+    cat, pan = (info["components"][n]["parameters"] for n in ("catenary", "P1"))
+    assert cat["x_1"] == X0 == r.x[0, 0]
+    assert cat["F_1"] == pytest.approx(r.F[0, 0], rel=1e-12)
+    assert pan["w_wire"] == pytest.approx(r.w[0, 0], rel=1e-12)
+    assert 100.0 < cat["F_1"] < F_STATIC            # pressed, below the uplift force
+
+
+def test_parameter_sets_share_one_name_and_the_algorithm_is_stated(short):
+    """Ecos applies one parameter set by name (merging components' sets of that name): every
+    component's set is named PARAMETER_SET.  The step and the algorithm are recorded."""
+    import xml.etree.ElementTree as ET
+    from cosim.ssp import PARAMETER_SET, SSD_NAMESPACES
+    with zipfile.ZipFile(short["ssp"]) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    sets = root.findall(".//ssv:ParameterSet", SSD_NAMESPACES)
+    assert len(sets) == 2 and {s.get("name") for s in sets} == {PARAMETER_SET}
+    info = read_ssd_parameters(short["ssp"])
+    assert info["algorithm"] == {"algorithm": "jacobi", "stepSize": repr(H),
+                                 "scenarioMaster": "jacobi", "scenarioStepSize": repr(H),
+                                 "start": "static equilibrium"}
+    desc = root.find("ssd:System", SSD_NAMESPACES).get("description")
+    assert "Jacobi" in desc and f"{H:g} s" in desc
+
+
+def test_gauss_seidel_scenario_exports_jacobi_at_half_the_step(short, tmp_path, capsys):
+    """Gauss–Seidel at h is as accurate as Jacobi at h/2 (docs/accuracy.md): the package is
+    Jacobi at h/2 over the same duration, with one warning line."""
+    text = short["scenario"].read_text().replace("[catenary]", 'master = "gauss-seidel"\n\n'
+                                                  "[catenary]")
+    (short["dir"] / "gs.toml").write_text(text)
+    out = tmp_path / "gs.ssp"
+    assert cli.main(["export-ssp", str(short["dir"] / "gs.toml"), str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "warning" in err and "gauss-seidel" in err
+    assert f"Jacobi at {H / 2:g} s" in err
+    info = read_ssd_parameters(out)
+    assert info["step"] == H / 2 and info["stop"] == pytest.approx(DURATION, abs=1e-12)
+    assert info["algorithm"]["scenarioMaster"] == "gauss-seidel"
+    assert info["algorithm"]["stepSize"] == repr(H / 2)
 
 
 def test_two_pantographs_and_builtin_catenary(tmp_path, fmus):
@@ -204,15 +258,50 @@ def test_unexportable_third_party_pantograph_is_input_error(tmp_path, fmus, mode
     assert not (tmp_path / "x.ssp").exists()
 
 
-def test_displacement_in_third_party_with_position_exports(tmp_path, fmus):
-    _fake_fmu(tmp_path / "Vendor.fmu")
-    scenario = _third_party_scenario(tmp_path, "displacement_in", "pos_m")
-    info = read_ssd_parameters(export_ssp(scenario, tmp_path / "v.ssp", fmus))
+@pytest.fixture(scope="module")
+def vendor_fmu(tmp_path_factory):
+    """The example third-party pantograph FMU (examples/third_party_pantograph)."""
+    d = tmp_path_factory.mktemp("vendor")
+    proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                           str(ROOT / "examples" / "third_party_pantograph" /
+                               "three_stage_panto.py"), "-d", str(d)],
+                          cwd=d, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return d / "ThreeStagePanto.fmu"
+
+
+def test_displacement_in_third_party_with_position_exports(short, fmus, vendor_fmu, tmp_path):
+    """A displacement_in FMU with a position output exports with plain connections, its mapped
+    speed and start position, and the static start `modalcat run` computes for it."""
+    from cosim.master import run_scenario_cosim
+    from cosim.scenario import load_scenario
+    text = SHORT.replace('name = "P1"', f'name = "vendor"\nfmu = "{vendor_fmu}"').replace(
+        "[pantograph.params]", """[pantograph.mapping]
+mode = "displacement_in"
+force = "force_on_wire_N"
+displacement = "wire_height_m"
+position = "position_m"
+speed = "train_speed_kmh"
+x0 = "start_position_m"
+[pantograph.mapping.parameters]
+contact_mode = 1""").replace("F_static =", "uplift_force_N =")
+    (short["dir"] / "vendor.toml").write_text(text)
+    sc = load_scenario(short["dir"] / "vendor.toml")
+    info = read_ssd_parameters(export_ssp(sc, tmp_path / "v.ssp", fmus))
     assert sorted(info["connections"]) == sorted([
-        ("vendor", "pos_m", "catenary", "x_1"), ("vendor", "force_N", "catenary", "F_1"),
-        ("catenary", "w_1", "vendor", "height_m")])
-    assert info["components"]["vendor"]["source"] == "resources/Vendor.fmu"
-    assert info["components"]["vendor"]["parameters"] == {"uplift_N": 120.0}
+        ("vendor", "position_m", "catenary", "x_1"),
+        ("vendor", "force_on_wire_N", "catenary", "F_1"),
+        ("catenary", "w_1", "vendor", "wire_height_m")])
+    vendor = info["components"]["vendor"]
+    assert vendor["source"] == "resources/ThreeStagePanto.fmu"
+    r = run_scenario_cosim(sc, fmus)
+    assert {k: v for k, v in vendor["parameters"].items() if k != "wire_height_m"} == {
+        "train_speed_kmh": 250.0, "start_position_m": X0, "contact_mode": 1,
+        "uplift_force_N": F_STATIC}
+    assert vendor["parameters"]["wire_height_m"] == pytest.approx(r.w[0, 0], rel=1e-12)
+    assert info["components"]["catenary"]["parameters"]["F_1"] == pytest.approx(r.F[0, 0],
+                                                                                 rel=1e-12)
+    assert r.x[-1, 0] == pytest.approx(X0 + 250.0 / 3.6 * DURATION, abs=1e-9)
 
 
 @pytest.mark.parametrize("out, words", [("x.zip", ".ssp file"), ("no/such/dir/x.ssp", "does not")])
@@ -239,7 +328,7 @@ def _run_tool(args, cwd):
 
 
 @pytest.mark.skipif(not HAS_LIBCOSIM, reason="libcosimpy is not installed")
-def test_package_runs_in_fmpy_and_libcosim(short):
+def test_package_runs_in_fmpy_and_libcosim(short, fmus):
     d = short["dir"]
     jobs = {"fmpy": ["fmpy", short["ssp"], "--json", d / "fmpy.json"],
             "libcosim": ["libcosim", short["ssp"], "--json", d / "lc.json"],
@@ -259,12 +348,15 @@ def test_package_runs_in_fmpy_and_libcosim(short):
         assert len(s["t"]) == n and s["t"][-1] == pytest.approx(DURATION, abs=1e-12)
         assert s["P1.x"][-1] == pytest.approx(X0 + 250.0 / 3.6 * DURATION, rel=1e-12)
     f_fmpy, f_lc, f_l0 = (s["P1.F_contact"][-1] for s in (fm, lc, l0))
-    assert abs(f_fmpy - F_STATIC) <= 0.2 * F_STATIC          # plausible
-    assert abs(f_lc - F_STATIC) <= 0.2 * F_STATIC
-    # libcosim exchanges during initialisation (static start); fmpy's simulate_ssp does not and
-    # feeds zeros in its first step, a start-up transient still ringing after 0.5 s
-    assert abs(f_lc - f_fmpy) <= 0.05 * abs(f_fmpy)
-    assert abs(f_l0 - f_fmpy) <= 0.05 * abs(f_fmpy)
+    from cosim.master import run_scenario_cosim
+    from cosim.scenario import load_scenario
+    r = run_scenario_cosim(load_scenario(short["scenario"]), fmus)   # Jacobi, same step
+    assert f_lc == pytest.approx(r.F[-1, 0], rel=1e-9)
+    assert f_fmpy == pytest.approx(r.F[-1, 0], rel=1e-9)
+    for name in ("P1.F_contact", "catenary.w_1"):   # the whole series, not only the end
+        assert np.allclose(fm[name], lc[name], rtol=1e-9, atol=1e-12)
+    # fmpy's own zeros in the first step are a start-up transient still ringing after 0.5 s
+    assert abs(f_l0 - f_lc) > 0.01 * f_lc
     print(f"\nF(0.5 s): fmpy {f_fmpy:.9f} N, libcosim {f_lc:.9f} N, "
           f"libcosim with fmpy's first step {f_l0:.9f} N")
 

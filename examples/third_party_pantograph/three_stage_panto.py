@@ -1,7 +1,9 @@
-"""A "third-party" pantograph FMU source for the tests (pythonfmu slave, written independently).
+"""A "third-party" pantograph FMU (pythonfmu slave, written independently of ModalCat).
 
 It does NOT use ``fmu_pantograph``: plain Python floats, its own integrator and its own variable
-names, so that it exercises the master's scenario mapping the way a vendor's FMU would.
+names, so that it exercises the scenario's ``[pantograph.mapping]`` the way a vendor's FMU would.
+Build it with ``python -m pythonfmu build -f three_stage_panto.py`` (see README.md here); the
+tests build it the same way.
 
 Model: three lumped masses in series, stage 1 = head (contact), stage 3 = base on the car roof::
 
@@ -22,6 +24,10 @@ Two contact modes (Integer parameter ``contact_mode``):
 * ``1`` — displacement in: input ``wire_height_m`` [m]; the FMU applies the penalty law
   ``F = penalty_stiffness·max(0, y_head − wire_height_m)`` at every sub-step and outputs the force
   of the last sub-step as ``force_on_wire_N``.
+
+Kinematics: parameters ``train_speed_kmh`` [km/h] (default 0: a scenario must map it, see
+``mapping.speed``) and ``start_position_m`` [m]; output ``position_m`` = start_position_m +
+v·(t − t_start) [m] at the end of every step.
 
 Initialisation: in ``exit_initialization_mode`` the model sets its static equilibrium, in mode 0
 under the contact force present at its input, in mode 1 pressed against ``wire_height_m`` with
@@ -48,6 +54,8 @@ _PARAMETERS = (
     ("uplift_force_N", 120.0, "static uplift force on the lowest stage [N]"),
     ("penalty_stiffness", 50e3, "contact stiffness in contact_mode 1 [N/m]"),
     ("max_substep_s", 1e-4, "largest internal integration step [s]"),
+    ("train_speed_kmh", 0.0, "train speed [km/h]"),
+    ("start_position_m", 0.0, "position along the line at the start time [m]"),
 )
 
 
@@ -74,7 +82,10 @@ class ThreeStagePanto(Fmi2Slave):
         self.head_velocity_mps = 0.0
         self.force_on_wire_N = 0.0
         self.frame_height_m = 0.0
-        for name in ("head_height_m", "head_velocity_mps", "force_on_wire_N", "frame_height_m"):
+        self.position_m = 0.0
+        self._t_start = self._t = 0.0
+        for name in ("head_height_m", "head_velocity_mps", "force_on_wire_N", "frame_height_m",
+                     "position_m"):
             self.register_variable(Real(name, causality=Fmi2Causality.output,
                                         initial=Fmi2Initial.exact))
         self._y = [0.0, 0.0, 0.0]
@@ -129,11 +140,16 @@ class ThreeStagePanto(Fmi2Slave):
         self.force_on_wire_N = force
 
     def _publish(self) -> None:
+        self.position_m = self.start_position_m + self.train_speed_kmh / 3.6 * (self._t -
+                                                                                self._t_start)
         self.head_height_m = self._y[0]
         self.head_velocity_mps = self._v[0]
         self.frame_height_m = self._y[1]
 
     # -- FMI ---------------------------------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self._t_start = self._t = float(start_time)
+
     def exit_initialization_mode(self):
         if self.contact_mode == 1:
             self._static_pressed(self.wire_height_m)
@@ -164,6 +180,7 @@ class ThreeStagePanto(Fmi2Slave):
         if mode1:
             force = self.penalty_stiffness * max(0.0, y[0] - self.wire_height_m)
         self._y, self._v = y, v
+        self._t = current_time + step_size
         self.force_on_wire_N = force
         if not math.isfinite(y[0]):
             raise FloatingPointError(f"ThreeStagePanto diverged at t={current_time:.6f} s")
