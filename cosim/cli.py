@@ -24,6 +24,9 @@ def _run(args) -> int:
     if out.exists() and not out.is_dir():
         raise InputError.at(str(args.out or scenario.path), "--out" if args.out else "output.dir",
                             str(out), "exists and is not a directory")
+    if args.monolithic or args.compare_monolithic:
+        from .monolithic import check_monolithic
+        check_monolithic(scenario)      # built-in pantographs only, refused before any work
     results = {}
     if args.monolithic or args.compare_monolithic:
         from .monolithic import run_monolithic

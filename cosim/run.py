@@ -91,7 +91,8 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
 class Progress:
     """A one-line progress bar on stderr (only on a terminal, and only after 2 s)."""
 
-    def __init__(self, label, stream=sys.stderr):
+    def __init__(self, label, stream=None):
+        stream = sys.stderr if stream is None else stream     # the stderr of now, not of import
         self.label, self.stream, self.t0 = label, stream, time.perf_counter()
         self.enabled = hasattr(stream, "isatty") and stream.isatty()
         self.shown = False
