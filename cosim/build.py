@@ -105,7 +105,7 @@ def _stage(package: str, slave: str, stage: Path) -> tuple[Path, Path]:
         (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src / rel, pkg / rel)
     # the FMI support module lives once, in fmu_catenary; each FMU gets its own copy under its
-    # own package name, so two FMUs in one interpreter share no module (DESIGN.md §4)
+    # own package name, so two FMUs in one interpreter share no module (docs/architecture.md §4)
     shutil.copy2(_package_dir("fmu_catenary") / SUPPORT, pkg / SUPPORT)
     script = stage / slave
     shutil.copy2(src / slave, script)

@@ -38,7 +38,7 @@ only then.
 
 Process exit: for pythonfmu binaries the library's ``finalizePythonInterpreter`` is registered
 with ``__cxa_atexit`` after loading (see :func:`_hook_pythonfmu_exit`), against the pythonfmu 0.7
-use-after-free at exit (DESIGN §4).
+use-after-free at exit (docs/fmu_host.md).
 
 Extracted FMUs live under one temporary directory per process (``modalcat-fmus-*``), one
 sub-directory per FMU file (keyed by absolute path, size and modification time, so a rebuilt FMU
@@ -215,7 +215,7 @@ _hooked_libraries: set[str] = set()
 
 
 def _hook_pythonfmu_exit(library_path: str, dll) -> None:
-    """Work around the pythonfmu 0.7 binary's crash at process exit (DESIGN §4).
+    """Work around the pythonfmu 0.7 binary's crash at process exit (docs/fmu_host.md).
 
     The binary keeps a static ``std::shared_ptr<PyState>``; exit() destroys it and then the
     library destructor ``onLibraryUnload()`` assigns to it again (use after free, "corrupted

@@ -1,6 +1,6 @@
 """EN 50318 contact-force figures and acceptance checks (numpy/scipy only, no FMI).
 
-Definitions used here (and relied on by ``metrics.json``, see DESIGN.md §2):
+Definitions used here (and relied on by ``metrics.json``, see docs/architecture.md §2):
 
 * The contact force is low-pass filtered with a zero-phase Butterworth filter: order 4
   (``scipy.signal.butter(4, lowpass_hz, fs=1/dt, output="sos")``) applied forward and backward

@@ -1,6 +1,6 @@
 """Result files of a run: ``metrics.json``, ``timeseries.csv`` and ``report.png``.
 
-No FMI here. ``metrics.json`` follows DESIGN.md §2 exactly; every file is written atomically
+No FMI here. ``metrics.json`` follows docs/architecture.md §2 exactly; every file is written atomically
 (temporary file in the target directory, flushed and fsync'ed, then ``os.replace``), so a reader
 never sees a half-written result and a failed write leaves no file behind.
 """
@@ -85,7 +85,7 @@ def _exact_keys(d, keys: Sequence[str], where: str) -> dict:
 # --------------------------------------------------------------------------- metrics.json
 
 def write_metrics_json(path, pantographs, acceptance, run) -> None:
-    """Write ``metrics.json`` per DESIGN.md §2.
+    """Write ``metrics.json`` per docs/architecture.md §2.
 
     ``pantographs``: sequence of mappings with exactly ``name`` and the eight figures
     (:data:`cosim.metrics.FIGURES`). ``acceptance``: ``None`` (key omitted) or the mapping

@@ -25,16 +25,18 @@ Run it (10-20 s on an idle 2-core machine, most of it the 8.64 s of simulated ti
     python examples/libcosim_en50318.py --json out.json # machine-readable (tests/test_libcosim.py)
 
 Start-up: libcosim leaves initialisation mode in all slaves at once, after exchanging the
-values the slaves report *in* initialisation mode; our FMUs compute their real initial outputs
-only in exitInitializationMode, so the catenary starts without the static contact force while
-the pantograph starts pressed against a wire at height 0.  That gives a start-up transient at
-x = 0 (about 330 N for a few steps) that ``modalcat run`` avoids with its static initialisation.
-The weakly damped catenary carries it on: measured against ``modalcat run``, the mean differs by
--0.04 %, σ by +1.6 %, the actual minimum by -18 % in the window 240-360 m.  Our own master
-given the same start reproduces libcosim's contact force sample by sample (tests/test_libcosim.py).
+values the slaves report *in* initialisation mode.  Our FMUs report their static state for the
+inputs set so far while in initialisation mode, so the catenary starts loaded by the pantograph
+and the pantograph pressed against the wire: no start-up spike.  The start is not quite the
+joint equilibrium ``modalcat run`` computes (the contact force differs by up to 5 N in the first
+steps, a transient that dies out); measured against ``modalcat run`` of the same scenario at
+Jacobi 1 ms, every EN 50318 figure is within 0.30 % (the actual minimum; mean and σ within
+0.02 %; tests/test_foreign_masters.py).  Our own master given the same start reproduces
+libcosim's contact force sample by sample (tests/test_libcosim.py).
 
-Exit: the process loads pythonfmu FMU binaries, whose exit handling reads freed memory (DESIGN.md
-§4); ``cosim.fmu_exit.install_exit_guard()`` is called first, so the process ends with status 0.
+Exit: the process loads pythonfmu FMU binaries, whose exit handling reads freed memory
+(docs/fmu_host.md); ``cosim.fmu_exit.install_exit_guard()`` is called first, so the process
+ends with status 0.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 `modalcat build` ships this file in each FMU under the FMU's own package (``fmu_catenary.
 fmi_support`` / ``fmu_pantograph.fmi_support``), so FMUs sharing one interpreter share no module
-(DESIGN.md §4). It works around two defects of the pythonfmu 0.7.0 binary:
+(docs/architecture.md §4). It works around two defects of the pythonfmu 0.7.0 binary:
 
 - handle_py_exception() drops its references to the instance, the class and the log queue when a
   Python exception reaches it, without forgetting them, and fmi2FreeInstance drops them again

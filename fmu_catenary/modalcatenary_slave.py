@@ -1,6 +1,6 @@
 """ModalCatenary.fmu: FMI 2.0 co-simulation slave around the fmu_catenary core (pythonfmu).
 
-Thin adapter: registers the DESIGN.md §2 variables, copies inputs in, steps the core, copies
+Thin adapter: registers the fmu_catenary/contract.py variables, copies inputs in, steps the core, copies
 outputs out.  The modal basis is built in exit_initialization_mode, after the master set the
 parameters; the catenary then starts in static equilibrium under the forces F_k set before
 exitInitializationMode (CatenaryModel.set_static_contact: with F_k = 0 that is the dead-load state).

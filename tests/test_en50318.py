@@ -74,7 +74,7 @@ def test_time_step_convergence_of_the_reference(base_2ms, en_results):
 
 
 def test_sensitivity_to_the_chosen_values(base_2ms):
-    """Values the seed does not give (DESIGN §3): how much the 250 km/h figures move."""
+    """Values the seed does not give (docs/architecture.md §3): how much the 250 km/h figures move."""
     # dropper compression limit: the static Euler load of a stranded dropper (EI ~0.5 N m^2)
     # slackens droppers near the pantograph, which caps the force peaks
     euler = run_with(250, {("droppers", "bending_stiffness_Nm2"): 0.5}, macro_step_s=2e-3)
@@ -89,7 +89,7 @@ def test_sensitivity_to_the_chosen_values(base_2ms):
     eq14 = run_with(250, {("registration_arms", "stiffness_N_per_m"): None}, macro_step_s=2e-3)
     assert eq14["uplift_max_mm"] < base_2ms["uplift_max_mm"]
     assert eq14["std_N"] > base_2ms["std_N"]
-    # dropper layout: Table 2 prints 10.5 17 ... 49.5 55 (8 of 9). DESIGN reads 4 ... 56; the
+    # dropper layout: Table 2 prints 10.5 17 ... 49.5 55 (8 of 9). docs/architecture.md reads 4 ... 56; the
     # printed 55 and symmetry about mid-span read 5 ... 55 (10 m without droppers around each
     # support instead of 8 m): a softer support, more uplift and a shallower minimum after it
     alt = run_with(250, {("droppers", "positions_m"): [5.0, 10.5, 17.0, 23.5, 30.0, 36.5, 43.0,

@@ -687,7 +687,7 @@ print("done", flush=True)
 
 
 def test_no_abort_at_exit_over_50_processes(cat_fmu, pan_fmu, tmp_path):
-    """pythonfmu 0.7's binary used to read freed memory at exit (DESIGN §4); the FMUs now hook
+    """pythonfmu 0.7's binary used to read freed memory at exit (docs/fmu_host.md); the FMUs now hook
     finalizePythonInterpreter before the static destructors.  50 fresh interpreters that load
     both FMUs, step, free and exit must all end with rc 0 and no heap-corruption message."""
     cat_file = write_catenary(tmp_path / "tiny.toml", n_spans=1)

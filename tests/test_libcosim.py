@@ -5,7 +5,7 @@ examples/libcosim_en50318.py loads ModalCatenary.fmu and LumpedPantograph.fmu
 cat.w_1 -> pant.w_wire, steps 17280 x 0.5 ms and observes the series with a time-series
 observer; the figures come from cosim.metrics.  Facts checked here:
 
-* the process exits with status 0 and no glibc heap abort (DESIGN §4), also over repeated runs;
+* the process exits with status 0 and no glibc heap abort (docs/fmu_host.md), also over repeated runs;
 * mean and σ agree with `modalcat run scenarios/en50318_2002_250.toml` within 2 % (measured,
   both Jacobi 0.5 ms: 0.00 % and 0.02 %; every figure within 0.31 %, the actual minimum being
   the one that feels libcosim's less exact start);

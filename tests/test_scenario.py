@@ -77,7 +77,7 @@ def test_defaults(tmp_path):
     assert sc.catenary_file is None
     assert sc.pantographs == [Pantograph("P1")]
     assert sc.pantographs[0].params == {} and sc.pantographs[0].mapping is None
-    assert sc.analysis == Analysis(240.0, 360.0, 20.0)      # DESIGN §3 default (spans 5-6)
+    assert sc.analysis == Analysis(240.0, 360.0, 20.0)      # default (spans 5-6)
     assert sc.acceptance == Acceptance(None)
     assert sc.output == Output("results/my_case")           # relative to the cwd
     with pytest.raises(dataclasses.FrozenInstanceError):
