@@ -487,10 +487,6 @@ class Master:
         """Current value of a variable the master reads (after the last step / exit of init)."""
         return float(self._values[self._index_of(slave, var)])
 
-    @property
-    def values(self) -> dict[tuple[str, str], float]:
-        return {key: float(self._values[i]) for key, i in self._yindex.items()}
-
     # ------------------------------------------------------------------- helpers (loop)
     def _fill_inputs(self, p: _Plan, t: float, init: Mapping | None = None) -> None:
         values = self._values

@@ -36,9 +36,8 @@ process-wide logger receives every FMU's messages and hands each to its instance
 ``logging_on=True`` (default) is passed to fmi2Instantiate: pythonfmu reports a slave's exception
 only then.
 
-Process exit: for pythonfmu binaries the library's ``finalizePythonInterpreter`` is registered
-with ``__cxa_atexit`` after loading (see :func:`_hook_pythonfmu_exit`), against the pythonfmu 0.7
-use-after-free at exit (docs/fmu_host.md).
+Process exit: loading an FMU installs :func:`cosim.fmu_exit.install_exit_guard`, against the
+pythonfmu 0.7 use-after-free at exit (docs/fmu_host.md).
 
 Extracted FMUs live under one temporary directory per process (``modalcat-fmus-*``), one
 sub-directory per FMU file (keyed by absolute path, size and modification time, so a rebuilt FMU
@@ -65,6 +64,8 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
+
+from .fmu_exit import install_exit_guard
 
 __all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
            "CAUSALITIES"]
@@ -207,40 +208,6 @@ def cleanup_extracted() -> None:
 
 
 atexit.register(cleanup_extracted)
-
-
-# --------------------------------------------------------------------------- pythonfmu exit fix
-
-_hooked_libraries: set[str] = set()
-
-
-def _hook_pythonfmu_exit(library_path: str, dll) -> None:
-    """Work around the pythonfmu 0.7 binary's crash at process exit (docs/fmu_host.md).
-
-    The binary keeps a static ``std::shared_ptr<PyState>``; exit() destroys it and then the
-    library destructor ``onLibraryUnload()`` assigns to it again (use after free, "corrupted
-    double-linked list", rc 134 in a few % of the processes).  Registering the library's own
-    ``finalizePythonInterpreter()`` (``pyState = nullptr``, idempotent) with ``__cxa_atexit``
-    after the library is loaded makes it run before that static destructor (exit handlers run
-    last-registered first), while the pointer is still valid.  The library is pinned
-    (RTLD_NODELETE) so that the hook stays mapped after fmpy's dlclose.  Linux only; a binary
-    without that symbol is left alone.  Once per library file per process.
-    """
-    if not os.name == "posix" or library_path in _hooked_libraries:
-        return
-    try:
-        fn = dll.finalizePythonInterpreter
-    except AttributeError:
-        return
-    try:
-        mode = os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY
-        ctypes.CDLL(library_path, mode=mode)          # pin: never unmapped before exit
-        libc = ctypes.CDLL(None)
-        hook = ctypes.cast(fn, ctypes.c_void_p)
-        if libc.__cxa_atexit(hook, None, None) == 0:
-            _hooked_libraries.add(library_path)
-    except (OSError, AttributeError):
-        pass
 
 
 # --------------------------------------------------------------------------- log dispatch
@@ -425,10 +392,7 @@ class FmuSlave:
             raise FmuError(f"{self.name} ({self.path}): cannot load the FMU binary: {exc}",
                            slave=self.name) from None
         self._fmu = fmu
-        from fmpy import platform as _platform, sharedLibraryExtension
-        library = os.path.abspath(os.path.join(unzipdir, "binaries", _platform,
-                                               self.model_identifier + sharedLibraryExtension))
-        _hook_pythonfmu_exit(library, fmu.dll)
+        install_exit_guard()        # pythonfmu 0.7 binaries: exit safely (cosim/fmu_exit.py)
         try:
             fmu.instantiate(callbacks=callbacks, loggingOn=bool(logging_on))
         except Exception as exc:

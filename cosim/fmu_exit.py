@@ -12,11 +12,11 @@ STB_GNU_UNIQUE symbols, so glibc makes it NODELETE.
 
 The fix is to reset ``pyState`` while it is still alive, by calling the binary's exported
 ``finalizePythonInterpreter()`` before the static destructors run.  Our own FMUs do this
-themselves (the slave modules register that function with __cxa_atexit when instantiated), and
-``cosim.fmu.FmuSlave`` does it for every FMU it loads.  :func:`install_exit_guard` covers any
-other way of loading pythonfmu FMUs into this process (plain fmpy, libcosimpy, third-party
-pythonfmu FMUs): at interpreter exit it calls ``finalizePythonInterpreter()`` of every loaded
-shared library that exports it.  That is safe in a Python host: the interpreter was started by the
+themselves, for any host (fmu_catenary/fmi_support.py: the slave modules register that function
+with __cxa_atexit when instantiated; the FMU cannot import this module).  In a Python process,
+:func:`install_exit_guard` covers every other pythonfmu FMU, however it was loaded (FmuSlave,
+which installs it, plain fmpy, libcosimpy): at interpreter exit it calls
+``finalizePythonInterpreter()`` of every loaded shared library that exports it.  That is safe in a Python host: the interpreter was started by the
 host, so the binary's PyState has nothing to finalise (its worker thread ended long ago).
 No ``os._exit`` is needed.
 """

@@ -57,11 +57,6 @@ class CosimResult(RunResult):
         """(n,) largest support uplift [m] reported by the catenary FMU, or None."""
         return self.uplift[:, 0] if self.uplift.shape[1] else None
 
-    def pantograph(self, k: int) -> dict[str, np.ndarray]:
-        """The series of pantograph k (0-based): t, x, F, w, y_head."""
-        return {"t": self.t, "x": self.x[:, k], "F": self.F[:, k], "w": self.w[:, k],
-                "y_head": self.y_head[:, k]}
-
 
 
 
