@@ -189,29 +189,23 @@ class PositionCheck:
         self.v = system.v
         self.links = [p for p in system.pantographs if p.position]
         self.signals = [(p.name, p.position) for p in self.links]
-        self._idx = np.zeros(0, dtype=np.intp)
-        self._x0 = np.array([p.x0 for p in self.links])
+        self._checks: list = []
 
     def attach(self, master) -> None:
-        self._idx = np.array([master._index_of(*s) for s in self.signals], dtype=np.intp)
+        self._checks = [(master._index_of(*s), p.x0, p) for s, p in zip(self.signals, self.links)]
 
     def start(self, planned_steps) -> None:
         pass
 
     def observe(self, n: int, t: float, values: np.ndarray) -> None:
-        if not self.links:
-            return
-        x = values[self._idx]
-        expected = self._x0 + self.v * t
-        bad = np.abs(x - expected) > POSITION_TOLERANCE_M
-        if bad.any() or not np.isfinite(x).all():
-            i = int(np.argmax(bad | ~np.isfinite(x)))
-            p = self.links[i]
-            raise InputError.at(self.file, f"{p.key}.fmu", p.slave.path,
-                                f"pantograph {p.name!r}: its position output {p.position!r} is "
-                                f"{x[i]:.6g} m at t = {t:.6g} s, the scenario's x0_m + v*t is "
-                                f"{expected[i]:.6g} m (set its speed and start position, e.g. "
-                                "with mapping.speed and mapping.x0)")
+        for i, x0, p in self._checks:
+            x, expected = float(values[i]), x0 + self.v * t
+            if not abs(x - expected) <= POSITION_TOLERANCE_M:     # NaN fails too
+                raise InputError.at(self.file, f"{p.key}.fmu", p.slave.path,
+                                    f"pantograph {p.name!r}: its position output "
+                                    f"{p.position!r} is {x:.6g} m at t = {t:.6g} s, the "
+                                    f"scenario's x0_m + v*t is {expected:.6g} m (set its speed "
+                                    "and start position, e.g. with mapping.speed and mapping.x0)")
 
 
 def computed_by_master(p) -> str | None:
