@@ -74,11 +74,11 @@ from xml.sax.saxutils import quoteattr
 from fmu_catenary import contract as cat_c
 
 from .errors import InputError
+from .system import CATENARY_COMPONENT
 
 __all__ = ["export_ssp", "jacobi_step", "read_ssd_parameters", "fmpy_parameter_set", "run_with_fmpy",
            "run_with_libcosim", "CATENARY_COMPONENT", "SSD_NAMESPACES"]
 
-CATENARY_COMPONENT = "catenary"
 SSD_NAMESPACES = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

@@ -53,8 +53,10 @@ from .fmu import FmuError, FmuSlave
 from .static import equilibrium, force_in_static, static_state
 
 __all__ = ["System", "PantographLink", "PositionCheck", "open_system", "fmu_path",
-           "computed_by_master", "POSITION_TOLERANCE_M"]
+           "computed_by_master", "CATENARY_COMPONENT", "POSITION_TOLERANCE_M"]
 
+#: Name of the catenary component (with "_" appended while a pantograph has that name).
+CATENARY_COMPONENT = "catenary"
 #: Largest difference between a pantograph FMU's position output and x0 + v·t [m].
 POSITION_TOLERANCE_M = 1e-3
 
@@ -344,7 +346,7 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
     if ordering not in ORDERINGS:
         raise ValueError(f"ordering = {ordering!r}: must be one of {', '.join(ORDERINGS)}")
     names = [p.name for p in scenario.pantographs]
-    cat_name = "catenary"
+    cat_name = CATENARY_COMPONENT
     while cat_name in names:
         cat_name += "_"
     cat = FmuSlave(fmu_path(fmus, cat_c.MODEL), cat_name)
