@@ -179,6 +179,27 @@ def test_gauss_seidel_scenario_exports_jacobi_at_half_the_step(short, tmp_path, 
     assert info["algorithm"]["stepSize"] == repr(H / 2)
 
 
+def test_package_is_the_system_modalcat_run_builds(tmp_path, fmus):
+    """export-ssp serialises cosim.system's description, the one run_scenario_cosim steps: the
+    same components, FMU files, connections and parameters (plus the start values)."""
+    from cosim.scenario import load_scenario
+    from cosim.system import open_system
+    sc = load_scenario(ROOT / "scenarios" / "two_pantographs_250.toml")
+    system = open_system(sc, fmus)
+    try:
+        connections, parameters = system.connections, system.parameters()
+        sources = {s.name: Path(s.path).name for s in system.slaves}
+    finally:
+        system.close()
+    info = read_ssd_parameters(export_ssp(sc, tmp_path / "two.ssp", fmus))
+    assert info["connections"] == connections
+    assert {c: Path(v["source"]).name for c, v in info["components"].items()} == sources
+    for comp, params in parameters.items():
+        written = info["components"][comp]["parameters"]
+        assert {k: written[k] for k in params if k in written} == {
+            k: v for k, v in params.items() if k != "catenary_file"}   # built-in: "" not written
+
+
 def test_two_pantographs_and_builtin_catenary(tmp_path, fmus):
     out = export_ssp(ROOT / "scenarios" / "two_pantographs_250.toml", tmp_path / "two.ssp", fmus)
     info = read_ssd_parameters(out)
