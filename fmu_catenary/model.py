@@ -20,9 +20,17 @@ so the linear catenary is a set of independent oscillators eta_i (classical damp
 of the projected damping). Each time step integrates them exactly for forces linear in time over
 the step (first-order hold), which is unconditionally stable. The moving contact forces enter
 through the eigenmode shapes along the contact wire, tabulated on a grid and interpolated by cubic
-Hermite (values and slopes). A dropper at its compression limit adds a corrective force pair; the
+Hermite (values and slopes); the tables are built per span of the grid when first needed and only
+the few spans around the pantographs are kept, so memory grows with the section length, not with
+its square. A dropper at its compression limit adds a corrective force pair; the
 set of such droppers is found by an active-set iteration on the END-of-step state, so the dropper
 states always agree with the state they produce (no energy pumping).
+
+Set-up. The modes, dead loads and eigenmodes are computed once per catenary content and cutoff
+and cached (``setup_cache``: in the process and on disk). The eigenproblem K v = lambda M v is
+reduced to a standard one by M^(-1/2) = I + Q D Q^T where M is the identity plus the low-rank
+lumped masses (no stitch wires), and solved by LAPACK's MRRR driver (``evr``). The set-up runs
+with several BLAS threads, stepping with one (``threads``).
 
 Coordinates: ``x`` is along the section [m] (0 = first support). Heights are upward positive,
 relative to the nominal contact-wire height; ``contact_height`` includes the static profile.
@@ -30,10 +38,14 @@ relative to the nominal contact-wire height; ``contact_height`` includes the sta
 from __future__ import annotations
 
 import math
+import sys
+import time
+from collections import OrderedDict
 
 import numpy as np
 import scipy.linalg
 
+from . import setup_cache, threads
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
 
@@ -55,6 +67,7 @@ def expm_stack(A):
     return E
 
 
+KERNEL_RANK_TOL = 1e-15  # relative singular-value cut of the table kernels (entry error ~1e-13)
 TABLE_DX_M = 0.2  # grid spacing of the contact-wire shape tables [m] (cubic Hermite: error ~(k dx)^4/384)
 
 
@@ -64,33 +77,88 @@ def _positions(x) -> np.ndarray:
     return x if x.ndim == 1 else x.reshape(-1)
 
 
-class CatenaryModel:
-    """The catenary of ``cat`` with modes up to ``f_cutoff_hz``, serving ``n_pantographs`` (1-4)."""
 
-    def __init__(self, cat: Catenary, f_cutoff_hz: float = 60.0, n_pantographs: int = 1):
-        if not (isinstance(n_pantographs, int) and 1 <= n_pantographs <= 4):
-            raise CatenaryInputError(f"n_pantographs = {n_pantographs!r}: must be an integer 1-4")
-        if not (math.isfinite(f_cutoff_hz) and f_cutoff_hz > 0):
-            raise CatenaryInputError(f"f_cutoff_hz = {f_cutoff_hz!r}: must be finite and > 0 Hz")
-        self.cat, self.f_cutoff_hz, self.n_pantographs = cat, float(f_cutoff_hz), n_pantographs
+def design_profile(section, x):
+    """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
+    u = np.mod(np.asarray(x, dtype=float), section.span_length_m) / section.span_length_m
+    return -section.presag_per_span * section.span_length_m * 4 * u * (1 - u)
+
+
+def table_grid(l, span_length_m):
+    """(grid points, spacing [m], rows of a block) of the shape tables over a wire of length l."""
+    n = max(1, round(l / TABLE_DX_M)) + 1
+    dx = l / (n - 1)
+    return n, dx, max(2, round(span_length_m / dx))
+
+
+LONG_SETUP_S = 2.0   # a set-up expected or found to be longer shows its stages on a terminal
+LONG_EIGEN_N = 1700  # coordinates from which the eigenproblem alone takes about that long (2 cores)
+
+
+class SetupProgress:
+    """Stages of a set-up: to ``callback(stage, fraction)`` if given, else one line each on
+    stderr when it is a terminal and the set-up is expected or found to take > LONG_SETUP_S."""
+
+    def __init__(self, callback=None):
+        self.callback, self.t0, self.shown = callback, time.perf_counter(), False
+
+    def __call__(self, stage: str, fraction: float, expect_long: bool = False) -> None:
+        if self.callback is not None:
+            self.callback(stage, fraction)
+            return
+        elapsed = time.perf_counter() - self.t0
+        if (self.shown or expect_long or elapsed > LONG_SETUP_S) and sys.stderr.isatty():
+            self.shown = True
+            sys.stderr.write(f"modalcat: catenary set-up {100 * fraction:3.0f} % ({elapsed:5.1f} s): {stage}\n")
+            sys.stderr.flush()
+
+
+class _Setup:
+    """The modal set-up of a catenary: wire modes, elements, dead loads and the eigenmodes of the
+    linear catenary. ``arrays()`` returns what ``CatenaryModel`` needs (what the cache stores)."""
+
+    def __init__(self, cat: Catenary, f_cutoff_hz: float, progress: SetupProgress):
         s, cw, mw = cat.section, cat.contact_wire, cat.messenger
-        L = s.span_length_m
-        self.offset = s.extra_spans * L                       # section x -> contact-wire coordinate
-        self.section_start_m, self.section_end_m = 0.0, cat.section_length_m
-        self.wave_speed_mps = cw.wave_speed_mps
+        self.cat, self.f_cutoff_hz = cat, f_cutoff_hz
+        self.offset = s.extra_spans * s.span_length_m
+        progress("wire modes", 0.0)
         self.contact = BeamModes(cat.section_length_m + 2 * self.offset, cw.tension_N, cw.EI_Nm2,
                                  cw.mass_kg_per_m, f_cutoff_hz)
         self.messenger = BeamModes(cat.section_length_m, mw.tension_N, mw.EI_Nm2,
                                    mw.mass_kg_per_m, f_cutoff_hz)
-        self.n_modes_contact, self.n_modes_messenger = self.contact.n, self.messenger.n
         self.support_x = np.array(cat.support_x, dtype=float)
         self.dropper_x = np.array(cat.dropper_x, dtype=float)
+        progress("droppers, arms, masts", 0.05)
         self._assemble()
+        progress("dead loads", 0.07)
         self._static()
+        n = self.contact.n + self.n_up
+        progress(f"eigenmodes of {n} coordinates", 0.15, expect_long=n >= LONG_EIGEN_N)
         self._eigen()
-        self._tables()
-        self._coef_cache = {}
-        self.reset()
+        progress("shape-table kernels", 0.97)
+        self._kernels(span_length_m=s.span_length_m)
+        progress("done", 1.0)
+
+    def _kernels(self, span_length_m):
+        """Truncated SVDs of the table kernels cos(a_i xi_k), sin(a_i xi_k) on a block's grid
+        (``CatenaryModel._table_block``): U^T (r x n_c) and V Sigma (rows x r) of each."""
+        _, dx, B = table_grid(self.contact.l, span_length_m)
+        xi = (np.arange(B + 1) - B / 2) * dx
+        for name, K in (("c", np.cos(np.outer(self.contact.a, xi))), ("s", np.sin(np.outer(self.contact.a, xi)))):
+            u, sv, vt = np.linalg.svd(K, full_matrices=False)
+            r = int(np.count_nonzero(sv > KERNEL_RANK_TOL * sv[0]))
+            setattr(self, f"kernel_U{name}", u[:, :r].T.copy())
+            setattr(self, f"kernel_V{name}", vt[:r].T * sv[:r])
+
+    def arrays(self) -> dict:
+        keep = ("T0", "F_buckle", "q_static_c", "q_static_u", "design_height", "arm_reactions_N",
+                "dropper_length_m", "eig_omega", "eig_c", "B_drop", "B_arm", "c_drop", "el_k",
+                "el_c", "el_m", "i_arm", "i_drop", "shape_coef", "kernel_Uc", "kernel_Vc", "kernel_Us",
+                "kernel_Vs")
+        return {"contact_a": self.contact.a, "contact_coef": self.contact.coef,
+                "messenger_a": self.messenger.a, "messenger_coef": self.messenger.coef,
+                "weight_contact_N": np.array(self.weight_contact_N),
+                **{k: getattr(self, k) for k in keep}}
 
     # ------------------------------------------------------------------ assembly
     def _pc(self, x):
@@ -229,7 +297,7 @@ class CatenaryModel:
         Kc_fac = scipy.linalg.cho_factor(Kc)
         flex = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, self._Pd_c)      # Eq. 18 (inverse)
         y_g = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, fg)
-        self.design_height = self.design_profile(self.dropper_x)
+        self.design_height = design_profile(s, self.dropper_x)
         self.T0 = np.linalg.solve(flex, self.design_height - y_g)               # Eq. 19
         self.q_static_c = scipy.linalg.cho_solve(Kc_fac, fg + self._Pd_c @ self.T0)
         # messenger and stitch wires: gravity, clamp weights and the dead loads pulling down;
@@ -259,42 +327,139 @@ class CatenaryModel:
         else:
             self.F_buckle = math.pi ** 2 * d.bending_stiffness_Nm2 / self.dropper_length_m ** 2
 
-    def design_profile(self, x):
-        """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
-        s = self.cat.section
-        u = np.mod(np.asarray(x, dtype=float), s.span_length_m) / s.span_length_m
-        return -s.presag_per_span * s.span_length_m * 4 * u * (1 - u)
 
     def _eigen(self):
-        """Eigenmodes of the linear catenary (all droppers linear), mass-normalised."""
+        """Eigenmodes of the linear catenary (all droppers linear), mass-normalised.
+
+        K and M are the wire modal matrices plus the element terms. Without stitch wires M is
+        the identity plus the lumped masses W W^T (rank r), so M^(-1/2) = I + Q D Q^T (Q: n x r)
+        and A = M^(-1/2) K M^(-1/2) costs O(n^2 r); the standard problem goes to LAPACK's MRRR
+        driver, the fastest here (generalised 'gvd' takes ~1.6x as long)."""
         U, nc = self.U, self.contact.n
-        K = scipy.linalg.block_diag(np.diag(self.contact.omega ** 2), self._K_up) + (U * self.el_k) @ U.T
-        M = scipy.linalg.block_diag(np.eye(nc), self._M_up) + (U * self.el_m) @ U.T
-        lam, Phi = scipy.linalg.eigh(K, M, overwrite_a=True, overwrite_b=True, check_finite=False)
+        n = U.shape[0]
+        K = (U * self.el_k) @ U.T
+        K.flat[:nc * (n + 1):n + 1] += self.contact.omega ** 2
+        K[nc:, nc:] += self._K_up
+        if not self._stitch:
+            im = np.nonzero(self.el_m)[0]
+            Q, R = np.linalg.qr(U[:, im] * np.sqrt(self.el_m[im]))
+            mu, V = np.linalg.eigh(R @ R.T)
+            Q = Q @ V
+            d = 1.0 / np.sqrt(1.0 + mu) - 1.0          # M^(-1/2) = I + Q diag(d) Q^T
+            KQ = K @ Q
+            Y = KQ * d + 0.5 * Q @ ((d[:, None] * (Q.T @ KQ)) * d)
+            K += Y @ Q.T                                  # A = K + Y Q^T + Q Y^T
+            K += Q @ Y.T
+            del KQ, Y
+            lam, Phi = scipy.linalg.eigh(K, driver="evr", overwrite_a=True, check_finite=False)
+            del K
+            Phi += Q @ (d[:, None] * (Q.T @ Phi))        # eigenvectors of K v = lambda M v
+        else:
+            M = (U * self.el_m) @ U.T
+            M.flat[:nc * (n + 1):n + 1] += 1.0
+            M[nc:, nc:] += self._M_up
+            lam, Phi = scipy.linalg.eigh(K, M, overwrite_a=True, overwrite_b=True, check_finite=False)
+            del K, M
         cw = self.cat.contact_wire
         c_wire = np.concatenate([cw.damping_alpha_per_s + cw.damping_beta_s * self.contact.omega ** 2,
                                  self._c_up])
         UP = U.T @ Phi                                          # element deformation per eigenmode
         self.eig_omega = np.sqrt(np.maximum(lam, 0.0))
-        self.eig_c = (c_wire[:, None] * Phi ** 2).sum(axis=0) + (self.el_c[:, None] * UP ** 2).sum(axis=0)
+        self.eig_c = np.einsum("i,ij,ij->j", c_wire, Phi, Phi) + (self.el_c[:, None] * UP ** 2).sum(axis=0)
         self.B_drop = np.ascontiguousarray(UP[self.i_drop])     # (n_droppers, n)
         self.B_arm = np.ascontiguousarray(UP[self.i_arm])       # (n_arms, n)
         self.c_drop = self.el_c[self.i_drop]
-        self._Phi_c = Phi[:nc]
+        # contact-wire modal coordinates of every eigenmode, then of the static state
+        self.shape_coef = np.empty((nc, n + 1))
+        self.shape_coef[:, :n] = Phi[:nc]
+        self.shape_coef[:, n] = self.q_static_c
 
-    def _tables(self):
-        """Eigenmode shapes and slopes along the contact wire, and the static profile, on a grid."""
-        l = self.contact.l
-        self.grid_dx = l / max(1, round(l / TABLE_DX_M))
-        xg = np.arange(0.0, l + 0.5 * self.grid_dx, self.grid_dx)
-        S, dS = self.contact.shapes_at(xg), self.contact.slopes_at(xg)
-        # rows: value, slope*dx; columns: the eigenmodes, then the static profile
-        self._tab = np.empty((len(xg), 2, self.n + 1))
-        self._tab[:, 0, :self.n] = S.T @ self._Phi_c
-        self._tab[:, 1, :self.n] = (dS.T @ self._Phi_c) * self.grid_dx
-        self._tab[:, 0, self.n] = S.T @ self.q_static_c
-        self._tab[:, 1, self.n] = (dS.T @ self.q_static_c) * self.grid_dx
-        self._grid_n = len(xg)
+
+class CatenaryModel:
+    """The catenary of ``cat`` with modes up to ``f_cutoff_hz``, serving ``n_pantographs`` (1-4).
+
+    The set-up comes from ``setup_cache`` when the same catenary and cutoff were set up before
+    (``setup_source``: "memory", "disk", "built" or "built, not stored"); ``progress(stage,
+    fraction)`` receives the stages of a set-up that is computed (default: lines on a terminal
+    when it takes more than about 2 s)."""
+
+    def __init__(self, cat: Catenary, f_cutoff_hz: float = 60.0, n_pantographs: int = 1, *,
+                 progress=None):
+        if not (isinstance(n_pantographs, int) and 1 <= n_pantographs <= 4):
+            raise CatenaryInputError(f"n_pantographs = {n_pantographs!r}: must be an integer 1-4")
+        if not (math.isfinite(f_cutoff_hz) and f_cutoff_hz > 0):
+            raise CatenaryInputError(f"f_cutoff_hz = {f_cutoff_hz!r}: must be finite and > 0 Hz")
+        try:
+            step_threads, setup_threads = threads.step_threads(), threads.setup_threads()
+        except ValueError as exc:
+            raise CatenaryInputError(str(exc)) from None
+        self.cat, self.f_cutoff_hz, self.n_pantographs = cat, float(f_cutoff_hz), n_pantographs
+        s, cw, mw = cat.section, cat.contact_wire, cat.messenger
+        self.offset = s.extra_spans * s.span_length_m        # section x -> contact-wire coordinate
+        self.section_start_m, self.section_end_m = 0.0, cat.section_length_m
+        self.wave_speed_mps = cw.wave_speed_mps
+        self.support_x = np.array(cat.support_x, dtype=float)
+        self.dropper_x = np.array(cat.dropper_x, dtype=float)
+
+        def build():
+            with threads.limited(setup_threads):
+                return _Setup(cat, self.f_cutoff_hz, SetupProgress(progress)).arrays()
+        arrays, self.setup_source = setup_cache.load_or_build(setup_cache.setup_key(cat, self.f_cutoff_hz), build)
+        self.contact = BeamModes.restore(cat.section_length_m + 2 * self.offset, cw.tension_N, cw.EI_Nm2,
+                                         cw.mass_kg_per_m, arrays["contact_a"], arrays["contact_coef"])
+        self.messenger = BeamModes.restore(cat.section_length_m, mw.tension_N, mw.EI_Nm2,
+                                           mw.mass_kg_per_m, arrays["messenger_a"], arrays["messenger_coef"])
+        self.n_modes_contact, self.n_modes_messenger = self.contact.n, self.messenger.n
+        for name, value in arrays.items():
+            if not name.startswith(("contact_", "messenger_")):
+                setattr(self, name, value)
+        self.weight_contact_N = float(arrays["weight_contact_N"])
+        self.n = len(self.eig_omega)
+        threads.pin(step_threads)
+        self._init_tables()
+        self._coef_cache = {}
+        self.reset()
+
+    def design_profile(self, x):
+        """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
+        return design_profile(self.cat.section, x)
+
+    # ------------------------------------------------------------------ shape tables
+    def _init_tables(self):
+        """Grid of the contact-wire shape tables, cut into blocks of about one span each
+        (``table_grid``); blocks are built when first needed, the least recent dropped."""
+        self._grid_n, self.grid_dx, self._block_rows = table_grid(self.contact.l, self.cat.section.span_length_m)
+        self._n_blocks = -(-(self._grid_n - 1) // self._block_rows)
+        self._blocks = OrderedDict()            # block index -> (rows, 2, n + 1), least recent first
+        self._max_blocks = 2 * self.n_pantographs + 2
+        self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
+        self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
+
+    def _table_block(self, b):
+        """Rows b*B ... b*B + B of the tables (B rows a block; the last row is the next block's
+        first): eigenmode shapes and slopes*dx along the contact wire, then the static profile."""
+        lo, cw, dx = b * self._block_rows, self.contact, self.grid_dx
+        rows = min(self._block_rows, self._grid_n - 1 - lo) + 1
+        blk = np.empty((rows, 2, self.n + 1))
+        if lo * dx < self._x_exp or (lo + rows - 1) * dx > cw.l - self._x_exp or rows < self._block_rows + 1:
+            xg = np.arange(lo, lo + rows) * dx   # near the wire ends: the modes themselves
+            blk[:, 0] = cw.shapes_at(xg).T @ self.shape_coef
+            blk[:, 1] = (cw.slopes_at(xg).T @ self.shape_coef) * dx
+        else:
+            xc = (lo + self._block_rows / 2) * dx
+            ca, sa = np.cos(cw.a * xc), np.sin(cw.a * xc)
+            alpha = cw.coef[:, 0] * ca + cw.coef[:, 1] * sa     # phi_i = alpha cos(a xi) + beta sin(a xi)
+            beta = cw.coef[:, 1] * ca - cw.coef[:, 0] * sa
+            W = np.vstack([self.kernel_Uc * alpha, self.kernel_Us * beta,                  # values
+                           self.kernel_Uc * (cw.a * beta), self.kernel_Us * (-cw.a * alpha)])  # slopes
+            G = W @ self.shape_coef
+            r = self._V.shape[1]
+            blk[:, 0] = self._V @ G[:r]
+            blk[:, 1] = (self._V @ G[r:]) * dx
+        self._blocks[b] = blk
+        if len(self._blocks) > self._max_blocks:
+            self._blocks.popitem(last=False)
+        return blk
 
     def _hermite(self, xw):
         """(row index g, 4 Hermite weights) at wire coordinate xw."""
@@ -314,7 +479,14 @@ class CatenaryModel:
     def _shape_ext(self, x) -> np.ndarray:
         """(n + 1,): contact-wire height per eigen-coordinate at x, then the static height."""
         g, h = self._hermite(self._check_x(x))
-        return h @ self._tab[g:g + 2].reshape(4, self.n + 1)
+        b = min(g // self._block_rows, self._n_blocks - 1)
+        blk = self._blocks.get(b)
+        if blk is None:
+            blk = self._table_block(b)
+        else:
+            self._blocks.move_to_end(b)
+        r = g - b * self._block_rows
+        return h @ blk[r:r + 2].reshape(4, self.n + 1)
 
     def shape_at(self, x) -> np.ndarray:
         """Contact-wire height per eigenmode coordinate at section position x: (n,)."""

@@ -49,9 +49,21 @@ class BeamModes:
             raise ValueError(f"EI_Nm2 = {EI_Nm2}: the beam modes need a bending stiffness > 0")
         self.l, self.T, self.EI, self.rhoA = float(length_m), float(tension_N), float(EI_Nm2), float(mass_kg_per_m)
         self.a = self._roots(2 * math.pi * f_cutoff_hz)
+        self._derived()
+        self.coef = self._shapes()
+
+    @classmethod
+    def restore(cls, length_m, tension_N, EI_Nm2, mass_kg_per_m, a, coef) -> "BeamModes":
+        """The modes from their wavenumbers ``a`` and shape coefficients ``coef`` (a cached set-up)."""
+        self = cls.__new__(cls)
+        self.l, self.T, self.EI, self.rhoA = float(length_m), float(tension_N), float(EI_Nm2), float(mass_kg_per_m)
+        self.a, self.coef = a, coef
+        self._derived()
+        return self
+
+    def _derived(self):
         self.b = np.sqrt(self.a ** 2 + self.T / self.EI)
         self.omega = self.a * self.b * math.sqrt(self.EI / self.rhoA)
-        self.coef = self._shapes()
 
     @property
     def n(self) -> int:

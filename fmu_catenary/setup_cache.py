@@ -1,0 +1,213 @@
+"""Cache of the catenary's modal set-up: in the process, and on disk across processes.
+
+A set-up (wire modes, dead loads, eigenmodes of the linear catenary: a dict of numpy arrays)
+depends only on the catenary's values, the cutoff and the code, so it is computed once and
+reused: first from a dict in this process (a Dask worker running many variants of one catenary
+builds it once), then from ``$XDG_CACHE_HOME/modalcat/setup/`` (default ``~/.cache``), one
+file per key.
+
+- Key: SHA-256 of the catenary's dataclass values (not its file path), the cutoff, the hash
+  of the core's source files and the numpy/scipy versions.
+- File: magic line, header length, JSON header (names, dtypes, shapes), the raw arrays, then
+  the CRC-32 of everything before it. A truncated or corrupt file fails the check, is counted
+  as a miss, and is rebuilt and replaced.
+- Writes go to a temporary file in the same folder, are fsync'ed and renamed into place
+  (``os.replace`` is atomic), so concurrent writers of one key never expose half a file; the
+  last one wins with the same content.
+- A cache folder that cannot be created or written is no error: the set-up is computed and
+  the run goes on. ``MODALCAT_SETUP_CACHE=off`` disables the disk cache.
+- After a write, the least recently used entries beyond ``MODALCAT_SETUP_CACHE_MB``
+  (default 2048 MB) are removed.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import struct
+import tempfile
+import threading
+import time
+import zlib
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+import scipy
+
+MAGIC = b"MODALCAT-SETUP-1\n"
+SOURCES = ("description.py", "model.py", "modes.py", "setup_cache.py")  # what a set-up depends on
+MEMORY_ENTRIES = 4          # set-ups kept in this process (most recently used)
+_memory: OrderedDict = OrderedDict()
+_lock = threading.Lock()
+_key_locks: dict = {}
+_code_version = None
+
+
+def cache_dir() -> Path:
+    """$XDG_CACHE_HOME/modalcat/setup (default ~/.cache/modalcat/setup)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "modalcat" / "setup"
+
+
+def code_version() -> str:
+    """Hash of the core's source files and of the numpy/scipy versions (results depend on both)."""
+    global _code_version
+    if _code_version is None:
+        h = hashlib.sha256(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
+        here = Path(__file__).parent
+        for name in SOURCES:
+            h.update(name.encode() + b"\0" + (here / name).read_bytes())
+        _code_version = h.hexdigest()
+    return _code_version
+
+
+def setup_key(cat, f_cutoff_hz: float) -> str:
+    """Cache key of the set-up of catenary ``cat`` (a ``Catenary``) at ``f_cutoff_hz`` [Hz]."""
+    values = dataclasses.asdict(cat)
+    values.pop("source", None)                   # the content counts, not where it was read
+    text = json.dumps({"catenary": values, "f_cutoff_hz": float(f_cutoff_hz),
+                       "code": code_version()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _budget_bytes() -> int:
+    try:
+        return int(float(os.environ.get("MODALCAT_SETUP_CACHE_MB", "2048")) * 2 ** 20)
+    except ValueError:
+        return 2048 * 2 ** 20
+
+
+def _disk_enabled() -> bool:
+    return os.environ.get("MODALCAT_SETUP_CACHE", "").lower() not in ("off", "0", "no", "false")
+
+
+def _aligned_empty(shape, dtype) -> np.ndarray:
+    """An uninitialised array starting on a 64-byte boundary. BLAS kernels sum in an order that
+    depends on the alignment of their operands, so a set-up built here and one read from disk
+    give bit-identical steps only if both are aligned alike."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    buf = np.empty(nbytes + 64, dtype=np.uint8)
+    start = -buf.ctypes.data % 64
+    return buf[start:start + nbytes].view(dtype).reshape(shape)
+
+
+def _aligned(a) -> np.ndarray:
+    out = _aligned_empty(np.shape(a), np.asarray(a).dtype)
+    out[...] = a
+    return out
+
+
+def write_entry(path: Path, arrays: dict) -> None:
+    """Write ``arrays`` (name -> ndarray) to ``path`` atomically (temp file, fsync, rename)."""
+    arrays = {k: np.require(v, requirements="C") for k, v in arrays.items()}
+    header = json.dumps([[k, v.dtype.str, list(v.shape)] for k, v in arrays.items()]).encode()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            crc = 0
+            for part in (MAGIC, struct.pack("<Q", len(header)), header,
+                         *(memoryview(v).cast("B") for v in arrays.values())):
+                f.write(part)
+                crc = zlib.crc32(part, crc)
+            f.write(struct.pack("<I", crc))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def read_entry(path: Path) -> dict | None:
+    """The arrays of the entry at ``path``, or None if it is missing, truncated or corrupt."""
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(len(MAGIC))
+            raw = f.read(8)
+            if magic != MAGIC or len(raw) != 8:
+                return None
+            (n,) = struct.unpack("<Q", raw)
+            header = f.read(n)
+            crc = zlib.crc32(header, zlib.crc32(raw, zlib.crc32(magic)))
+            arrays = {}
+            for name, dtype, shape in json.loads(header):
+                a = _aligned_empty(shape, dtype)
+                view = memoryview(a).cast("B")
+                if f.readinto(view) != a.nbytes:
+                    return None
+                crc = zlib.crc32(view, crc)
+                arrays[name] = a
+            tail = f.read(5)
+            if len(tail) != 4 or struct.unpack("<I", tail)[0] != crc:
+                return None
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    with contextlib.suppress(OSError):
+        os.utime(path)                           # most recently used, for pruning
+    return arrays
+
+
+def _prune(folder: Path, keep: Path) -> None:
+    """Remove the least recently used entries beyond the size budget, and stale temp files."""
+    entries, now = [], time.time()
+    for p in folder.iterdir():
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        if p.suffix == ".tmp":
+            if now - st.st_mtime > 3600:         # left by a writer that died
+                p.unlink(missing_ok=True)
+        elif p.suffix == ".setup" and p != keep:
+            entries.append((st.st_mtime, st.st_size, p))
+    total = sum(s for _, s, _ in entries) + keep.stat().st_size
+    for _, size, p in sorted(entries):
+        if total <= _budget_bytes():
+            break
+        p.unlink(missing_ok=True)
+        total -= size
+
+
+def load_or_build(key: str, build) -> tuple[dict, str]:
+    """The set-up for ``key``: (arrays, where) with where = "memory", "disk", "built" (and
+    stored) or "built, not stored" (cache folder unusable). ``build()`` computes the arrays.
+    The arrays are shared between models: they are made read-only."""
+    with _lock:
+        key_lock = _key_locks.setdefault(key, threading.Lock())
+    with key_lock:                               # a second thread of this process waits, then hits
+        with _lock:
+            if key in _memory:
+                _memory.move_to_end(key)
+                return _memory[key], "memory"
+        path = cache_dir() / f"{key}.setup"
+        arrays = read_entry(path) if _disk_enabled() else None
+        where = "disk"
+        if arrays is None:
+            arrays, where = {k: _aligned(v) for k, v in build().items()}, "built"
+            if _disk_enabled():
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    write_entry(path, arrays)
+                    _prune(path.parent, path)
+                except OSError:
+                    where = "built, not stored"
+            else:
+                where = "built, not stored"
+        for a in arrays.values():
+            a.setflags(write=False)
+        with _lock:
+            _memory[key] = arrays
+            while len(_memory) > MEMORY_ENTRIES:
+                _memory.popitem(last=False)
+        return arrays, where
+
+
+def clear_memory() -> None:
+    """Forget the set-ups held in this process (the disk cache stays)."""
+    with _lock:
+        _memory.clear()
