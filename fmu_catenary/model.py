@@ -67,6 +67,7 @@ def expm_stack(A):
     return E
 
 
+SYMMETRY_TOL = 1e-10  # even-odd coupling / stiffness scale below which a catenary counts as symmetric
 KERNEL_RANK_TOL = 1e-15  # relative singular-value cut of the table kernels (entry error ~1e-13)
 TABLE_DX_M = 0.2  # grid spacing of the contact-wire shape tables [m] (cubic Hermite: error ~(k dx)^4/384)
 
@@ -82,6 +83,32 @@ def design_profile(section, x):
     """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
     u = np.mod(np.asarray(x, dtype=float), section.span_length_m) / section.span_length_m
     return -section.presag_per_span * section.span_length_m * 4 * u * (1 - u)
+
+
+def eigen_low_rank_mass(w2, U, k, m):
+    """Eigenpairs (lambda, Phi) of K Phi = M Phi diag(lambda), Phi^T M Phi = I, for
+    K = diag(w2) + U diag(k) U^T and M = I + U diag(m) U^T (m >= 0, few nonzero: rank r).
+
+    M^(-1/2) = I + Q D Q^T (Q: n x r), so A = M^(-1/2) K M^(-1/2) costs O(n^2 r) and the
+    standard problem goes to LAPACK's MRRR driver ('evr'), the fastest here (the generalised
+    'gvd' takes ~1.6x as long)."""
+    n = len(w2)
+    K = (U * k) @ U.T
+    K.flat[::n + 1] += w2
+    im = np.nonzero(m)[0]
+    Q, R = np.linalg.qr(U[:, im] * np.sqrt(m[im]))
+    mu, V = np.linalg.eigh(R @ R.T)
+    Q = Q @ V
+    d = 1.0 / np.sqrt(1.0 + np.maximum(mu, 0.0)) - 1.0     # M^(-1/2) = I + Q diag(d) Q^T
+    KQ = K @ Q
+    Y = KQ * d + 0.5 * Q @ ((d[:, None] * (Q.T @ KQ)) * d)
+    K += Y @ Q.T                                             # A = K + Y Q^T + Q Y^T
+    K += Q @ Y.T
+    del KQ, Y
+    lam, Phi = scipy.linalg.eigh(K, driver="evr", overwrite_a=True, check_finite=False)
+    del K
+    Phi += Q @ (d[:, None] * (Q.T @ Phi))                   # back to K v = lambda M v
+    return lam, Phi
 
 
 def table_grid(l, span_length_m):
@@ -331,30 +358,39 @@ class _Setup:
     def _eigen(self):
         """Eigenmodes of the linear catenary (all droppers linear), mass-normalised.
 
-        K and M are the wire modal matrices plus the element terms. Without stitch wires M is
-        the identity plus the lumped masses W W^T (rank r), so M^(-1/2) = I + Q D Q^T (Q: n x r)
-        and A = M^(-1/2) K M^(-1/2) costs O(n^2 r); the standard problem goes to LAPACK's MRRR
-        driver, the fastest here (generalised 'gvd' takes ~1.6x as long)."""
+        K and M are the wire modal matrices plus the element terms. Without stitch wires K is
+        diagonal plus the element springs and M the identity plus the lumped masses, and
+        ``eigen_low_rank_mass`` solves it. A catenary symmetric about its middle (the wire
+        modes alternate even and odd about it; every element has its mirror image) does not
+        couple the even and odd wire modes, so the problem splits exactly into two of half
+        the size: a quarter of the work. With stitch wires: scipy's generalised solver."""
         U, nc = self.U, self.contact.n
         n = U.shape[0]
-        K = (U * self.el_k) @ U.T
-        K.flat[:nc * (n + 1):n + 1] += self.contact.omega ** 2
-        K[nc:, nc:] += self._K_up
         if not self._stitch:
-            im = np.nonzero(self.el_m)[0]
-            Q, R = np.linalg.qr(U[:, im] * np.sqrt(self.el_m[im]))
-            mu, V = np.linalg.eigh(R @ R.T)
-            Q = Q @ V
-            d = 1.0 / np.sqrt(1.0 + mu) - 1.0          # M^(-1/2) = I + Q diag(d) Q^T
-            KQ = K @ Q
-            Y = KQ * d + 0.5 * Q @ ((d[:, None] * (Q.T @ KQ)) * d)
-            K += Y @ Q.T                                  # A = K + Y Q^T + Q Y^T
-            K += Q @ Y.T
-            del KQ, Y
-            lam, Phi = scipy.linalg.eigh(K, driver="evr", overwrite_a=True, check_finite=False)
-            del K
-            Phi += Q @ (d[:, None] * (Q.T @ Phi))        # eigenvectors of K v = lambda M v
+            w2 = np.concatenate([self.contact.omega, self.messenger.omega]) ** 2
+            groups = [np.arange(n)]
+            pc, pm = self.contact.parity(), self.messenger.parity()
+            if pc is not None and pm is not None:
+                p = np.concatenate([pc, pm])
+                even, odd = np.nonzero(p > 0)[0], np.nonzero(p < 0)[0]
+                coupling = max(np.abs((U[even] * self.el_k) @ U[odd].T).max(initial=0.0),
+                               np.abs((U[even] * self.el_m) @ U[odd].T).max(initial=0.0))
+                if coupling <= SYMMETRY_TOL * max(w2.max(), np.abs(U).max() ** 2 * self.el_k.max()):
+                    groups = [even, odd]
+            parts = [eigen_low_rank_mass(w2[g], U[g], self.el_k, self.el_m) for g in groups]
+            lam = np.concatenate([part[0] for part in parts])
+            order = np.argsort(lam, kind="stable")
+            column = np.empty(n, dtype=int)
+            column[order] = np.arange(n)                  # sorted position of each eigenvalue
+            lam, Phi, start = lam[order], np.zeros((n, n)), 0
+            for g, (lam_g, Z) in zip(groups, parts):
+                Phi[np.ix_(g, column[start:start + len(g)])] = Z
+                start += len(g)
+            del parts, Z
         else:
+            K = (U * self.el_k) @ U.T
+            K.flat[:nc * (n + 1):n + 1] += self.contact.omega ** 2
+            K[nc:, nc:] += self._K_up
             M = (U * self.el_m) @ U.T
             M.flat[:nc * (n + 1):n + 1] += 1.0
             M[nc:, nc:] += self._M_up

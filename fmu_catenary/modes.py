@@ -82,6 +82,16 @@ class BeamModes:
                  for i in idx]
         return np.array([r for r in roots if r <= a_max])
 
+    def parity(self):
+        """+1 / -1 per mode if phi_i(l - x) = +-phi_i(x) (checked at a few points to 1e-9 of the
+        largest value), else None. Uniform clamped beams alternate even and odd."""
+        x = self.l * np.array([0.1234, 0.2671, 0.3917, 0.4562])
+        f, g = self.shapes_at(x), self.shapes_at(self.l - x)
+        s = np.sign((f * g).sum(axis=1))
+        if np.any(s == 0) or np.abs(g - s[:, None] * f).max(initial=0.0) > 1e-9 * np.abs(f).max(initial=0.0):
+            return None
+        return s
+
     def _shapes(self):
         l = self.l
         coef = np.empty((self.n, 4))

@@ -182,14 +182,24 @@ def test_the_shape_tables_equal_the_modes_evaluated_directly(cache):
     assert len(m._blocks) <= m._max_blocks
 
 
-def test_low_rank_mass_reduction_gives_the_generalised_eigenvalues(cache):
-    """M^(-1/2) = I + Q D Q^T and the MRRR driver: same spectrum as scipy's generalised eigh."""
-    st = _Setup(short(3), 60.0, SetupProgress(lambda *a: None))
+ASYMMETRIC = {("droppers", "positions_m"): [4.0, 10.5, 17.0, 23.5, 30.0, 36.5, 43.0, 49.5, 55.0]}
+
+
+@pytest.mark.parametrize("overrides", [{}, ASYMMETRIC], ids=["symmetric", "asymmetric"])
+def test_low_rank_mass_reduction_gives_the_generalised_eigenvalues(cache, overrides):
+    """M^(-1/2) = I + Q D Q^T, the MRRR driver and (symmetric catenary) the even/odd split:
+    the spectrum of scipy's generalised eigh of the whole K, M, and mass-normalised modes."""
+    st = _Setup(catenary_from_dict(short_catenary_dict(3, overrides), "c"), 60.0, SetupProgress(lambda *a: None))
     U, nc = st.U, st.contact.n
     K = scipy.linalg.block_diag(np.diag(st.contact.omega ** 2), st._K_up) + (U * st.el_k) @ U.T
     M = scipy.linalg.block_diag(np.eye(nc), st._M_up) + (U * st.el_m) @ U.T
     lam = scipy.linalg.eigh(K, M, eigvals_only=True)
     assert np.allclose(st.eig_omega ** 2, lam, rtol=1e-9, atol=1e-9 * lam.max())
+    # the arms' modal deformations B_arm = U_arm^T Phi: Phi^T K Phi = diag(lambda) seen through
+    # the static flexibility at the arms, sum_j B_arm_j B_arm_j^T / lambda_j = U_arm^T K^-1 U_arm
+    Ua = U[:, st.i_arm]
+    flex = (st.B_arm / st.eig_omega ** 2) @ st.B_arm.T
+    assert np.allclose(flex, Ua.T @ np.linalg.solve(K, Ua), rtol=1e-8)
 
 
 def test_progress_reports_the_stages_of_a_set_up(cache):
