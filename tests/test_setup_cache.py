@@ -222,3 +222,36 @@ def test_stepping_runs_with_the_configured_blas_threads(cache, monkeypatch):
     monkeypatch.setenv("MODALCAT_BLAS_THREADS", "two")
     with pytest.raises(CatenaryInputError, match="MODALCAT_BLAS_THREADS = 'two'"):
         CatenaryModel(short())
+
+
+_FMU_RUN = """
+import os, sys
+from fmpy import simulate_fmu
+simulate_fmu(sys.argv[1], stop_time=0.01, step_size=1e-3, fmi_type="CoSimulation",
+             start_values={"catenary_file": sys.argv[2]})
+print(sys.modules["fmu_catenary"].__file__)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def test_the_catenary_fmu_stores_and_finds_the_same_set_up(cache, tmp_path):
+    """The FMU (its own copy of the core, in a fresh process) writes the entry the core's key
+    names, and a second FMU run finds it: FMU and Python runs share one cache."""
+    from cosim.build import cached_fmus
+    fmu = cached_fmus(tmp_path / "fmus")["ModalCatenary"]
+    from conftest import write_toml
+    cat_file = write_toml(tmp_path / "short.toml", short_catenary_dict(3))
+    from fmu_catenary import load_catenary
+    entry = cache / f"{setup_cache.setup_key(load_catenary(cat_file), 60.0)}.setup"
+    env = dict(os.environ, PYTHONPATH="")
+    inodes = []
+    for _ in range(2):
+        run = subprocess.run([sys.executable, "-c", _FMU_RUN, str(fmu), str(cat_file)], env=env,
+                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        assert str(ROOT) not in run.stdout                        # the FMU's own copy of the core
+        inodes.append(entry.stat().st_ino)
+    assert inodes[0] == inodes[1]                                 # found, not rebuilt and replaced
+    assert setup_cache.read_entry(entry) is not None
+    assert [p.name for p in cache.iterdir()] == [entry.name]
