@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 def characteristic(a, l, T, EI):
@@ -78,9 +77,16 @@ class BeamModes:
         grid = np.linspace(1e-9, a_max * 1.0000001, int(a_max * l / math.pi * 16) + 64)
         g = characteristic(grid, l, T, EI)
         idx = np.nonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0)[0]
-        roots = [brentq(characteristic, grid[i], grid[i + 1], args=(l, T, EI), xtol=1e-15, rtol=1e-15)
-                 for i in idx]
-        return np.array([r for r in roots if r <= a_max])
+        # bisection of every bracket at once, until no midpoint lies strictly inside (1 ulp)
+        lo, hi, s_lo = grid[idx], grid[idx + 1], np.sign(g[idx])
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if not np.any((mid > lo) & (mid < hi)):
+                break
+            left = np.sign(characteristic(mid, l, T, EI)) == s_lo
+            lo, hi = np.where(left, mid, lo), np.where(left, hi, mid)
+        roots = 0.5 * (lo + hi)
+        return roots[roots <= a_max]
 
     def parity(self):
         """+1 / -1 per mode if phi_i(l - x) = +-phi_i(x) (checked at a few points to 1e-9 of the
