@@ -37,13 +37,15 @@ built = []
 original = mono.CatenaryModel
 def model(*a, **k):
     m = original(*a, **k)
-    built.append(m)
+    built.append((m, time.process_time()))
     return m
 mono.CatenaryModel = model
 r = mono.run_monolithic(sc)
-m = built[0]
+(m, cpu0), = built
+cpu = time.process_time() - cpu0                # CPU time of all threads, stepping
 print(json.dumps({"spans": n_spans, "modes": m.n, "setup_s": r.run["setup_s"],
                   "step_s_per_sim_s": r.run["wall_s"] / r.run["simulated_s"],
+                  "step_cpu_s_per_sim_s": cpu / r.run["simulated_s"],
                   "source": getattr(m, "setup_source", "-"),
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """

@@ -6,7 +6,10 @@ The case of ``bench_lengths.py`` (EN 50318:2002 catenary with ``--spans`` spans,
 250 km/h), set-up from a warm cache so the stepping is what is compared. For each stepping BLAS
 thread count (``MODALCAT_BLAS_THREADS``), alternately: one run alone, then two started together;
 repeated ``--rounds`` times. Prints the stepping wall time per simulated second of each run and
-the ratio of the slower parallel run to the faster solo run (target: <= 1.3 with 1 thread).
+the ratio of the slower parallel run to the faster solo run (target: <= 1.3 with 1 thread), and
+the same for the CPU time of the runs (all their threads): on a machine that others load, wall
+times also measure the others, while CPU time inflates only when a run's own BLAS threads spin
+against each other or against the other run's.
 """
 import argparse
 import json
@@ -25,7 +28,14 @@ def together(k, n_spans, duration, cache_home, threads):
     env = dict(os.environ, XDG_CACHE_HOME=str(cache_home), MODALCAT_BLAS_THREADS=str(threads))
     procs = [subprocess.Popen([sys.executable, "-c", CASE, str(ROOT), str(n_spans), str(duration)],
                               env=env, stdout=subprocess.PIPE, text=True) for _ in range(k)]
-    return [json.loads(p.communicate()[0].strip().splitlines()[-1])["step_s_per_sim_s"] for p in procs]
+    out = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+    return [(r["step_s_per_sim_s"], r["step_cpu_s_per_sim_s"]) for r in out]
+
+
+def ratios(solo, pair, i):
+    a, b = sorted(s[i] for s in solo), sorted(p[i] for p in pair)
+    return (f"alone {' '.join(f'{v:.3f}' for v in a)}; two in parallel {' '.join(f'{v:.3f}' for v in b)}; "
+            f"slowest parallel / fastest alone {b[-1] / a[0]:.2f}, median / median {b[len(b) // 2] / a[len(a) // 2]:.2f}")
 
 
 def main():
@@ -42,10 +52,8 @@ def main():
             for _ in range(args.rounds):
                 solo += together(1, args.spans, args.duration, cache, threads)
                 pair += together(2, args.spans, args.duration, cache, threads)
-            print(f"BLAS threads {threads}: stepping s per simulated s: alone "
-                  f"{' '.join(f'{s:.3f}' for s in solo)}; two in parallel {' '.join(f'{s:.3f}' for s in pair)}; "
-                  f"slowest parallel / fastest alone = {max(pair) / min(solo):.2f}, "
-                  f"median parallel / median alone = {sorted(pair)[len(pair) // 2] / sorted(solo)[len(solo) // 2]:.2f}")
+            print(f"BLAS threads {threads}, stepping wall s per simulated s: {ratios(solo, pair, 0)}")
+            print(f"BLAS threads {threads}, stepping CPU s per simulated s: {ratios(solo, pair, 1)}")
 
 
 if __name__ == "__main__":

@@ -29,8 +29,9 @@ states always agree with the state they produce (no energy pumping).
 Set-up. The modes, dead loads and eigenmodes are computed once per catenary content and cutoff
 and cached (``setup_cache``: in the process and on disk). The eigenproblem K v = lambda M v is
 reduced to a standard one by M^(-1/2) = I + Q D Q^T where M is the identity plus the low-rank
-lumped masses (no stitch wires), and solved by LAPACK's MRRR driver (``evr``). The set-up runs
-with several BLAS threads, stepping with one (``threads``).
+lumped masses (no stitch wires), and solved by LAPACK's MRRR driver (``evr``); a catenary
+symmetric about its middle splits it into its even and odd halves. The set-up may run with
+several BLAS threads, stepping runs with one (``threads``).
 
 Coordinates: ``x`` is along the section [m] (0 = first support). Heights are upward positive,
 relative to the nominal contact-wire height; ``contact_height`` includes the static profile.
@@ -76,7 +77,6 @@ def _positions(x) -> np.ndarray:
     """Contact positions as a 1-D float array [m]."""
     x = np.asarray(x, dtype=float)
     return x if x.ndim == 1 else x.reshape(-1)
-
 
 
 def design_profile(section, x):

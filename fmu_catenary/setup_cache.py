@@ -189,15 +189,16 @@ def load_or_build(key: str, build) -> tuple[dict, str]:
         where = "disk"
         if arrays is None:
             arrays, where = {k: _aligned(v) for k, v in build().items()}, "built"
-            if _disk_enabled():
-                try:
-                    path.parent.mkdir(parents=True, exist_ok=True)
-                    write_entry(path, arrays)
-                    _prune(path.parent, path)
-                except OSError:
-                    where = "built, not stored"
-            else:
+            try:
+                if not _disk_enabled():
+                    raise PermissionError("disk cache off")
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_entry(path, arrays)
+            except OSError:
                 where = "built, not stored"
+            else:
+                with contextlib.suppress(OSError):
+                    _prune(path.parent, path)
         for a in arrays.values():
             a.setflags(write=False)
         with _lock:

@@ -120,6 +120,15 @@ def test_a_corrupt_entry_is_detected_and_rebuilt(cache, damage):
         assert np.array_equal(getattr(ref, name), getattr(again, name)), name
 
 
+def test_the_least_recently_used_entries_beyond_the_size_budget_go(cache, monkeypatch):
+    CatenaryModel(short(2))
+    CatenaryModel(short(3))
+    assert len(list(cache.glob("*.setup"))) == 2
+    monkeypatch.setenv("MODALCAT_SETUP_CACHE_MB", "0.001")        # below one entry
+    newest = CatenaryModel(short(4))
+    assert [p.name for p in cache.glob("*.setup")] == [f"{setup_cache.setup_key(newest.cat, 60.0)}.setup"]
+
+
 def _perturbed(value):
     if isinstance(value, bool) or value is None:
         return 1.0
