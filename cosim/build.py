@@ -20,8 +20,8 @@ that directory afterwards.  It builds into a temporary sibling directory and ren
 from __future__ import annotations
 
 import hashlib
+import importlib.machinery
 import importlib.metadata
-import importlib.util
 import json
 import os
 import shutil
@@ -58,8 +58,15 @@ class BuildError(RuntimeError):
 
 
 def _package_dir(package: str) -> Path:
-    """Folder of a top-level package, found without importing it."""
-    spec = importlib.util.find_spec(package)
+    """Folder of a top-level package, found without importing it.
+
+    Looked up beside ``cosim`` first, then on ``sys.path`` -- never through ``sys.modules``: once
+    an FMU has been loaded, ``sys.modules[package]`` is the copy embedded in the FMU (extracted
+    to a temporary folder, without its slave module), and building from it would fail."""
+    here = Path(__file__).resolve().parents[1] / package
+    if (here / "__init__.py").is_file():
+        return here
+    spec = importlib.machinery.PathFinder.find_spec(package)
     if spec is None or not spec.submodule_search_locations:
         raise BuildError(f"package {package!r} not found: cannot build its FMU")
     return Path(list(spec.submodule_search_locations)[0])

@@ -339,6 +339,9 @@ def format_table(pantograph_figures, acceptance=None) -> str:
     if not pants:
         raise ValueError("pantograph_figures is empty")
 
+    if isinstance(acceptance, Mapping) and acceptance.get("kind") == "criteria":
+        from .criteria import format_criteria   # EN 50367 / TSI ENE set: a table of its own
+        return format_table(pants) + "\n\n" + format_criteria(acceptance)
     rows = None
     title = None
     overall = None

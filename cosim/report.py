@@ -23,6 +23,10 @@ __all__ = ["write_metrics_json", "write_timeseries_csv", "write_report_png"]
 _PANTOGRAPH_KEYS = ("name",) + FIGURES
 _ACCEPTANCE_KEYS = ("standard", "speed_kmh", "passed", "rows")
 _ROW_KEYS = ("figure", "value", "low", "high", "passed")
+# extensions written by criteria sets (cosim.criteria.evaluate_criteria)
+_ACCEPTANCE_EXTRA = ("kind", "parameters", "file")
+_ROW_EXTRA = ("criterion", "label", "pantograph", "applicable", "strict_low", "strict_high",
+              "source", "confirmed")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -70,16 +74,16 @@ def _plain(obj, where: str):
     raise ValueError(f"metrics value {where} has unsupported type {type(obj).__name__}")
 
 
-def _exact_keys(d, keys: Sequence[str], where: str) -> dict:
+def _exact_keys(d, keys: Sequence[str], where: str, optional: Sequence[str] = ()) -> dict:
     if not isinstance(d, Mapping):
         raise ValueError(f"{where} must be a mapping, got {type(d).__name__}")
     missing = [k for k in keys if k not in d]
-    extra = [k for k in d if k not in keys]
+    extra = [k for k in d if k not in keys and k not in optional]
     if missing:
         raise ValueError(f"{where} lacks {', '.join(missing)}")
     if extra:
         raise ValueError(f"{where} has unknown keys {', '.join(map(str, extra))}")
-    return {k: d[k] for k in keys}
+    return {k: d[k] for k in (*keys, *optional) if k in d}
 
 
 # --------------------------------------------------------------------------- metrics.json
@@ -90,7 +94,10 @@ def write_metrics_json(path, pantographs, acceptance, run) -> None:
     ``pantographs``: sequence of mappings with exactly ``name`` and the eight figures
     (:data:`cosim.metrics.FIGURES`). ``acceptance``: ``None`` (key omitted) or the mapping
     ``{"standard", "speed_kmh", "passed", "rows": [{"figure", "value", "low", "high",
-    "passed"}]}`` (:func:`cosim.metrics.evaluate_acceptance`). ``run``: mapping written as given
+    "passed"}]}`` (:func:`cosim.metrics.evaluate_acceptance`), with a criteria set
+    (:func:`cosim.criteria.evaluate_criteria`) also ``kind``, ``parameters``, ``file`` and per
+    row ``criterion``, ``label``, ``pantograph``, ``applicable``, ``strict_low``,
+    ``strict_high``, ``source``, ``confirmed`` (low/high null where unbounded). ``run``: mapping written as given
     (``wall_s``, ``simulated_s``, ``real_time_factor``, ``macro_step_s``, ``macro_steps``,
     ``modes_contact_wire``, ``modes_messenger``, ``master``). numpy scalars are converted;
     missing/unknown keys or non-finite numbers raise ValueError before anything is written.
@@ -107,8 +114,8 @@ def write_metrics_json(path, pantographs, acceptance, run) -> None:
         pants.append(_plain(entry, f"pantographs[{i}]"))
     doc = {"pantographs": pants}
     if acceptance is not None:
-        acc = _exact_keys(acceptance, _ACCEPTANCE_KEYS, "acceptance")
-        acc["rows"] = [_exact_keys(r, _ROW_KEYS, f"acceptance.rows[{i}]")
+        acc = _exact_keys(acceptance, _ACCEPTANCE_KEYS, "acceptance", _ACCEPTANCE_EXTRA)
+        acc["rows"] = [_exact_keys(r, _ROW_KEYS, f"acceptance.rows[{i}]", _ROW_EXTRA)
                        for i, r in enumerate(acc["rows"])]
         speed = float(acc["speed_kmh"])
         acc["speed_kmh"] = int(speed) if speed.is_integer() else speed
@@ -151,6 +158,31 @@ def write_timeseries_csv(path, columns: Mapping[str, np.ndarray]) -> None:
 
 # --------------------------------------------------------------------------- report.png
 
+def _limits(acceptance, name: str, figs) -> dict:
+    """{figure: (limit text, passed)} of one pantograph: EN 50318 ranges, or the applicable
+    criteria of a criteria set (several on one figure are joined)."""
+    out = {}
+    if acceptance is None:
+        return out
+    for r in acceptance["rows"]:
+        if "pantograph" in r and (r["pantograph"] != name or not r["applicable"]):
+            continue
+        if "pantograph" not in r:
+            text = f"{float(r['low']):g} .. {float(r['high']):g}"
+            ok = figs.get(r["figure"]) is not None and in_range(figs[r["figure"]], r["low"], r["high"])
+        else:
+            parts = []
+            if r["low"] is not None:
+                parts.append(f"{'>' if r['strict_low'] else '>='} {r['low']:.4g}")
+            if r["high"] is not None:
+                parts.append(f"{'<' if r['strict_high'] else '<='} {r['high']:.4g}")
+            text, ok = ", ".join(parts), bool(r["passed"])
+        if r["figure"] in out:
+            text, ok = out[r["figure"]][0] + "; " + text, out[r["figure"]][1] and ok
+        out[r["figure"]] = (text, ok)
+    return out
+
+
 def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=None,
                      uplift_m=None, acceptance=None, title=None, dpi: int = 110) -> None:
     """Write a one-figure report, one column per pantograph.
@@ -176,9 +208,6 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
 
     if isinstance(pantographs, Mapping) or not isinstance(pantographs, Sequence) or not pantographs:
         raise ValueError("pantographs must be a non-empty sequence of mappings")
-    ranges = {}
-    if acceptance is not None:
-        ranges = {r["figure"]: (float(r["low"]), float(r["high"])) for r in acceptance["rows"]}
     up = None
     if uplift_m is not None:
         up = np.asarray(uplift_m, dtype=float)
@@ -238,13 +267,13 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
             ax3.text(0.5, 0.5, "no figures", ha="center", va="center")
             continue
         cells, colours = [], []
+        ranges = _limits(acceptance, name, figs)
         for key in FIGURES:
             v = figs.get(key)
             val = "-" if v is None else f"{float(v):.2f}"
             if key in ranges:
-                lo, hi = ranges[key]
-                ok = v is not None and in_range(v, lo, hi)
-                cells.append([FIGURE_LABELS[key], FIGURE_UNITS[key], val, f"{lo:g} .. {hi:g}",
+                limit, ok = ranges[key]
+                cells.append([FIGURE_LABELS[key], FIGURE_UNITS[key], val, limit,
                               "OK" if ok else "FAIL"])
                 c = "#c8f0c8" if ok else "#f5c0c0"
                 colours.append(["white", "white", c, "white", c])

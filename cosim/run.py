@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fmu_catenary import load_catenary
 
-from . import metrics, report
+from . import criteria, metrics, report
 from .scenario import check_against_catenary
 
 
@@ -40,9 +40,15 @@ def evaluate(result, scenario):
                                                      time_mask=in_window if len(result.names) > 1 else None)
         figures.append({"name": name, **{key: fig[key] for key in metrics.FIGURES}})
     acceptance = None
-    if scenario.acceptance.standard:
-        acceptance = metrics.evaluate_acceptance(figures[0], scenario.acceptance.standard,
-                                                 scenario.simulation.speed_kmh)
+    acc = scenario.acceptance
+    if acc.standard:
+        cset = criteria.find_set(acc.standard)
+        if cset is not None:
+            acceptance = criteria.evaluate_criteria(figures, cset, scenario.simulation.speed_kmh,
+                                                    acc.parameters)
+        else:
+            acceptance = metrics.evaluate_acceptance(figures[0], acc.standard,
+                                                     scenario.simulation.speed_kmh)
     return figures, acceptance
 
 

@@ -33,7 +33,9 @@ File format (all keys; units in the key names)::
     lowpass_hz = 20.0           # [Hz] low-pass of the contact force before the statistics, > 0
 
     [acceptance]                # optional table
-    standard = "EN 50318:2002"  # compare with the ranges of this standard
+    standard = "EN 50318:2002"  # compare with the ranges of this standard, or assess with a
+                                # criteria set of cosim/criteria/ ("TSI ENE AC", ...)
+    steady_arm_free_space_mm = 120.0  # criteria sets only: overrides of the set's [parameters]
 
     [output]
     dir = "results/NAME"        # relative to the current working directory
@@ -66,7 +68,10 @@ Choices made here (documented defaults):
   are relative to the current working directory of the run (not to the scenario file), so that
   the shipped ``scenarios/*.toml`` write into the git-ignored ``results/`` of the checkout.
 - ``[acceptance] standard = "EN 50318:2002"`` requires one pantograph and a speed of 250 or 300 km/h:
-  the standard's reference ranges exist only for that case.
+  the standard's reference ranges exist only for that case.  A criteria set of
+  :mod:`cosim.criteria` (EN 50367 / TSI ENE: ``"TSI ENE AC"``, ``"TSI ENE DC 3kV"``) applies at
+  any speed and to every pantograph; the other keys of ``[acceptance]`` override the set's
+  ``[parameters]`` (numbers).
 - Every pantograph must start at or before ``analysis.start_m`` (otherwise its statistics would
   cover only part of the window), and when ``duration_s`` is given every pantograph must reach
   ``analysis.end_m`` within it (x0_m + v·duration_s ≥ end_m).
@@ -175,8 +180,10 @@ class Analysis:
 
 @dataclass(frozen=True)
 class Acceptance:
-    """``[acceptance]``: ``standard`` is None (no acceptance check) or a key of KNOWN_STANDARDS."""
+    """``[acceptance]``: ``standard`` is None (no acceptance check), a key of KNOWN_STANDARDS or
+    the name of a criteria set (cosim.criteria); ``parameters`` override the set's parameters."""
     standard: str | None = None
+    parameters: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -467,13 +474,18 @@ def _acceptance(r: _Reader, data: dict, sim: Simulation,
     if t is None:
         return Acceptance(None)
     p = "acceptance."
-    r.keys(t, _ACCEPTANCE_KEYS, p)
+    from .criteria import criteria_sets
     standard = r.string(t, "standard", p, None)
+    cset = criteria_sets().get(standard) if standard else None
+    r.keys(t, _ACCEPTANCE_KEYS + (tuple(cset.parameters) if cset else ()), p)
     if standard is None:
         return Acceptance(None)
+    if cset is not None:
+        params = {key: r.number(t, key, p, positive=True) for key in t if key != "standard"}
+        return Acceptance(standard, params)
     if standard not in KNOWN_STANDARDS:
         raise r.error(p + "standard", standard, "unknown standard (known: "
-                      + ", ".join(f'"{s}"' for s in KNOWN_STANDARDS) + ")")
+                      + ", ".join(f'"{s}"' for s in (*KNOWN_STANDARDS, *criteria_sets())) + ")")
     case = KNOWN_STANDARDS[standard]
     if not any(abs(sim.speed_kmh - s) < 1e-9 for s in case["speeds_kmh"]):
         raise r.error("simulation.speed_kmh", sim.speed_kmh,

@@ -57,6 +57,10 @@ class Droppers:
     clamp_mass_messenger_kg: float = 0.0
     compression: str = "buckling"  # "buckling" | "none" (slack at zero tension) | "linear"
     bending_stiffness_Nm2: float = 0.5  # dropper EI for the Euler buckling force pi^2 EI / L^2
+    # contact-wire height error at every dropper of the section [m], added to the design profile
+    # (in dropper_x order: span by span); () = none. The dead-load initialisation then finds the
+    # dropper lengths that give this height (geometry errors, measured profiles).
+    height_offsets_m: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,7 @@ def _build(cls, table: dict, where: str, file: str):
     kw = {}
     for key, value in table.items():
         name = f"{where}.{key}"
-        if key == "positions_m":
+        if key in ("positions_m", "height_offsets_m"):
             if not isinstance(value, list) or not all(_is_number(v) for v in value):
                 raise CatenaryInputError.at(file, name, value, "must be a list of numbers [m]")
             if not all(math.isfinite(v) for v in value):
@@ -220,6 +224,14 @@ def _check_geometry(cat: Catenary, file: str) -> None:
     if pos and (pos[0] <= 0 or pos[-1] >= s.span_length_m):
         raise CatenaryInputError.at(file, "droppers.positions_m", list(pos),
                                     f"must lie strictly inside the span (0, {s.span_length_m})")
+    n_drop = s.n_spans * len(pos)
+    if d.height_offsets_m and len(d.height_offsets_m) != n_drop:
+        raise CatenaryInputError.at(file, "droppers.height_offsets_m", list(d.height_offsets_m),
+                                    f"needs one value per dropper of the section ({n_drop}), "
+                                    f"got {len(d.height_offsets_m)}")
+    if any(abs(h) > 0.5 for h in d.height_offsets_m):
+        raise CatenaryInputError.at(file, "droppers.height_offsets_m", list(d.height_offsets_m),
+                                    "must be within +-0.5 m of the design height")
     if not 0 <= cat.registration_arms.mass_fraction <= 1:
         raise CatenaryInputError.at(file, "registration_arms.mass_fraction",
                                     cat.registration_arms.mass_fraction, "must be within [0, 1]")

@@ -230,6 +230,8 @@ class CatenaryModel:
         flex = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, self._Pd_c)      # Eq. 18 (inverse)
         y_g = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, fg)
         self.design_height = self.design_profile(self.dropper_x)
+        if d.height_offsets_m:                                               # geometry errors
+            self.design_height = self.design_height + np.asarray(d.height_offsets_m)
         self.T0 = np.linalg.solve(flex, self.design_height - y_g)               # Eq. 19
         self.q_static_c = scipy.linalg.cho_solve(Kc_fac, fg + self._Pd_c @ self.T0)
         # messenger and stitch wires: gravity, clamp weights and the dead loads pulling down;
