@@ -80,6 +80,22 @@ def _export_ssp(args) -> int:
     return 0
 
 
+def _study(args) -> int:
+    from .study import StudyProgress, format_summary, load_study, run_study
+    study = load_study(args.study, monolithic=True if args.monolithic else None, out_dir=args.out)
+    if study.out_dir.exists() and not study.out_dir.is_dir():
+        raise InputError.at(str(args.out or study.path), "--out" if args.out else "output.dir",
+                            str(study.out_dir), "exists and is not a directory")
+    bar = StudyProgress(len(study.variants))
+    try:
+        doc = run_study(study, scheduler=args.scheduler, n_workers=args.workers, progress=bar)
+    finally:
+        bar.close()
+    print(format_summary(study, doc))
+    print(f"results in {study.out_dir}: study.csv, study.json, study.png")
+    return 0 if doc["summary"]["failed"] == 0 else 1
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="modalcat", description="Modal pantograph-catenary "
                                      "dynamics: FMI co-simulation and EN 50318 validation.")
@@ -98,6 +114,16 @@ def main(argv=None) -> int:
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")
     b.set_defaults(func=_build)
+    st = sub.add_parser("study", help="run a study (speed sweep, parameter grid, Monte Carlo "
+                        "geometry) on Dask and assess it (EN 50318, EN 50367 / TSI ENE)")
+    st.add_argument("study", help="study TOML file (see studies/)")
+    st.add_argument("--out", help="output directory (default: the study's [output] dir)")
+    st.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT "
+                    "(default: a local cluster, one worker process per core)")
+    st.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    st.add_argument("--monolithic", action="store_true",
+                    help="step the physics cores directly in every variant, no FMUs")
+    st.set_defaults(func=_study)
     e = sub.add_parser("export-ssp", help="write the scenario as an SSP 1.0 package (FMUs, "
                        "connections, parameters) for libcosim, fmpy and other SSP tools")
     e.add_argument("scenario", help="scenario TOML file (see scenarios/)")

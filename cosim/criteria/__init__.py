@@ -82,9 +82,13 @@ def bound_value(bound: dict, speed_kmh: float, figures: dict, parameters: dict) 
     return factor * float(bound["value"])
 
 
+_SPEED_TESTS = {"speed_above_kmh": lambda v, b: v > b, "speed_from_kmh": lambda v, b: v >= b,
+                "speed_below_kmh": lambda v, b: v < b, "speed_max_kmh": lambda v, b: v <= b}
+
+
 def _applies(c: dict, speed_kmh: float) -> bool:
-    above, top = c.get("speed_above_kmh"), c.get("speed_max_kmh")
-    return (above is None or speed_kmh > above) and (top is None or speed_kmh <= top)
+    """Whether criterion c applies at speed_kmh (its speed_* keys, all of them)."""
+    return all(test(speed_kmh, c[key]) for key, test in _SPEED_TESTS.items() if key in c)
 
 
 def evaluate_criteria(pantograph_figures: list, cset: CriteriaSet, speed_kmh: float,

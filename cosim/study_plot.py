@@ -1,0 +1,148 @@
+"""study.png: speed sweeps (figures against speed, with the limits of the assessment), Monte
+Carlo studies (histograms with P5/P50/P95) and parameter studies (figures against each varied
+value).  matplotlib's Agg canvas, no pyplot; written atomically."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from .report import _atomic_write_bytes
+
+__all__ = ["write_study_png"]
+
+
+def _ok_rows(doc):
+    return [r for r in doc["variants"] if r["status"] == "ok"]
+
+
+def _fig(key, rows):
+    return np.array([r["figures"][0][key] for r in rows], dtype=float)
+
+
+def _limit(rows, figure, side):
+    """Per-row limit of the first applicable criterion on ``figure`` (NaN where none)."""
+    out = []
+    for r in rows:
+        acc, v = r["acceptance"], np.nan
+        for row in (acc or {}).get("rows", []):
+            if row["figure"] == figure and row.get("applicable", True) and row.get(side) is not None:
+                v = float(row[side])
+                break
+        out.append(v)
+    return np.array(out)
+
+
+def _speed_sweep(fig, study, doc):
+    rows = sorted(_ok_rows(doc), key=lambda r: r["values"]["simulation.speed_kmh"])
+    v = np.array([r["values"]["simulation.speed_kmh"] for r in rows], dtype=float)
+    ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
+    mean, std = _fig("mean_N", rows), _fig("std_N", rows)
+    ax1.plot(v, _fig("max_N", rows), "^-", color="tab:red", label="actual max")
+    ax1.plot(v, mean + 3 * std, "--", color="tab:red", label="Fm + 3σ")
+    ax1.plot(v, mean, "o-", color="navy", label="mean Fm")
+    ax1.plot(v, mean - 3 * std, "--", color="tab:green", label="Fm − 3σ")
+    ax1.plot(v, _fig("min_N", rows), "v-", color="tab:green", label="actual min")
+    fm_max = _limit(rows, "mean_N", "high")
+    if np.any(np.isfinite(fm_max)):
+        ax1.plot(v, fm_max, "k:", lw=1.5, label="limit on Fm")
+    ax1.axhline(0.0, color="k", lw=0.8)
+    ax1.set_ylabel("contact force [N]")
+    ax1.legend(fontsize=7, ncol=3, loc="upper left")
+    ax2.plot(v, std, "o-", color="tab:purple", label="σ")
+    s_max = _limit(rows, "std_N", "high")
+    if np.any(np.isfinite(s_max)):
+        ax2.plot(v, s_max, "k:", lw=1.5, label="limit σ ≤ 0.3 Fm")
+    ax2.set_ylabel("standard deviation σ [N]")
+    ax2.legend(fontsize=7, loc="upper left")
+    ax3.plot(v, _fig("uplift_max_mm", rows), "o-", color="tab:orange",
+             label="max uplift at the steady arms in the window")
+    u_max = _limit(rows, "uplift_max_mm", "high")
+    if np.any(np.isfinite(u_max)):
+        ax3.plot(v, u_max, "k:", lw=1.5, label="limit (free space / 2)")
+    ax3.set_ylabel("uplift [mm]")
+    ax3.set_xlabel("train speed [km/h]")
+    ax3.legend(fontsize=7, loc="upper left")
+    for ax in (ax1, ax2, ax3):
+        ax.grid(alpha=0.25)
+        failed = [r for r in rows if r["acceptance"] and not r["acceptance"]["passed"]]
+        for r in failed:
+            ax.axvline(r["values"]["simulation.speed_kmh"], color="tab:red", alpha=0.12, lw=6)
+    ax1.set_title("speed sweep" + (f": {study.standard} (red bands: assessment failed)"
+                                    if study.standard else ""), fontsize=10)
+
+
+def _monte_carlo(fig, study, doc):
+    rows = _ok_rows(doc)
+    axes = fig.subplots(3, 1)
+    for ax, (key, label, unit) in zip(axes, (("std_N", "standard deviation σ", "N"),
+                                             ("min_N", "actual minimum", "N"),
+                                             ("uplift_max_mm", "max uplift at the steady arms", "mm"))):
+        vals = _fig(key, rows)
+        ax.hist(vals, bins=max(5, min(30, len(vals) // 2)), color="tab:blue", alpha=0.7,
+                label=f"{len(vals)} samples")
+        for p, ls in ((5, ":"), (50, "-"), (95, ":")):
+            q = np.percentile(vals, p)
+            ax.axvline(q, color="k", ls=ls, lw=1.2, label=f"P{p} = {q:.2f} {unit}")
+        ax.set_xlabel(f"{label} [{unit}]")
+        ax.set_ylabel("variants")
+        ax.legend(fontsize=7, loc="upper right")
+        ax.grid(alpha=0.25)
+    mc = study.monte_carlo or {}
+    what = (f"σ_height = {mc['height_sigma_mm']:g} mm at every dropper, seed {mc['seed']}"
+            if "height_sigma_mm" in mc else "measured height profile")
+    axes[0].set_title(f"Monte Carlo: {what}", fontsize=10)
+
+
+def _parameters(fig, study, doc):
+    rows = _ok_rows(doc)
+    base = next((r for r in rows if not r["values"]), None)
+    keys = study.keys or ["(base)"]
+    axes = np.atleast_1d(fig.subplots(len(keys), 1, squeeze=False)[:, 0])
+    for ax, key in zip(axes, keys):
+        sel = [r for r in rows if key in r["values"]]
+        xs = list(range(len(sel)))
+        labels = [str(r["values"][key])[:18] for r in sel]
+        for fkey, style, label in (("mean_N", "o-", "Fm"), ("std_N", "s-", "σ"),
+                                   ("max_N", "^-", "actual max"), ("min_N", "v-", "actual min")):
+            ax.plot(xs, [r["figures"][0][fkey] for r in sel], style, label=label)
+            if base is not None:
+                ax.axhline(base["figures"][0][fkey], color=ax.lines[-1].get_color(), lw=0.7, ls=":")
+        ax.set_xticks(xs, labels, fontsize=7)
+        ax.set_xlabel(key)
+        ax.set_ylabel("force [N]")
+        tw = ax.twinx()
+        tw.plot(xs, [r["figures"][0]["uplift_max_mm"] for r in sel], "d--", color="tab:orange",
+                label="uplift [mm]")
+        tw.set_ylabel("uplift [mm]")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = tw.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, 1.22))
+        ax.grid(alpha=0.25)
+    fig.text(0.01, 0.005, "dotted: the base case", fontsize=7)
+
+
+def write_study_png(path, study, doc, dpi: int = 100) -> None:
+    """Write study.png for ``doc`` (the study.json document)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    kind = study.kind
+    n = len(study.keys) if kind == "parameters" else 3
+    fig = Figure(figsize=(8.0, max(7.0, 3.0 * n)), dpi=dpi)
+    FigureCanvasAgg(fig)
+    if not _ok_rows(doc):
+        ax = fig.subplots()
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no variant finished", ha="center")
+    elif kind == "speed_sweep":
+        _speed_sweep(fig, study, doc)
+    elif kind == "monte_carlo":
+        _monte_carlo(fig, study, doc)
+    else:
+        _parameters(fig, study, doc)
+    fig.suptitle(f"{study.name} ({doc['summary']['ok']} of {len(doc['variants'])} variants)",
+                 fontsize=11)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    _atomic_write_bytes(path, buf.getvalue())
