@@ -184,7 +184,8 @@ def _limits(acceptance, name: str, figs) -> dict:
 
 
 def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=None,
-                     uplift_m=None, acceptance=None, title=None, dpi: int = 110) -> None:
+                     uplift_m=None, acceptance=None, title=None, parameters=None,
+                     dpi: int = 110) -> None:
     """Write a one-figure report, one column per pantograph.
 
     ``pantographs``: sequence of mappings with
@@ -196,6 +197,11 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
     (time × supports) support uplift [m] on the same samples, drawn in mm against each
     pantograph's position. ``acceptance``: the :func:`cosim.metrics.evaluate_acceptance` dict
     or None; panel 3 shows each pantograph's figures, ranges and OK/FAIL in green/red cells.
+    ``parameters``: optional {label: text} of the run (speed, catenary, pantograph, step,
+    cut-off, filter, version), printed as the sheet's header.  With figures, the force panel
+    carries Fm and Fm ± 3σ over the window and markers on the actual maximum and minimum; a
+    one-column ``uplift_m`` is labelled as the maximum over the steady arms in the window.
+    Legends sit outside the plotting areas, so they hide no data.
 
     matplotlib is optional for the package: RuntimeError if it is not installed. Uses the Agg
     canvas directly (no pyplot, no global backend switch). Atomic.
@@ -215,18 +221,28 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
             up = up[:, None]
 
     ncol = len(pantographs)
-    fig = Figure(figsize=(7.0 * ncol, 11.0), dpi=dpi)
+    fig = Figure(figsize=(7.5 * ncol, 12.5 if parameters else 11.0), dpi=dpi)
     FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(3, ncol, height_ratios=[1.0, 1.0, 0.95])
+    gs = fig.add_gridspec(4 if parameters else 3, ncol,
+                          height_ratios=([0.22] if parameters else []) + [1.0, 1.0, 0.95])
+    top = 1 if parameters else 0
     if title:
         fig.suptitle(title)
+    if parameters:
+        axp = fig.add_subplot(gs[0, :])
+        axp.axis("off")
+        items = list(parameters.items())
+        half = (len(items) + 1) // 2
+        for c, chunk in enumerate((items[:half], items[half:])):
+            axp.text(0.0 + 0.56 * c, 1.0, "\n".join(f"{k}: {v}" for k, v in chunk),
+                     va="top", ha="left", fontsize=8, family="monospace", transform=axp.transAxes)
 
     for j, p in enumerate(pantographs):
         name = str(p.get("name", f"pantograph {j + 1}"))
         x = np.asarray(p["x_m"], dtype=float)
         F = np.asarray(p["F_N"], dtype=float)
-        ax1 = fig.add_subplot(gs[0, j])
-        ax2 = fig.add_subplot(gs[1, j], sharex=ax1)
+        ax1 = fig.add_subplot(gs[top, j])
+        ax2 = fig.add_subplot(gs[top + 1, j], sharex=ax1)
         for ax in (ax1, ax2):
             if window_m is not None:
                 ax.axvspan(float(window_m[0]), float(window_m[1]), color="tab:blue", alpha=0.10,
@@ -242,27 +258,48 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
         if p.get("F_filtered_N") is not None:
             ax1.plot(x, np.asarray(p["F_filtered_N"], dtype=float), color="navy", lw=1.1,
                      label="filtered")
+        figs = p.get("figures")
+        if figs is not None and window_m is not None:
+            lo, hi = float(window_m[0]), float(window_m[1])
+            fm, sd = float(figs["mean_N"]), float(figs["std_N"])
+            ax1.hlines([fm], lo, hi, color="k", lw=1.2, label=f"Fm = {fm:.1f} N")
+            ax1.hlines([fm - 3 * sd, fm + 3 * sd], lo, hi, color="k", lw=1.0, ls="--",
+                       label=f"Fm ± 3σ (σ = {sd:.1f} N)")
+            if p.get("F_filtered_N") is not None:
+                Ff = np.asarray(p["F_filtered_N"], dtype=float)
+                inside = np.nonzero((x >= lo) & (x <= hi))[0]
+                if inside.size:
+                    i_max, i_min = inside[np.argmax(Ff[inside])], inside[np.argmin(Ff[inside])]
+                    ax1.plot(x[i_max], Ff[i_max], "^", color="tab:red", ms=8,
+                             label=f"max {Ff[i_max]:.1f} N at {x[i_max]:.1f} m")
+                    ax1.plot(x[i_min], Ff[i_min], "v", color="tab:green", ms=8,
+                             label=f"min {Ff[i_min]:.1f} N at {x[i_min]:.1f} m")
+        ax1.set_xlabel("pantograph position [m]")
         ax1.set_ylabel("contact force [N]")
         ax1.set_title(name)
-        ax1.legend(loc="upper right", fontsize=7, ncol=3)
+        ax1.legend(loc="lower center", bbox_to_anchor=(0.5, 1.06), fontsize=7, ncol=4,
+                   frameon=False)
         ax1.grid(alpha=0.2)
 
         if p.get("w_m") is not None:
             ax2.plot(x, 1000.0 * np.asarray(p["w_m"], dtype=float), color="tab:green", lw=1.0,
                      label="contact-wire height at contact point")
         if up is not None and up.shape[0] == x.size:
+            one = up.shape[1] == 1
             for k in range(up.shape[1]):
                 ax2.plot(x, 1000.0 * up[:, k], color="tab:red", lw=0.7, alpha=0.7,
-                         label="support uplift (vs pantograph position)" if k == 0 else None)
+                         label=("steady-arm uplift: maximum over the arms in the window, at "
+                                "each instant" if one else "steady-arm uplift, per arm")
+                         if k == 0 else None)
         ax2.set_xlabel("pantograph position [m]")
         ax2.set_ylabel("height / uplift [mm]")
         if ax2.get_legend_handles_labels()[0]:
-            ax2.legend(loc="upper right", fontsize=7)
+            ax2.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=2,
+                       frameon=False)
         ax2.grid(alpha=0.2)
 
-        ax3 = fig.add_subplot(gs[2, j])
+        ax3 = fig.add_subplot(gs[top + 2, j])
         ax3.axis("off")
-        figs = p.get("figures")
         if figs is None:
             ax3.text(0.5, 0.5, "no figures", ha="center", va="center")
             continue

@@ -79,8 +79,9 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
                       else (result.support_x, result.dropper_x))
             report.write_report_png(tmp / "report.png", pants, support_x=sx,
                                     dropper_x=dx, window_m=(a.start_m, a.end_m),
-                                    uplift_m=result.uplift, acceptance=acceptance,
-                                    title=f"{scenario.path.name}: {result.run.get('master')}")
+                                    uplift_m=_window_uplift(result, a), acceptance=acceptance,
+                                    title=f"{scenario.path.name}: {result.run.get('master')}",
+                                    parameters=run_parameters(scenario, result))
         old = None
         if out_dir.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
@@ -92,6 +93,42 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
+
+
+def _window_uplift(result, analysis):
+    """Uplift [m] per sample: the maximum over the steady arms in the analysis window (the
+    co-simulation's catenary FMU reports that maximum already, as its one column)."""
+    import numpy as np
+    u, sx = result.uplift, np.asarray(result.support_x, dtype=float)
+    if u.shape[1] == 0:
+        return None
+    if u.shape[1] == len(sx):
+        inside = (sx >= analysis.start_m) & (sx <= analysis.end_m)
+        if inside.any():
+            u = u[:, inside]
+    return u.max(axis=1)
+
+
+def run_parameters(scenario, result) -> dict:
+    """What a report sheet states about the run: {label: text}."""
+    import importlib.metadata
+    sim, a = scenario.simulation, scenario.analysis
+    try:
+        version = importlib.metadata.version("modalcat")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    pants = "; ".join(
+        f"{p.name}: {'built-in' if p.is_builtin else Path(p.fmu).name}"
+        + (" " + ", ".join(f"{k}={v:g}" for k, v in p.params.items()) if p.params else "")
+        + f" from x0={p.x0_m:g} m" for p in scenario.pantographs)
+    return {"speed": f"{sim.speed_kmh:g} km/h",
+            "catenary": Path(scenario.catenary_file).name if scenario.catenary_file
+            else "built-in EN 50318:2002 reference",
+            "pantograph": pants,
+            "step": f"{sim.macro_step_s * 1e3:g} ms ({result.run.get('master')})",
+            "cut-off": f"modes to {sim.f_cutoff_hz:g} Hz",
+            "filter": f"low-pass {a.lowpass_hz:g} Hz; window {a.start_m:g}-{a.end_m:g} m",
+            "ModalCat": version}
 
 
 class Progress:

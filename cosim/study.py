@@ -457,16 +457,24 @@ def _write_variant_files(study: Study) -> None:
 
 
 def _finished(study: Study) -> dict:
-    """{variant id: result} of the variants a previous run finished (status ok)."""
-    done = {}
-    for v in study.variants:
-        f = study.out_dir / "variants" / v.id / "result.json"
+    """{variant id: result} of the variants a previous run finished (status ok), matched by the
+    hash of what they run (the part of the id after the index), so an edited study file reuses
+    every variant it still contains."""
+    by_hash = {}
+    for f in (study.out_dir / "variants").glob("*/result.json"):
         try:
             r = json.loads(f.read_text())
         except (OSError, ValueError):
             continue
-        if r.get("id") == v.id and r.get("status") == "ok":
-            done[v.id] = r
+        if r.get("status") == "ok" and r.get("id") == f.parent.name:
+            by_hash[f.parent.name.partition("-")[2]] = r
+    done = {}
+    for v in study.variants:
+        r = by_hash.get(v.id.partition("-")[2])
+        if r is not None:
+            done[v.id] = dict(r, id=v.id)
+            if r["id"] != v.id:
+                _atomic_write(study.out_dir / "variants" / v.id / "result.json", json.dumps(done[v.id], indent=1))
     return done
 
 
@@ -644,8 +652,9 @@ def format_summary(study: Study, doc: dict) -> str:
     """Terminal table: one line per variant (varied values, main figures, verdict)."""
     cols = [("mean_N", "Fm"), ("std_N", "sigma"), ("stat_min_N", "Fm-3s"), ("max_N", "max"),
             ("min_N", "min"), ("uplift_max_mm", "uplift"), ("loss_of_contact_pct", "loss%")]
-    keyw = [max(len(k), 8) for k in study.keys]
-    head = " ".join(f"{k:>{w}s}" for k, w in zip(study.keys, keyw))
+    short = [" + ".join(dict.fromkeys(p.split(".")[-1] for p in k.split(" + "))) for k in study.keys]
+    keyw = [max(len(k), 8) for k in short]
+    head = " ".join(f"{k:>{w}s}" for k, w in zip(short, keyw))
     head += (" sample" if study.monte_carlo else "") + "".join(f" {c:>8s}" for _, c in cols) + "  result"
     lines = [f"study {study.name}: {len(study.variants)} variants"
              + (f", assessed with {study.standard}" if study.standard else ""), head, "-" * len(head)]
