@@ -47,6 +47,9 @@ def _run(args) -> int:
         main.run["compare_monolithic"] = rows
         main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
     write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat)
+    if args.animate:
+        from .animate import write_animation
+        write_animation(out / "animation.gif", scenario)
     print(metrics.format_table(figures, acceptance))
     if args.compare_monolithic:
         print(format_comparison(main.run["compare_monolithic"]))
@@ -110,6 +113,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-plot", action="store_true", help="do not write report.png")
     p.add_argument("--master", choices=("jacobi", "gauss-seidel"),
                    help="coupling algorithm, overriding the scenario's simulation.master")
+    p.add_argument("--animate", action="store_true", help="also write animation.gif: the "
+                   "contact-wire deflection with the moving pantograph(s) (from a monolithic run)")
     p.set_defaults(func=_run)
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")

@@ -60,9 +60,11 @@ def check_monolithic(scenario) -> None:
                                 "pantograph, not an FMU")
 
 
-def run_monolithic(scenario, progress=None) -> RunResult:
-    """Run a scenario with the cores directly. ``progress(fraction)`` is called now and then.
-    Only built-in pantographs (check_monolithic)."""
+def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
+    """Run a scenario with the cores directly. ``progress(fraction)`` is called now and then;
+    ``observer(i, t, model, x)`` (optional) after every step i at time t [s] with the catenary
+    model and the pantograph positions x [m] (for animations). Only built-in pantographs
+    (check_monolithic)."""
     check_monolithic(scenario)
     sim = scenario.simulation
     cat = load_catenary(scenario.catenary_file)
@@ -107,6 +109,8 @@ def run_monolithic(scenario, progress=None) -> RunResult:
             pt.step(h, Fk)
         w, _ = model.contact_height(x)
         res.record(i, t, x, F, w, [pt.y_head for pt in pants], model.support_uplift(), model.n_slack)
+        if observer is not None:
+            observer(i, t, model, x)
         if progress and i % every == 0:
             progress(i / n)
     wall = time.perf_counter() - wall0

@@ -407,7 +407,10 @@ def _pin_blas() -> None:
 
 def run_variant(spec: dict) -> dict:
     """Run one variant (in a worker process): the same path as ``modalcat run`` (or
-    ``--monolithic``): scenario file -> run -> cosim.run.evaluate.  Returns a JSON-able dict
+    ``--monolithic``): scenario file -> run -> cosim.run.evaluate.  The worker process lives for
+    the whole study and imports ``fmu_catenary`` before it loads the FMUs, so the FMUs' slaves
+    use that same package (one ``sys.modules``) and whatever catenary set-up it keeps in memory
+    serves every variant with the same catenary.  Returns a JSON-able dict
     {"id", "status": "ok"|"failed", "error", "figures", "acceptance", "run", "wall_s"}; never
     raises for a failing variant (its error is one line)."""
     t0 = time.perf_counter()
@@ -415,12 +418,15 @@ def run_variant(spec: dict) -> dict:
     try:
         from .run import check_scenario, evaluate
         from .scenario import load_scenario
-        d = _WORKER_DIR[0] / spec["id"]
+        # variants with the same catenary share one catenary file in this process, so a
+        # catenary set-up cache keyed on the file finds it again
+        cat_text = spec["catenary_toml"]
+        d = _WORKER_DIR[0] / ("cat-" + hashlib.sha256((cat_text or "builtin").encode()).hexdigest()[:16])
         d.mkdir(exist_ok=True)
-        if spec["catenary_toml"] is not None:
-            (d / "catenary.toml").write_text(spec["catenary_toml"])
-        (d / "scenario.toml").write_text(spec["scenario_toml"])
-        scenario = load_scenario(d / "scenario.toml")
+        if cat_text is not None and not (d / "catenary.toml").is_file():
+            _atomic_write(d / "catenary.toml", cat_text)
+        _atomic_write(d / f"{spec['id']}.toml", spec["scenario_toml"])
+        scenario = load_scenario(d / f"{spec['id']}.toml")
         check_scenario(scenario)
         if spec["monolithic"]:
             from .monolithic import run_monolithic

@@ -4,6 +4,7 @@ value).  matplotlib's Agg canvas, no pyplot; written atomically."""
 from __future__ import annotations
 
 import io
+import json
 
 import numpy as np
 
@@ -94,32 +95,34 @@ def _monte_carlo(fig, study, doc):
     axes[0].set_title(f"Monte Carlo: {what}", fontsize=10)
 
 
+_CHANGE_FIGS = (("mean_N", "Fm"), ("std_N", "σ"), ("stat_max_N", "Fm+3σ"),
+                ("stat_min_N", "Fm−3σ"), ("max_N", "max"), ("min_N", "min"),
+                ("uplift_max_mm", "uplift [mm]"))
+
+
 def _parameters(fig, study, doc):
+    """One panel per varied key: the change of each figure from the base case (bars, one per
+    value), or the figures themselves when there is no base case (grid mode)."""
     rows = _ok_rows(doc)
     base = next((r for r in rows if not r["values"]), None)
     keys = study.keys or ["(base)"]
     axes = np.atleast_1d(fig.subplots(len(keys), 1, squeeze=False)[:, 0])
+    pos = np.arange(len(_CHANGE_FIGS))
     for ax, key in zip(axes, keys):
         sel = [r for r in rows if key in r["values"]]
-        xs = list(range(len(sel)))
-        labels = [str(r["values"][key])[:18] for r in sel]
-        for fkey, style, label in (("mean_N", "o-", "Fm"), ("std_N", "s-", "σ"),
-                                   ("max_N", "^-", "actual max"), ("min_N", "v-", "actual min")):
-            ax.plot(xs, [r["figures"][0][fkey] for r in sel], style, label=label)
-            if base is not None:
-                ax.axhline(base["figures"][0][fkey], color=ax.lines[-1].get_color(), lw=0.7, ls=":")
-        ax.set_xticks(xs, labels, fontsize=7)
-        ax.set_xlabel(key)
-        ax.set_ylabel("force [N]")
-        tw = ax.twinx()
-        tw.plot(xs, [r["figures"][0]["uplift_max_mm"] for r in sel], "d--", color="tab:orange",
-                label="uplift [mm]")
-        tw.set_ylabel("uplift [mm]")
-        h1, l1 = ax.get_legend_handles_labels()
-        h2, l2 = tw.get_legend_handles_labels()
-        ax.legend(h1 + h2, l1 + l2, fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, 1.22))
-        ax.grid(alpha=0.25)
-    fig.text(0.01, 0.005, "dotted: the base case", fontsize=7)
+        width = 0.8 / max(len(sel), 1)
+        for i, r in enumerate(sel):
+            f = r["figures"][0]
+            vals = [f[k] - (base["figures"][0][k] if base else 0.0) for k, _ in _CHANGE_FIGS]
+            label = r["values"][key]
+            label = json.dumps(label)[:28] if isinstance(label, list) else f"{label:g}"
+            ax.bar(pos + (i - (len(sel) - 1) / 2) * width, vals, width, label=label)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xticks(pos, [lbl for _, lbl in _CHANGE_FIGS], fontsize=8)
+        ax.set_ylabel("change from base [N, mm]" if base else "value [N, mm]")
+        ax.set_title(key, fontsize=9)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
+        ax.grid(alpha=0.25, axis="y")
 
 
 def write_study_png(path, study, doc, dpi: int = 100) -> None:
@@ -128,7 +131,7 @@ def write_study_png(path, study, doc, dpi: int = 100) -> None:
     from matplotlib.figure import Figure
     kind = study.kind
     n = len(study.keys) if kind == "parameters" else 3
-    fig = Figure(figsize=(8.0, max(7.0, 3.0 * n)), dpi=dpi)
+    fig = Figure(figsize=(9.0, max(7.0, 2.6 * n)), dpi=dpi)
     FigureCanvasAgg(fig)
     if not _ok_rows(doc):
         ax = fig.subplots()
@@ -142,7 +145,7 @@ def write_study_png(path, study, doc, dpi: int = 100) -> None:
         _parameters(fig, study, doc)
     fig.suptitle(f"{study.name} ({doc['summary']['ok']} of {len(doc['variants'])} variants)",
                  fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     _atomic_write_bytes(path, buf.getvalue())
