@@ -49,21 +49,21 @@ def _speed_sweep(fig, study, doc):
         ax1.plot(v, fm_max, "k:", lw=1.5, label="limit on Fm")
     ax1.axhline(0.0, color="k", lw=0.8)
     ax1.set_ylabel("contact force [N]")
-    ax1.legend(fontsize=7, ncol=3, loc="upper left")
+    ax1.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     ax2.plot(v, std, "o-", color="tab:purple", label="σ")
     s_max = _limit(rows, "std_N", "high")
     if np.any(np.isfinite(s_max)):
         ax2.plot(v, s_max, "k:", lw=1.5, label="limit σ ≤ 0.3 Fm")
     ax2.set_ylabel("standard deviation σ [N]")
-    ax2.legend(fontsize=7, loc="upper left")
+    ax2.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     ax3.plot(v, _fig("uplift_max_mm", rows), "o-", color="tab:orange",
-             label="max uplift at the steady arms in the window")
+             label="max uplift at the\nsteady arms in the window")
     u_max = _limit(rows, "uplift_max_mm", "high")
     if np.any(np.isfinite(u_max)):
         ax3.plot(v, u_max, "k:", lw=1.5, label="limit (free space / 2)")
     ax3.set_ylabel("uplift [mm]")
     ax3.set_xlabel("train speed [km/h]")
-    ax3.legend(fontsize=7, loc="upper left")
+    ax3.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     for ax in (ax1, ax2, ax3):
         ax.grid(alpha=0.25)
         failed = [r for r in rows if r["acceptance"] and not r["acceptance"]["passed"]]
@@ -87,7 +87,7 @@ def _monte_carlo(fig, study, doc):
             ax.axvline(q, color="k", ls=ls, lw=1.2, label=f"P{p} = {q:.2f} {unit}")
         ax.set_xlabel(f"{label} [{unit}]")
         ax.set_ylabel("variants")
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
         ax.grid(alpha=0.25)
     mc = study.monte_carlo or {}
     what = (f"σ_height = {mc['height_sigma_mm']:g} mm at every dropper, seed {mc['seed']}"
@@ -131,7 +131,7 @@ def write_study_png(path, study, doc, dpi: int = 100) -> None:
     from matplotlib.figure import Figure
     kind = study.kind
     n = len(study.keys) if kind == "parameters" else 3
-    fig = Figure(figsize=(9.0, max(7.0, 2.6 * n)), dpi=dpi)
+    fig = Figure(figsize=(10.0, max(7.0, 2.6 * n)), dpi=dpi)
     FigureCanvasAgg(fig)
     if not _ok_rows(doc):
         ax = fig.subplots()
