@@ -17,7 +17,7 @@ import numpy as np
 __all__ = ["record_frames", "write_animation"]
 
 
-def record_frames(scenario, n_frames: int = 120, grid_dx_m: float = 1.0):
+def record_frames(scenario, n_frames: int = 60, grid_dx_m: float = 1.0):
     """Run the scenario monolithically and sample the contact-wire height on a grid.
 
     Returns (x_grid [m], times [s] (n_frames,), heights [m] (n_frames, len(x_grid)) relative to
@@ -47,7 +47,7 @@ def record_frames(scenario, n_frames: int = 120, grid_dx_m: float = 1.0):
     return (x_grid, np.array(frames["t"]), np.array(frames["w"]), np.array(frames["x"])), result
 
 
-def write_animation(path, scenario, n_frames: int = 120, fps: int = 15, dpi: int = 80) -> Path:
+def write_animation(path, scenario, n_frames: int = 60, fps: int = 10, dpi: int = 72) -> Path:
     """Write the GIF to ``path``; returns it."""
     from matplotlib.animation import PillowWriter
     from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -513,7 +513,8 @@ def _client(scheduler: str | None, n_workers: int | None):
         try:
             return Client(scheduler, timeout=30), None
         except (OSError, TimeoutError) as exc:
-            raise InputError.at("--scheduler", None, scheduler, f"cannot connect: {exc}") from None
+            raise InputError.at("modalcat study", "--scheduler", scheduler,
+                                f"cannot connect: {' '.join(str(exc).split())}") from None
     n = n_workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=40)
@@ -521,22 +522,23 @@ def _client(scheduler: str | None, n_workers: int | None):
 
 
 def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | None = None,
-              progress=None, plot: bool = True) -> dict:
+              client=None, progress=None, plot: bool = True) -> dict:
     """Run the variants not finished yet on Dask and write study.csv / study.json / study.png.
 
     ``scheduler``: address of a running Dask scheduler (tcp://HOST:PORT); None starts a
     LocalCluster with ``n_workers`` (default: one per core) single-threaded worker processes,
-    stopped at the end.  ``progress(done, failed)`` is called as variants finish.  Returns the
-    study.json document."""
+    stopped at the end.  ``client``: a ``distributed.Client`` to use instead (left open).
+    ``progress(done, failed)`` is called as variants finish.  Returns the study.json document."""
     from distributed import as_completed
-    study.out_dir.mkdir(parents=True, exist_ok=True)
-    _write_variant_files(study)
-    results = _finished(study)
+    results = _finished(study) if study.out_dir.is_dir() else {}
     todo = [v for v in study.variants if v.id not in results]
     failed = 0
     t0 = time.perf_counter()
     if todo:
-        client, cluster = _client(scheduler, n_workers)
+        own = client is None
+        client, cluster = _client(scheduler, n_workers) if own else (client, None)
+        study.out_dir.mkdir(parents=True, exist_ok=True)
+        _write_variant_files(study)
         try:
             futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False)
                        for v in todo]
@@ -553,9 +555,12 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
                 if progress:
                     progress(sum(x["status"] == "ok" for x in results.values()), failed)
         finally:
-            client.close()
+            if own:
+                client.close()
             if cluster is not None:
                 cluster.close()
+    study.out_dir.mkdir(parents=True, exist_ok=True)
+    _write_variant_files(study)
     doc = _document(study, results, wall_s=time.perf_counter() - t0)
     _write_results(study, doc, plot=plot)
     return doc

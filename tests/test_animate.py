@@ -38,5 +38,5 @@ def test_frames_show_the_wire_under_the_pantograph_and_the_gif_has_them(tmp_path
     assert main(["run", str(tmp_path / "s.toml"), "--monolithic", "--no-plot", "--animate",
                  "--out", str(out)]) == 0
     with Image.open(out / "animation.gif") as gif:
-        assert gif.n_frames >= 100                            # default 120 frames over the run
+        assert gif.n_frames >= 50                             # default 60 frames over the run
     assert not list(out.glob(".animation*"))                  # no temporary file left

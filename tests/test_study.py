@@ -23,7 +23,7 @@ from cosim.study import load_study, run_study, toml_dumps
 
 BASE = """[simulation]
 speed_kmh = 250.0
-duration_s = 2.4
+duration_s = 1.8
 macro_step_s = 1.0e-3
 master = "gauss-seidel"
 [catenary]
@@ -34,7 +34,7 @@ x0_m = 0.0
 F_static = 120.0
 [analysis]
 start_m = 60.0
-end_m = 120.0
+end_m = 100.0
 """
 
 
@@ -43,6 +43,15 @@ def _setup(tmp_path, study_text, cat=None):
     (tmp_path / "base.toml").write_text(BASE)
     (tmp_path / "study.toml").write_text('[study]\nscenario = "base.toml"\n' + study_text)
     return tmp_path / "study.toml"
+
+
+@pytest.fixture(scope="module")
+def client():
+    """One local cluster (2 single-threaded worker processes) for the studies of this module."""
+    from distributed import Client, LocalCluster
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster, Client(cluster) as c:
+        yield c
 
 
 def _csv(path, drop=("wall_s",)):
@@ -147,8 +156,7 @@ def test_run_scenario_cosim_twice_in_one_process(tmp_path):
     """The second call used to rebuild the FMUs from the FMU's own embedded package copy (found
     through sys.modules) and fail with BuildError."""
     write_toml(tmp_path / "cat.toml", short_catenary_dict())
-    (tmp_path / "s.toml").write_text(BASE.replace("2.4", "1.3").replace("120.0\n", "120.0\n", 1)
-                                     .replace("end_m = 120.0", "end_m = 80.0"))
+    (tmp_path / "s.toml").write_text(BASE.replace("1.8", "1.3").replace("end_m = 100.0", "end_m = 80.0"))
     code = (f"import sys\nfrom cosim.scenario import load_scenario\nfrom cosim.master import run_scenario_cosim\n"
             f"assert 'fmu_catenary' not in sys.modules\n"
             f"s = load_scenario({str(tmp_path / 's.toml')!r})\n"
@@ -174,14 +182,14 @@ def test_bad_study_is_one_line_exit_2_nothing_written(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- studies
 
-def test_each_row_has_exactly_the_figures_of_modalcat_run_on_that_variant(tmp_path):
+def test_each_row_has_exactly_the_figures_of_modalcat_run_on_that_variant(tmp_path, client):
     f = _setup(tmp_path, 'mode = "one-at-a-time"\n[acceptance]\nstandard = "TSI ENE AC"\n'
                '[[vary]]\nkey = "simulation.speed_kmh"\nvalues = [230.0]\n'
                '[[vary]]\nkey = "pantograph.params.F_static"\nvalues = [100.0]\n'
                '[[vary]]\nkey = "catenary.contact_wire.tension_N"\nvalues = [22000.0]\n')
     study = load_study(f, out_dir=tmp_path / "out")
     assert len(study.variants) == 4
-    doc = run_study(study, n_workers=2, plot=False)
+    doc = run_study(study, client=client, plot=False)
     assert doc["summary"] == {**doc["summary"], "ok": 4, "failed": 0}
     rows = _csv(tmp_path / "out" / "study.csv")
     means = set()
@@ -207,9 +215,9 @@ def _mc_study(tmp_path, sigma, samples=2, seed=7):
                   f'height_sigma_mm = {sigma}\n')
 
 
-def test_monte_carlo_same_seed_same_study_and_zero_sigma_is_nominal(tmp_path):
+def test_monte_carlo_same_seed_same_study_and_zero_sigma_is_nominal(tmp_path, client):
     f = _mc_study(tmp_path, 15.0)
-    a = run_study(load_study(f, out_dir=tmp_path / "a"), n_workers=2, plot=False)
+    a = run_study(load_study(f, out_dir=tmp_path / "a"), client=client, plot=True)
     b = run_study(load_study(f, out_dir=tmp_path / "b"), n_workers=1, plot=False)
     assert _csv(tmp_path / "a" / "study.csv") == _csv(tmp_path / "b" / "study.csv")
     fa = [r["figures"] for r in a["variants"]]
@@ -223,11 +231,11 @@ def test_monte_carlo_same_seed_same_study_and_zero_sigma_is_nominal(tmp_path):
         nominal, _ = evaluate(run_monolithic(base), base)
     assert fa[0] != nominal                                  # 15 mm errors change the figures
     f0 = _mc_study(tmp_path, 0.0)
-    z = run_study(load_study(f0, out_dir=tmp_path / "z"), n_workers=2, plot=False)
+    z = run_study(load_study(f0, out_dir=tmp_path / "z"), client=client, plot=False)
     assert [r["figures"] for r in z["variants"]] == [nominal, nominal]
 
 
-def test_killed_study_resumes_to_the_same_csv(tmp_path):
+def test_killed_study_resumes_to_the_same_csv(tmp_path, client):
     f = _setup(tmp_path, 'monolithic = true\n[[vary]]\nkey = "simulation.speed_kmh"\n'
                'start = 200\nstop = 300\nstep = 20\n')
     out = tmp_path / "out"
@@ -245,15 +253,15 @@ def test_killed_study_resumes_to_the_same_csv(tmp_path):
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert all(path.read_text() == text for path, text in kept.items())   # not run again
-    ref = run_study(load_study(f, out_dir=tmp_path / "ref"), n_workers=2, plot=False)
+    ref = run_study(load_study(f, out_dir=tmp_path / "ref"), client=client, plot=False)
     assert ref["summary"]["ok"] == 6
     assert _csv(out / "study.csv") == _csv(tmp_path / "ref" / "study.csv")
     assert (out / "study.png").stat().st_size > 0
 
 
-def test_study_on_a_separately_started_dask_cluster(tmp_path):
+def test_study_on_a_separately_started_dask_cluster(tmp_path, client):
     f = _setup(tmp_path, '[[vary]]\nkey = "simulation.speed_kmh"\nvalues = [220.0, 260.0]\n')
-    local = run_study(load_study(f, out_dir=tmp_path / "local"), n_workers=2, plot=False)
+    local = run_study(load_study(f, out_dir=tmp_path / "local"), client=client, plot=False)
     sched_file = tmp_path / "scheduler.json"
     dask = [sys.executable, "-m", "dask"]
     procs = [subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -286,13 +294,13 @@ def test_study_on_a_separately_started_dask_cluster(tmp_path):
     assert _csv(tmp_path / "remote" / "study.csv") == _csv(tmp_path / "local" / "study.csv")
 
 
-def test_failing_variant_records_its_error_and_the_others_go_on(tmp_path):
-    # a dropper EI so small that... no: a physically valid catenary whose static droppers are
-    # too short fails only in the model set-up (CatenaryInputError from the dead-load solution)
+def test_failing_variant_records_its_error_and_the_others_go_on(tmp_path, client):
+    # a valid catenary description whose static droppers come out too short fails only in the
+    # model set-up (the dead-load solution), i.e. in its worker
     f = _setup(tmp_path, 'monolithic = true\n[[vary]]\nkey = "catenary.section.encumbrance_m"\n'
                'values = [1.2, 0.2]\n')
     study = load_study(f, out_dir=tmp_path / "out")
-    doc = run_study(study, n_workers=1, plot=True)
+    doc = run_study(study, client=client, plot=True)
     ok, bad = doc["variants"]
     assert ok["status"] == "ok" and bad["status"] == "failed"
     assert "encumbrance" in bad["error"] and "\n" not in bad["error"]
