@@ -152,20 +152,37 @@ def test_height_offsets_give_that_static_profile_at_the_droppers():
     assert not np.allclose(nominal.T0, perturbed.T0, rtol=1e-3)    # other dead loads do it
 
 
-def test_run_scenario_cosim_twice_in_one_process(tmp_path):
-    """The second call used to rebuild the FMUs from the FMU's own embedded package copy (found
-    through sys.modules) and fail with BuildError."""
-    write_toml(tmp_path / "cat.toml", short_catenary_dict())
-    (tmp_path / "s.toml").write_text(BASE.replace("1.8", "1.3").replace("end_m = 100.0", "end_m = 80.0"))
-    code = (f"import sys\nfrom cosim.scenario import load_scenario\nfrom cosim.master import run_scenario_cosim\n"
-            f"assert 'fmu_catenary' not in sys.modules\n"
-            f"s = load_scenario({str(tmp_path / 's.toml')!r})\n"
-            f"a = run_scenario_cosim(s); b = run_scenario_cosim(s); c = run_scenario_cosim(s)\n"
-            f"assert (a.F == b.F).all() and (b.F == c.F).all(), 'runs differ'\n"
-            f"print('ok', a.F.max())\n")
+def test_fmu_build_cache_found_again_after_the_fmus_are_loaded():
+    """Loading a pythonfmu FMU puts the package embedded in it (extracted to a temporary folder,
+    without its slave module) into sys.modules.  The build used to find its source packages
+    through sys.modules, so a second run in a process that had not imported them itself saw
+    other sources, a new hash, and failed to rebuild (BuildError)."""
+    code = ("import sys\n"
+            "from cosim.build import cached_fmus, source_hash\n"
+            "from cosim.fmu import FmuSlave\n"
+            "assert 'fmu_catenary' not in sys.modules\n"
+            "h1, fmus = source_hash(), cached_fmus()\n"
+            "for name, path in fmus.items():\n"
+            "    s = FmuSlave(str(path), name)\n"
+            "    s.setup_experiment(); s.enter_initialization_mode(); s.exit_initialization_mode()\n"
+            "    s.terminate(); s.close()\n"
+            "embedded = sys.modules['fmu_pantograph'].__file__\n"
+            "assert 'resources' in embedded, embedded\n"
+            "assert source_hash() == h1 and cached_fmus() == fmus\n"
+            "print('ok')\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith("ok")
+
+
+def test_run_scenario_cosim_any_number_of_times_in_one_process(tmp_path):
+    from cosim.master import run_scenario_cosim
+    from cosim.scenario import load_scenario
+    write_toml(tmp_path / "cat.toml", short_catenary_dict())
+    (tmp_path / "s.toml").write_text(BASE.replace("1.8", "1.3").replace("end_m = 100.0", "end_m = 80.0"))
+    s = load_scenario(tmp_path / "s.toml")
+    a, b, c = (run_scenario_cosim(s) for _ in range(3))
+    assert (a.F == b.F).all() and (b.F == c.F).all() and a.F.max() > 0
 
 
 def test_bad_study_is_one_line_exit_2_nothing_written(tmp_path, capsys):
