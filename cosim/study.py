@@ -516,8 +516,8 @@ def _client(scheduler: str | None, n_workers: int | None):
             raise InputError.at("modalcat study", "--scheduler", scheduler,
                                 f"cannot connect: {' '.join(str(exc).split())}") from None
     n = n_workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,  # dashboard: any free port
+                           dashboard_address=":0", silence_logs=40)
     return Client(cluster), cluster
 
 

@@ -49,7 +49,7 @@ def _setup(tmp_path, study_text, cat=None):
 def client():
     """One local cluster (2 single-threaded worker processes) for the studies of this module."""
     from distributed import Client, LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=40) as cluster, Client(cluster) as c:
         yield c
 
