@@ -324,3 +324,17 @@ def test_failing_variant_records_its_error_and_the_others_go_on(tmp_path, client
     rows = _csv(tmp_path / "out" / "study.csv")
     assert rows[1]["status"] == "failed" and rows[1]["mean_N"] == ""
     assert math.isfinite(float(rows[0]["mean_N"]))
+
+
+def test_measured_height_profile_is_interpolated_at_the_droppers(tmp_path):
+    f = _setup(tmp_path, '[monte_carlo]\nheight_profile_csv = "profile.csv"\n')
+    # a linear profile 0 mm at x = 0 to 18 mm at x = 180 m: 0.1 mm per m
+    (tmp_path / "profile.csv").write_text("x_m,height_mm\n# measured\n0,0\n90,9.0\n180,18.0\n")
+    study = load_study(f, out_dir=tmp_path / "out")
+    assert len(study.variants) == 1 and study.kind == "monte_carlo"
+    cat = tomllib.loads(study.variants[0].catenary_toml)
+    xs = [i * 60.0 + p for i in range(3) for p in cat["droppers"]["positions_m"]]
+    assert cat["droppers"]["height_offsets_m"] == pytest.approx([1e-4 * x for x in xs], abs=1e-15)
+    (tmp_path / "profile.csv").write_text("x_m,height_mm\n10,0\n180,18.0\n")    # misses x = 4 m
+    with pytest.raises(Exception, match="height_profile_csv"):
+        load_study(f, out_dir=tmp_path / "out")
