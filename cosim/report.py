@@ -23,6 +23,10 @@ __all__ = ["write_metrics_json", "write_timeseries_csv", "write_report_png"]
 _PANTOGRAPH_KEYS = ("name",) + FIGURES
 _ACCEPTANCE_KEYS = ("standard", "speed_kmh", "passed", "rows")
 _ROW_KEYS = ("figure", "value", "low", "high", "passed")
+# extensions written by criteria sets (cosim.criteria.evaluate_criteria)
+_ACCEPTANCE_EXTRA = ("kind", "parameters", "file")
+_ROW_EXTRA = ("criterion", "label", "pantograph", "applicable", "strict_low", "strict_high",
+              "source", "confirmed")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -70,16 +74,16 @@ def _plain(obj, where: str):
     raise ValueError(f"metrics value {where} has unsupported type {type(obj).__name__}")
 
 
-def _exact_keys(d, keys: Sequence[str], where: str) -> dict:
+def _exact_keys(d, keys: Sequence[str], where: str, optional: Sequence[str] = ()) -> dict:
     if not isinstance(d, Mapping):
         raise ValueError(f"{where} must be a mapping, got {type(d).__name__}")
     missing = [k for k in keys if k not in d]
-    extra = [k for k in d if k not in keys]
+    extra = [k for k in d if k not in keys and k not in optional]
     if missing:
         raise ValueError(f"{where} lacks {', '.join(missing)}")
     if extra:
         raise ValueError(f"{where} has unknown keys {', '.join(map(str, extra))}")
-    return {k: d[k] for k in keys}
+    return {k: d[k] for k in (*keys, *optional) if k in d}
 
 
 # --------------------------------------------------------------------------- metrics.json
@@ -90,7 +94,10 @@ def write_metrics_json(path, pantographs, acceptance, run) -> None:
     ``pantographs``: sequence of mappings with exactly ``name`` and the eight figures
     (:data:`cosim.metrics.FIGURES`). ``acceptance``: ``None`` (key omitted) or the mapping
     ``{"standard", "speed_kmh", "passed", "rows": [{"figure", "value", "low", "high",
-    "passed"}]}`` (:func:`cosim.metrics.evaluate_acceptance`). ``run``: mapping written as given
+    "passed"}]}`` (:func:`cosim.metrics.evaluate_acceptance`), with a criteria set
+    (:func:`cosim.criteria.evaluate_criteria`) also ``kind``, ``parameters``, ``file`` and per
+    row ``criterion``, ``label``, ``pantograph``, ``applicable``, ``strict_low``,
+    ``strict_high``, ``source``, ``confirmed`` (low/high null where unbounded). ``run``: mapping written as given
     (``wall_s``, ``simulated_s``, ``real_time_factor``, ``macro_step_s``, ``macro_steps``,
     ``modes_contact_wire``, ``modes_messenger``, ``master``). numpy scalars are converted;
     missing/unknown keys or non-finite numbers raise ValueError before anything is written.
@@ -107,8 +114,8 @@ def write_metrics_json(path, pantographs, acceptance, run) -> None:
         pants.append(_plain(entry, f"pantographs[{i}]"))
     doc = {"pantographs": pants}
     if acceptance is not None:
-        acc = _exact_keys(acceptance, _ACCEPTANCE_KEYS, "acceptance")
-        acc["rows"] = [_exact_keys(r, _ROW_KEYS, f"acceptance.rows[{i}]")
+        acc = _exact_keys(acceptance, _ACCEPTANCE_KEYS, "acceptance", _ACCEPTANCE_EXTRA)
+        acc["rows"] = [_exact_keys(r, _ROW_KEYS, f"acceptance.rows[{i}]", _ROW_EXTRA)
                        for i, r in enumerate(acc["rows"])]
         speed = float(acc["speed_kmh"])
         acc["speed_kmh"] = int(speed) if speed.is_integer() else speed
@@ -151,8 +158,34 @@ def write_timeseries_csv(path, columns: Mapping[str, np.ndarray]) -> None:
 
 # --------------------------------------------------------------------------- report.png
 
+def _limits(acceptance, name: str, figs) -> dict:
+    """{figure: (limit text, passed)} of one pantograph: EN 50318 ranges, or the applicable
+    criteria of a criteria set (several on one figure are joined)."""
+    out = {}
+    if acceptance is None:
+        return out
+    for r in acceptance["rows"]:
+        if "pantograph" in r and (r["pantograph"] != name or not r["applicable"]):
+            continue
+        if "pantograph" not in r:
+            text = f"{float(r['low']):g} .. {float(r['high']):g}"
+            ok = figs.get(r["figure"]) is not None and in_range(figs[r["figure"]], r["low"], r["high"])
+        else:
+            parts = []
+            if r["low"] is not None:
+                parts.append(f"{'>' if r['strict_low'] else '>='} {r['low']:.4g}")
+            if r["high"] is not None:
+                parts.append(f"{'<' if r['strict_high'] else '<='} {r['high']:.4g}")
+            text, ok = ", ".join(parts), bool(r["passed"])
+        if r["figure"] in out:
+            text, ok = out[r["figure"]][0] + "; " + text, out[r["figure"]][1] and ok
+        out[r["figure"]] = (text, ok)
+    return out
+
+
 def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=None,
-                     uplift_m=None, acceptance=None, title=None, dpi: int = 110) -> None:
+                     uplift_m=None, acceptance=None, title=None, parameters=None,
+                     dpi: int = 110) -> None:
     """Write a one-figure report, one column per pantograph.
 
     ``pantographs``: sequence of mappings with
@@ -164,6 +197,11 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
     (time × supports) support uplift [m] on the same samples, drawn in mm against each
     pantograph's position. ``acceptance``: the :func:`cosim.metrics.evaluate_acceptance` dict
     or None; panel 3 shows each pantograph's figures, ranges and OK/FAIL in green/red cells.
+    ``parameters``: optional {label: text} of the run (speed, catenary, pantograph, step,
+    cut-off, filter, version), printed as the sheet's header.  With figures, the force panel
+    carries Fm and Fm ± 3σ over the window and markers on the actual maximum and minimum; a
+    one-column ``uplift_m`` is labelled as the maximum over the steady arms in the window.
+    Legends sit outside the plotting areas, so they hide no data.
 
     matplotlib is optional for the package: RuntimeError if it is not installed. Uses the Agg
     canvas directly (no pyplot, no global backend switch). Atomic.
@@ -176,9 +214,6 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
 
     if isinstance(pantographs, Mapping) or not isinstance(pantographs, Sequence) or not pantographs:
         raise ValueError("pantographs must be a non-empty sequence of mappings")
-    ranges = {}
-    if acceptance is not None:
-        ranges = {r["figure"]: (float(r["low"]), float(r["high"])) for r in acceptance["rows"]}
     up = None
     if uplift_m is not None:
         up = np.asarray(uplift_m, dtype=float)
@@ -186,18 +221,28 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
             up = up[:, None]
 
     ncol = len(pantographs)
-    fig = Figure(figsize=(7.0 * ncol, 11.0), dpi=dpi)
+    fig = Figure(figsize=(7.5 * ncol, 12.5 if parameters else 11.0), dpi=dpi)
     FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(3, ncol, height_ratios=[1.0, 1.0, 0.95])
+    gs = fig.add_gridspec(4 if parameters else 3, ncol,
+                          height_ratios=([0.22] if parameters else []) + [1.0, 1.0, 0.95])
+    top = 1 if parameters else 0
     if title:
         fig.suptitle(title)
+    if parameters:
+        axp = fig.add_subplot(gs[0, :])
+        axp.axis("off")
+        items = list(parameters.items())
+        half = (len(items) + 1) // 2
+        for c, chunk in enumerate((items[:half], items[half:])):
+            axp.text(0.0 + 0.56 * c, 1.0, "\n".join(f"{k}: {v}" for k, v in chunk),
+                     va="top", ha="left", fontsize=8, family="monospace", transform=axp.transAxes)
 
     for j, p in enumerate(pantographs):
         name = str(p.get("name", f"pantograph {j + 1}"))
         x = np.asarray(p["x_m"], dtype=float)
         F = np.asarray(p["F_N"], dtype=float)
-        ax1 = fig.add_subplot(gs[0, j])
-        ax2 = fig.add_subplot(gs[1, j], sharex=ax1)
+        ax1 = fig.add_subplot(gs[top, j])
+        ax2 = fig.add_subplot(gs[top + 1, j], sharex=ax1)
         for ax in (ax1, ax2):
             if window_m is not None:
                 ax.axvspan(float(window_m[0]), float(window_m[1]), color="tab:blue", alpha=0.10,
@@ -213,38 +258,59 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
         if p.get("F_filtered_N") is not None:
             ax1.plot(x, np.asarray(p["F_filtered_N"], dtype=float), color="navy", lw=1.1,
                      label="filtered")
+        figs = p.get("figures")
+        if figs is not None and window_m is not None:
+            lo, hi = float(window_m[0]), float(window_m[1])
+            fm, sd = float(figs["mean_N"]), float(figs["std_N"])
+            ax1.hlines([fm], lo, hi, color="k", lw=1.2, label=f"Fm = {fm:.1f} N")
+            ax1.hlines([fm - 3 * sd, fm + 3 * sd], lo, hi, color="k", lw=1.0, ls="--",
+                       label=f"Fm ± 3σ (σ = {sd:.1f} N)")
+            if p.get("F_filtered_N") is not None:
+                Ff = np.asarray(p["F_filtered_N"], dtype=float)
+                inside = np.nonzero((x >= lo) & (x <= hi))[0]
+                if inside.size:
+                    i_max, i_min = inside[np.argmax(Ff[inside])], inside[np.argmin(Ff[inside])]
+                    ax1.plot(x[i_max], Ff[i_max], "^", color="tab:red", ms=8,
+                             label=f"max {Ff[i_max]:.1f} N at {x[i_max]:.1f} m")
+                    ax1.plot(x[i_min], Ff[i_min], "v", color="tab:green", ms=8,
+                             label=f"min {Ff[i_min]:.1f} N at {x[i_min]:.1f} m")
+        ax1.set_xlabel("pantograph position [m]")
         ax1.set_ylabel("contact force [N]")
         ax1.set_title(name)
-        ax1.legend(loc="upper right", fontsize=7, ncol=3)
+        ax1.legend(loc="lower center", bbox_to_anchor=(0.5, 1.06), fontsize=7, ncol=4,
+                   frameon=False)
         ax1.grid(alpha=0.2)
 
         if p.get("w_m") is not None:
             ax2.plot(x, 1000.0 * np.asarray(p["w_m"], dtype=float), color="tab:green", lw=1.0,
                      label="contact-wire height at contact point")
         if up is not None and up.shape[0] == x.size:
+            one = up.shape[1] == 1
             for k in range(up.shape[1]):
                 ax2.plot(x, 1000.0 * up[:, k], color="tab:red", lw=0.7, alpha=0.7,
-                         label="support uplift (vs pantograph position)" if k == 0 else None)
+                         label=("steady-arm uplift: maximum over the arms in the window, at "
+                                "each instant" if one else "steady-arm uplift, per arm")
+                         if k == 0 else None)
         ax2.set_xlabel("pantograph position [m]")
         ax2.set_ylabel("height / uplift [mm]")
         if ax2.get_legend_handles_labels()[0]:
-            ax2.legend(loc="upper right", fontsize=7)
+            ax2.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=2,
+                       frameon=False)
         ax2.grid(alpha=0.2)
 
-        ax3 = fig.add_subplot(gs[2, j])
+        ax3 = fig.add_subplot(gs[top + 2, j])
         ax3.axis("off")
-        figs = p.get("figures")
         if figs is None:
             ax3.text(0.5, 0.5, "no figures", ha="center", va="center")
             continue
         cells, colours = [], []
+        ranges = _limits(acceptance, name, figs)
         for key in FIGURES:
             v = figs.get(key)
             val = "-" if v is None else f"{float(v):.2f}"
             if key in ranges:
-                lo, hi = ranges[key]
-                ok = v is not None and in_range(v, lo, hi)
-                cells.append([FIGURE_LABELS[key], FIGURE_UNITS[key], val, f"{lo:g} .. {hi:g}",
+                limit, ok = ranges[key]
+                cells.append([FIGURE_LABELS[key], FIGURE_UNITS[key], val, limit,
                               "OK" if ok else "FAIL"])
                 c = "#c8f0c8" if ok else "#f5c0c0"
                 colours.append(["white", "white", c, "white", c])

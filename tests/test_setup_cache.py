@@ -135,7 +135,7 @@ def _perturbed(value):
     if isinstance(value, (int, float)):
         return value + 1 if isinstance(value, int) else value * 1.01 + 1e-3
     if isinstance(value, tuple):
-        return (value[0] * 0.99,) + value[1:]
+        return (value[0] * 0.99,) + value[1:] if value else (1e-3,)
     return {"buckling": "none", "none": "linear", "linear": "buckling"}[value]
 
 
