@@ -1,9 +1,10 @@
 """Build ModalCatenary.fmu and LumpedPantograph.fmu with pythonfmu's builder, offline.
 
-Each FMU carries its slave module (``modalcatenary_slave`` / ``lumpedpantograph_slave``, the module
-pythonfmu loads) and the whole core package it wraps (``fmu_catenary`` / ``fmu_pantograph``: the
-``*.py`` files and ``data/*.toml``, never ``__pycache__``), plus the ``pythonfmu`` package the
-builder embeds.  The host therefore needs only a Python with numpy and scipy.  All FMUs loaded by
+Each FMU carries the whole core package it wraps (``fmu_catenary`` / ``fmu_pantograph``: the
+``*.py`` files, its slave module ``modalcatenary_slave`` / ``lumpedpantograph_slave`` among them,
+and ``data/*.toml``, never ``__pycache__``), a three-line entry module of the slave module's name
+at the top of ``resources/`` that pythonfmu loads (see ``fmi_support.entry``), plus the
+``pythonfmu`` package the builder embeds.  The host therefore needs only a Python with numpy and scipy.  All FMUs loaded by
 one process share one interpreter and one ``sys.modules``, so every shipped module name is unique
 across the two FMUs (the embedded ``pythonfmu`` is the same file in both).
 
@@ -99,23 +100,30 @@ def source_hash() -> str:
     return h.hexdigest()[:20]
 
 
-def _stage(package: str, slave: str, stage: Path) -> tuple[Path, Path]:
-    """Copy the slave and a clean copy of its package into stage; return (script, package dir)."""
+_ENTRY = '''"""pythonfmu entry module of {name}.fmu, written by `modalcat build`: the slave class is
+{package}.{module}.{name}; see {package}/fmi_support.py, entry(), for why this module is so short."""
+from {package}.fmi_support import entry
+from {package}.{module} import {name}
+entry({name}, globals())
+'''
+
+
+def _stage(name: str, package: str, slave: str, stage: Path) -> tuple[Path, Path]:
+    """Copy a clean copy of the package into stage and write the entry module pythonfmu loads
+    (named like the slave module, which stays in the package); return (script, package dir)."""
     src = _package_dir(package)
     if not (src / slave).is_file():
         raise BuildError(f"slave module {src / slave} not found")
     stage.mkdir(parents=True)
     pkg = stage / package
     for rel in _shipped_files(package):
-        if rel.as_posix() == slave:
-            continue  # shipped once, at the top of resources/, where pythonfmu looks for it
         (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src / rel, pkg / rel)
     # the FMI support module lives once, in fmu_catenary; each FMU gets its own copy under its
     # own package name, so two FMUs in one interpreter share no module (docs/architecture.md §4)
     shutil.copy2(_package_dir("fmu_catenary") / SUPPORT, pkg / SUPPORT)
     script = stage / slave
-    shutil.copy2(src / slave, script)
+    script.write_text(_ENTRY.format(name=name, package=package, module=Path(slave).stem))
     return script, pkg
 
 
@@ -135,7 +143,7 @@ def build_fmus(out_dir: str | os.PathLike, names: list[str] | None = None) -> di
             jobs = []
             for name in names:
                 package, slave = FMUS[name]
-                script, pkg = _stage(package, slave, Path(tmp) / name)
+                script, pkg = _stage(name, package, slave, Path(tmp) / name)
                 jobs.append({"script": str(script), "dest": str(partial[name]),
                              "package": str(pkg), "options": BUILD_OPTIONS})
             env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")

@@ -68,7 +68,7 @@ import numpy as np
 from .fmu_exit import install_exit_guard
 
 __all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
-           "CAUSALITIES"]
+           "CAUSALITIES", "uri_safe"]
 
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local", "independent")
 _TYPES = ("Real", "Integer", "Boolean", "String")
@@ -165,6 +165,26 @@ _root: str | None = None
 _extracted: dict[tuple[str, int, int], list] = {}   # key -> [directory, users]
 
 
+def uri_safe(path: str | os.PathLike) -> bool:
+    """True if a pythonfmu 0.7 FMU unpacked under path can find its own files: the binary's
+    fmi2Instantiate decodes only ``%20`` of the resource URI (``file:///...``), so a path holding
+    any other character that a file URI percent-encodes (non-ASCII, ``%``, ``#``, ...) makes it
+    crash before the FMU's code runs."""
+    p = Path(path).absolute()
+    return p.as_uri().replace("%20", " ") == "file://" + p.as_posix()
+
+
+def _extract_root() -> str:
+    """A new directory for extracted FMUs under the first usable temporary directory whose
+    path an FMU can live in (``uri_safe``): $TMPDIR (tempfile's choice), else /tmp, /var/tmp."""
+    for base in (tempfile.gettempdir(), "/tmp", "/var/tmp"):
+        if uri_safe(base) and os.path.isdir(base) and os.access(base, os.W_OK | os.X_OK):
+            return tempfile.mkdtemp(prefix="modalcat-fmus-", dir=base)
+    raise FmuError(f"no temporary directory to unpack FMUs into: {tempfile.gettempdir()!r} holds "
+                   f"characters (non-ASCII, %, #) that pythonfmu FMUs cannot take in their "
+                   f"resource path, and /tmp, /var/tmp are not writable; set TMPDIR to a plain path")
+
+
 def _extract(path: str) -> tuple[tuple[str, int, int], str]:
     """Extracted directory for the FMU file *path* (cached); counts one more user."""
     from fmpy import extract
@@ -178,8 +198,9 @@ def _extract(path: str) -> tuple[tuple[str, int, int], str]:
             hit[1] += 1
             return key, hit[0]
         if _root is None or not os.path.isdir(_root):
-            _root = tempfile.mkdtemp(prefix="modalcat-fmus-")
-        target = tempfile.mkdtemp(prefix=Path(path).stem + "-", dir=_root)
+            _root = _extract_root()
+        stem = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem)   # keep the path uri_safe
+        target = tempfile.mkdtemp(prefix=stem + "-", dir=_root)
         try:
             extract(path, unzipdir=target)
         except BaseException:

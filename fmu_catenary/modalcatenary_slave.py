@@ -17,7 +17,7 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real
 
 from fmu_catenary import CatenaryModel, load_catenary
 from fmu_catenary.contract import N_MAX
-from fmu_catenary.fmi_support import SlaveSupport, describe, hook_exit
+from fmu_catenary.fmi_support import F_MAX_N, SlaveSupport, check_value, hook_exit
 
 
 
@@ -40,6 +40,9 @@ class ModalCatenary(SlaveSupport):
             setattr(self, f"F_{k}", 0.0)
             setattr(self, f"w_{k}", 0.0)
             setattr(self, f"v_{k}", 0.0)
+            setattr(self, f"x0_{k}", 0.0)
+            setattr(self, f"F_static_{k}", 0.0)
+            setattr(self, f"k_static_{k}", 0.0)
         self.uplift_start_m = 0.0
         self.uplift_end_m = 1.0e9
         self.uplift_max = 0.0
@@ -85,7 +88,7 @@ class ModalCatenary(SlaveSupport):
             self.register_variable(Real(
                 f"F_{k}", causality=Fmi2Causality.input,
                 description=f"contact force of pantograph {k} on the contact wire at the end of "
-                            f"the step, upward positive [N]"))
+                            f"the step, upward positive; |F_{k}| <= {F_MAX_N:g} N [N]"))
         for k in range(1, N_MAX + 1):
             self.register_variable(Real(
                 f"w_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
@@ -119,36 +122,68 @@ class ModalCatenary(SlaveSupport):
             "n_slack_real", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
             description="n_slack as a Real, so that one fmi2GetReal reads it with w_k and "
                         "uplift_max [-]"))
+        for k in range(1, N_MAX + 1):      # registered last: the earlier references stay
+            for name, doc in (
+                    (f"x0_{k}", f"start position of contact point {k}, used when x_{k} is not "
+                                f"set before exitInitializationMode [m]"),
+                    (f"F_static_{k}", f"static law of pantograph {k}, used when F_{k} is not set "
+                                      f"before exitInitializationMode: the catenary starts in "
+                                      f"joint static equilibrium with the force F_static_{k} - "
+                                      f"k_static_{k} w_{k} (its static contact force against a "
+                                      f"rigid wire at height w_{k}); 0 <= F_static_{k} <= "
+                                      f"{F_MAX_N:g} N [N]"),
+                    (f"k_static_{k}", f"static stiffness of pantograph {k}'s law (see "
+                                      f"F_static_{k}), >= 0 [N/m]")):
+                self.register_variable(Real(name, causality=Fmi2Causality.parameter,
+                                            variability=Fmi2Variability.fixed, description=doc))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
-    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
-        try:
-            self._time = float(start_time)
-        except Exception as exc:  # never let an exception reach the binary unprepared
-            self._raise_to_host(f"setup_experiment: start_time = {start_time!r}: {exc}")
-
     def _init_outputs(self) -> None:
         """Static start for the parameters and inputs set so far (the modal basis is built on
         first use and reused at exit unless a parameter changes)."""
         if self._check_parameters() is None and self._check_inputs() is None:
             self._start()
 
-    def exit_initialization_mode(self):
-        self._initializing = False
-        try:
-            msg = self._check_parameters() or self._check_inputs()
-            if msg is None:
-                self._start()
-        except Exception as exc:
-            msg = f"exit_initialization_mode: {describe(exc)}"
-        if msg is not None:
-            self._raise_to_host(msg)
+    def _initialize(self) -> str | None:
+        msg = self._check_parameters() or self._check_inputs()
+        if msg is None:
+            self._start()
+        return msg
 
     def _start(self) -> None:
-        """Build the model (if needed) and put it in static equilibrium under the inputs."""
+        """Build the model (if needed) and put it in static equilibrium: contact point k at x_k,
+        or x0_k if x_k was not set, under the force F_k, or, if F_k was not set, the force of
+        the static law F_static_k - k_static_k w_k in equilibrium with the wire (one linear
+        solve: the static wire is linear, w = w0 + C F). The unset inputs take those values."""
         self._build()
         self._arms = None
+        n = self.n_pantographs
+        for k in range(1, n + 1):
+            if not self._was_set(f"x_{k}"):
+                setattr(self, f"x_{k}", float(getattr(self, f"x0_{k}")))
+        law = [k - 1 for k in range(1, n + 1) if not self._was_set(f"F_{k}")]
+        if law:
+            x = [getattr(self, f"x_{k}") for k in range(1, n + 1)]
+            F = np.array([getattr(self, f"F_{k}") for k in range(1, n + 1)], dtype=float)
+            f0 = np.array([getattr(self, f"F_static_{k}") for k in range(1, n + 1)], dtype=float)
+            ks = np.array([getattr(self, f"k_static_{k}") for k in range(1, n + 1)], dtype=float)
+            w0, C = self._model.static_compliance(x)
+            active = law
+            for _ in range(n):          # pantographs whose law gives F < 0 leave the wire: F = 0
+                F[law] = 0.0
+                if active:
+                    A = np.eye(len(active)) + ks[active, None] * C[np.ix_(active, active)]
+                    F[active] = np.linalg.solve(A, f0[active] - ks[active] * (w0[active]
+                                                                              + C[active] @ F))
+                if F.min() >= 0.0:
+                    break
+                active = [i for i in active if F[i] > 0.0]
+            for i, f in enumerate(np.maximum(F, 0.0).tolist()):
+                setattr(self, f"F_{i + 1}", f)
+        msg = self._check_inputs()
+        if msg is not None:
+            raise ValueError(msg)
         self._model.set_static_contact(*self._xF)
         self._outputs()
 
@@ -164,6 +199,15 @@ class ModalCatenary(SlaveSupport):
                 return f"parameter {name} = {getattr(self, name)!r}: must be finite"
         if not isinstance(self.catenary_file, str):
             return f"parameter catenary_file = {self.catenary_file!r}: must be a string"
+        for k in range(1, n + 1):
+            msg = (check_value("parameter", f"x0_{k}", getattr(self, f"x0_{k}"), -math.inf,
+                               math.inf, "m")
+                   or check_value("parameter", f"F_static_{k}", getattr(self, f"F_static_{k}"),
+                                  0.0, F_MAX_N, "N")
+                   or check_value("parameter", f"k_static_{k}", getattr(self, f"k_static_{k}"),
+                                  0.0, math.inf, "N/m"))
+            if msg is not None:
+                return msg
         return None
 
     def _build(self) -> None:
@@ -188,13 +232,16 @@ class ModalCatenary(SlaveSupport):
         if self._input_getter[0] != n:
             self._input_getter = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
         xF = self._input_getter[1](self)    # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
-        if not math.isfinite(sum(xF)):
+        F = xF[n:]
+        if not (math.isfinite(sum(xF)) and -F_MAX_N <= min(F) and max(F) <= F_MAX_N):
             for k in range(1, n + 1):
-                for name in (f"x_{k}", f"F_{k}"):
-                    v = getattr(self, name)
-                    if not math.isfinite(v):
-                        return f"input {name} = {v!r}: must be finite"
-        self._xF = (xF[:n], xF[n:])
+                msg = (check_value("input", f"x_{k}", getattr(self, f"x_{k}"), -math.inf,
+                                   math.inf, "m")
+                       or check_value("input", f"F_{k}", getattr(self, f"F_{k}"), -F_MAX_N,
+                                      F_MAX_N, "N"))
+                if msg is not None:
+                    return msg
+        self._xF = (xF[:n], F)
         return None
 
     def _outputs(self) -> None:

@@ -682,6 +682,13 @@ class CatenaryModel:
         self.g_slack = np.zeros(len(self.i_drop))
         self._any_slack = False
 
+    def static_compliance(self, x):
+        """(w0 [m], C [m/N]) at positions x: static contact-wire heights without contact forces
+        and the static compliance matrix, w = w0 + C·F for upward forces F at x (droppers
+        linear, as in set_static_contact)."""
+        P, ws = self._at(tuple(float(xk) for xk in np.atleast_1d(x)))
+        return np.array(ws, dtype=float), (P / self.eig_omega ** 2) @ P.T
+
     # ------------------------------------------------------------------ outputs
     def contact_height(self, x):
         """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""

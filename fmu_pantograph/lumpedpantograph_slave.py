@@ -8,6 +8,7 @@ fmu_catenary/fmi_support.py that `modalcat build` ships in this FMU (the two FMU
 from __future__ import annotations
 
 import math
+import weakref
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Real
 
@@ -15,8 +16,9 @@ from fmu_pantograph import LumpedPantograph as _Core
 from fmu_pantograph import PantographParams, load_pantograph
 from fmu_pantograph.contract import CORE_PARAMETERS as _CORE_PARAMS
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
-from fmu_pantograph.fmi_support import SlaveSupport, describe, hook_exit
+from fmu_pantograph.fmi_support import F_MAX_N, SlaveSupport, check_value, hook_exit
 
+W_MAX_M = 3.0   # largest |w_wire| accepted [m]: a pantograph's whole working range
 _UNITS = {"m1": "kg", "k1": "N/m", "c1": "N s/m", "m2": "kg", "k2": "N/m", "c2": "N s/m",
           "m3": "kg", "k3": "N/m", "c3": "N s/m"}
 _DOC = {
@@ -43,7 +45,7 @@ class LumpedPantograph(SlaveSupport):
             setattr(self, name, float(getattr(ref, name)))
         self.x0 = 0.0
         self.contact_stiffness = DEFAULT_CONTACT_STIFFNESS
-        self.internal_contact = False
+        self.internal_contact = True      # alone, it rests against a wire at w_wire = 0
         self.w_wire = 0.0
         self.F_contact_in = 0.0
         self.x = 0.0
@@ -51,6 +53,7 @@ class LumpedPantograph(SlaveSupport):
         self.v_head = 0.0
         self.F_contact = 0.0
         self._core = None
+        self._seat_pending = False
         self._t_start = 0.0
         self._time = 0.0
 
@@ -71,15 +74,18 @@ class LumpedPantograph(SlaveSupport):
         self.register_variable(Boolean(
             "internal_contact", causality=Fmi2Causality.parameter,
             variability=Fmi2Variability.fixed,
-            description="true: F_contact = k_c max(0, y_head - w_wire) solved in the step; "
-                        "false: F_contact = F_contact_in [-]"))
+            description="true (default: alone, the FMU rests against a wire at w_wire = 0): "
+                        "F_contact = k_c max(0, y_head - w_wire) solved in the step; false: "
+                        "F_contact = F_contact_in [-]"))
         self.register_variable(Real(
             "w_wire", causality=Fmi2Causality.input,
-            description="contact-wire height under the head, upward positive [m]"))
+            description=f"contact-wire height under the head, upward positive; |w_wire| <= "
+                        f"{W_MAX_M:g} m [m]"))
         self.register_variable(Real(
             "F_contact_in", causality=Fmi2Causality.input,
-            description="contact force on the head at the end of the step (>= 0 pushes the head "
-                        "down), used when internal_contact = false [N]"))
+            description=f"contact force on the head at the end of the step (>= 0 pushes the head "
+                        f"down), used when internal_contact = false; |F_contact_in| <= "
+                        f"{F_MAX_N:g} N [N]"))
         for name, doc in (("x", "position along the section, x0 + v t [m]"),
                           ("y_head", "head height, upward positive [m]"),
                           ("v_head", "head vertical velocity, upward positive [m/s]"),
@@ -88,29 +94,46 @@ class LumpedPantograph(SlaveSupport):
             self.register_variable(Real(name, causality=Fmi2Causality.output,
                                         initial=Fmi2Initial.exact, description=doc,
                                         getter=self._output_getter(name)))
+        for i, (name, doc) in enumerate((   # registered last: the earlier references stay
+                ("F_static_contact", "static law: static contact force against a rigid wire at "
+                                     "the nominal height, for the catenary's F_static_k [N]"),
+                ("k_static", "static law: decrease of the static contact force per metre of "
+                             "wire height, for the catenary's k_static_k [N/m]"))):
+            self.register_variable(Real(name, causality=Fmi2Causality.calculatedParameter,
+                                        variability=Fmi2Variability.fixed, description=doc,
+                                        getter=self._law_getter(i)))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
-    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
-        try:
-            self._t_start = self._time = float(start_time)
-        except Exception as exc:  # never let an exception reach the binary unprepared
-            self._raise_to_host(f"setup_experiment: start_time = {start_time!r}: {exc}")
-
     def _init_outputs(self) -> None:
         self._build()
 
-    def exit_initialization_mode(self):
-        self._initializing = False
-        try:
-            msg = self._build()
-        except Exception as exc:
-            msg = f"exit_initialization_mode: {describe(exc)}"
-        if msg is not None:
-            self._raise_to_host(msg)
+    def _initialize(self) -> str | None:
+        """Build and start; if w_wire was not set before, the pantograph takes its static seat
+        against the first w_wire it is given, at its first step (a master that exchanges nothing
+        during initialisation then starts it on the wire's static height)."""
+        msg = self._build()
+        self._seat_pending = msg is None and not self._was_set("w_wire")
+        return msg
 
-    def _build(self) -> str | None:
-        """Build the core from the parameters and set it static against w_wire; None or a message."""
+    def _law_getter(self, i: int):
+        """Getter of the static law (F0 [N], k [N/m]): F = F0 - k w against a rigid wire at
+        height w (two static seats 5 cm apart; the law is linear while in contact); NaN while
+        the parameters are not valid."""
+        ref = weakref.ref(self)
+
+        def get() -> float:
+            slave = ref()
+            if slave._build(dry=True) is not None:
+                return math.nan
+            core = _Core(slave._params)
+            f0 = core.set_static(0.0, slave.contact_stiffness)
+            return f0 if i == 0 else (f0 - core.set_static(0.05, slave.contact_stiffness)) / 0.05
+        return get
+
+    def _build(self, dry: bool = False) -> str | None:
+        """Build the core from the parameters and set it static against w_wire; None or a message
+        (dry: only check, keeping the parameters in self._params)."""
         values = {}
         for name in _CORE_PARAMS:
             v = getattr(self, name)
@@ -126,8 +149,10 @@ class LumpedPantograph(SlaveSupport):
             return f"parameter contact_stiffness = {kc!r}: must be finite and > 0 N/m"
         if not (isinstance(self.x0, (int, float)) and math.isfinite(self.x0)):
             return f"parameter x0 = {self.x0!r}: must be finite"
-        if not math.isfinite(self.w_wire):
-            return f"input w_wire = {self.w_wire!r}: must be finite"
+        msg = self._check_inputs()
+        if msg is not None or dry:
+            self._params = params
+            return msg
         core = _Core(params)
         core.set_static(w_wire=float(self.w_wire), k_contact=float(kc))
         self._core = core
@@ -148,6 +173,9 @@ class LumpedPantograph(SlaveSupport):
         self.x = self._x0 + self._v * (self._time - self._t_start)
 
     def _advance(self, dt: float) -> None:
+        if self._seat_pending:
+            self._core.set_static(w_wire=float(self.w_wire), k_contact=self._kc)
+            self._seat_pending = False
         if self._internal:
             self._core.step_internal(dt, self.w_wire, self._kc)
         else:
@@ -157,21 +185,24 @@ class LumpedPantograph(SlaveSupport):
         return self._core is not None
 
     def _check_step(self, t, dt) -> str | None:
-        msg = self._check_time(t, dt)
-        if msg is None and not math.isfinite(self.w_wire + self.F_contact_in):
-            for name in ("w_wire", "F_contact_in"):
-                v = getattr(self, name)
-                if not math.isfinite(v):
-                    return f"input {name} = {v!r}: must be finite"
-        return msg
+        return self._check_time(t, dt) or self._check_inputs()
+
+    def _check_inputs(self) -> str | None:
+        """None, or why an input (finite, within its physical bound) cannot be taken."""
+        w, F = self.w_wire, self.F_contact_in
+        if abs(w) <= W_MAX_M and abs(F) <= F_MAX_N:    # the usual case (NaN fails it too)
+            return None
+        return (check_value("input", "w_wire", w, -W_MAX_M, W_MAX_M, "m")
+                or check_value("input", "F_contact_in", F, -F_MAX_N, F_MAX_N, "N"))
 
     # --- FMU state ------------------------------------------------------------------------
     def _core_state(self) -> dict:
         return {"core": None if self._core is None else self._core.get_state(),
-                "time": self._time, "t_start": self._t_start}
+                "time": self._time, "t_start": self._t_start, "seat": self._seat_pending}
 
     def _restore_core(self, extra: dict) -> None:
         self._time, self._t_start = float(extra["time"]), float(extra["t_start"])
+        self._seat_pending = bool(extra.get("seat", False))
         if extra["core"] is None:
             self._core = None
             return

@@ -188,6 +188,31 @@ def test_both_fmus_validate(built):
         assert validate_fmu(str(path)) == [], name
 
 
+def test_every_real_variable_has_a_defined_unit(built):
+    """Every Real variable carries a unit, defined in UnitDefinitions by its SI base units (the
+    one its description ends with), and `fmpy info` shows it in its Unit column."""
+    base = {"m": {"m": 1}, "N": {"kg": 1, "m": 1, "s": -2}, "N/m": {"kg": 1, "s": -2},
+            "km/h": {"m": 1, "s": -1}, "kg": {"kg": 1}, "Hz": {"s": -1}}
+    for name, path in built.items():
+        md = read_model_description(str(path))
+        units = {u.name: u for u in md.unitDefinitions}
+        for v in md.modelVariables:
+            if v.type == "Real":
+                assert v.unit in units and v.description.rstrip().endswith(f"[{v.unit}]"), v.name
+        for unit, exps in base.items():
+            if unit in units:
+                bu = units[unit].baseUnit
+                assert {k: getattr(bu, k) for k in ("kg", "m", "s") if getattr(bu, k)} == exps
+        if "km/h" in units:
+            assert units["km/h"].baseUnit.factor == pytest.approx(1 / 3.6, rel=1e-15)
+        info = subprocess.run([sys.executable, "-m", "fmpy.cli", "info", str(path)],
+                              capture_output=True, text=True)
+        assert info.returncode == 0, info.stderr
+        var, unit = ("w_wire", "m") if name == "LumpedPantograph" else ("F_1", "N")
+        line = next(ln for ln in info.stdout.splitlines() if ln.split()[:1] == [var])
+        assert line.split()[3] == unit, line
+
+
 def test_fmu_contents_self_contained_and_unique(built):
     names = {}
     for name, path in built.items():
@@ -198,7 +223,11 @@ def test_fmu_contents_self_contained_and_unique(built):
             package, slave = FMUS[name]
             assert slave in res and z.read("resources/slavemodule.txt").decode() == slave[:-3]
             assert f"{package}/__init__.py" in res and f"{package}/data/en50318_2002.toml" in res
-            assert f"{package}/{slave}" not in res          # the slave module only once
+            # the slave module lives in its package; pythonfmu loads a short entry module
+            assert f"{package}/{slave}" in res
+            entry = z.read(f"resources/{slave}").decode()
+            assert f"from {package}.{slave[:-3]} import {name}" in entry and len(
+                entry.splitlines()) <= 6
             pyfmu = {f: z.read("resources/" + f) for f in res if f.startswith("pythonfmu/")}
             names[name] = ({f[:-3].replace("/", ".") for f in res
                             if f.endswith(".py") and not f.startswith("pythonfmu/")}, pyfmu)
@@ -478,11 +507,55 @@ def test_get_step_set_step_is_exact(which, cat_fmu, pan_fmu, short_cat):
     s.free()
 
 
+def test_catenary_solves_the_joint_static_equilibrium_of_unset_inputs(cat_fmu, short_cat):
+    """Two contact points whose x_k, F_k are not set before exitInitializationMode: the catenary
+    starts at x0_k under the forces of the laws F_static_k - k_static_k w_k, in equilibrium with
+    its own static heights (the law holds at the reported heights to 1e-9 N), and its state is
+    the one of an instance given those forces and positions as inputs (the wire to 1e-12 m); a
+    pantograph whose law cannot reach the wire lifted by its neighbour 1 m away gets F_2 = 0."""
+    law = {"x0_1": 50.0, "F_static_1": 118.0, "k_static_1": 49.0,
+           "x0_2": 110.0, "F_static_2": 90.0, "k_static_2": 2000.0}
+    a = Slave(cat_fmu, "law", params={"catenary_file": str(short_cat), "f_cutoff_hz": F_CUT,
+                                      "n_pantographs": 2, **law}).init()
+    x1, x2, F1, F2, w1, w2 = a.get("x_1", "x_2", "F_1", "F_2", "w_1", "w_2")
+    assert (x1, x2) == (50.0, 110.0)
+    assert F1 == pytest.approx(118.0 - 49.0 * w1, abs=1e-9)
+    assert F2 == pytest.approx(90.0 - 2000.0 * w2, abs=1e-9) and F2 > 0
+    b = Slave(cat_fmu, "given", params={"catenary_file": str(short_cat), "f_cutoff_hz": F_CUT,
+                                        "n_pantographs": 2},
+              inputs={"x_1": x1, "x_2": x2, "F_1": F1, "F_2": F2}).init()
+    _close(b.get("w_1", "w_2"), [w1, w2])
+    c = Slave(cat_fmu, "weak", params={"catenary_file": str(short_cat), "f_cutoff_hz": F_CUT,
+                                       "n_pantographs": 2, **law, "x0_2": 51.0,
+                                       "F_static_2": 1.0}).init()
+    F1c, F2c, w1c, w2c = c.get("F_1", "F_2", "w_1", "w_2")
+    assert F2c == 0.0 and 1.0 - 2000.0 * w2c < 0     # lifted above its reach by pantograph 1
+    assert F1c == pytest.approx(118.0 - 49.0 * w1c, abs=1e-9)
+    for s in (a, b, c):
+        s.free()
+
+
+def test_lone_pantograph_rests_in_static_equilibrium(pan_fmu):
+    """Run alone with its defaults (nothing set, nothing connected), the pantograph rests pressed
+    against a rigid wire at the nominal height for 1 s: head height and contact force stay the
+    core's static ones (before: internal_contact was false, so F_contact_in = 0 and the head
+    rose to F_static/k2 = 2.4 m)."""
+    p = Slave(pan_fmu, "lone").init()
+    core = PantographCore(load_pantograph(None))
+    F0 = core.set_static(0.0, 50e3)
+    for _ in range(1000):
+        p.step()
+    y, F = p.get("y_head", "F_contact")
+    assert F == pytest.approx(F0, rel=1e-9) and 100.0 < F < 120.0
+    assert y == pytest.approx(core.y_head, abs=1e-12) and abs(y) < 0.01
+    p.free()
+
+
 def test_reset_gives_a_fresh_instance_with_default_parameters(pan_fmu):
-    p = Slave(pan_fmu, "pan", params={"internal_contact": True, "F_static": 90.0}).init()
+    p = Slave(pan_fmu, "pan", params={"internal_contact": False, "F_static": 90.0}).init()
     p.step()
     p.s.reset()
-    assert p.get("F_static", "internal_contact") == [120.0, 0]
+    assert p.get("F_static", "internal_contact") == [120.0, 1]
     p.set(internal_contact=True, F_static=100.0)
     p.s.setupExperiment(startTime=0.0)
     p.s.enterInitializationMode()
@@ -710,7 +783,8 @@ def test_no_abort_at_exit_over_50_processes(cat_fmu, pan_fmu, tmp_path):
 def _without_exit_hook(fmu: Fmu, dest: Path) -> Path:
     """A copy of the extracted FMU whose slave does not register the exit hook."""
     shutil.copytree(fmu.dir, dest)
-    slave = dest / "resources" / (FMUS[fmu.identifier][1])
+    package, module = FMUS[fmu.identifier]
+    slave = dest / "resources" / package / module
     text = slave.read_text()
     assert text.count("hook_exit(self.modelName)") == 1
     slave.write_text(text.replace("hook_exit(self.modelName)", "pass"))
