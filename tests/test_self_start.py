@@ -60,10 +60,16 @@ print(json.dumps({"law": law, "F_start": F_start, "rows": out.tolist()}))
 
 
 def _scenario(duration_s=None):
+    """EN 50318:2002 at 250 km/h, Jacobi 1 ms; a short run analyses the first span only (the
+    run must cover the analysis window)."""
     sc = en_scenario(250)
     sim = dataclasses.replace(sc.simulation, master="jacobi", macro_step_s=H,
                               duration_s=duration_s)
-    return dataclasses.replace(sc, simulation=sim)
+    sc = dataclasses.replace(sc, simulation=sim)
+    if duration_s is not None:
+        sc = dataclasses.replace(sc, analysis=dataclasses.replace(sc.analysis, start_m=0.0,
+                                                                  end_m=60.0))
+    return sc
 
 
 def _plain_loop(sc, n_steps: int) -> dict:
