@@ -15,7 +15,8 @@ BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 def _run(args) -> int:
     from . import metrics
-    from .run import Progress, check_scenario, compare, evaluate, format_comparison, write_outputs
+    from .run import (Progress, check_scenario, compare, evaluate, format_comparison, window_figures,
+                      write_outputs)
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -46,8 +47,13 @@ def _run(args) -> int:
         rows = compare(figures, mono_figs)
         main.run["compare_monolithic"] = rows
         main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
-    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat)
+    windows = window_figures(main, scenario, cat)
+    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat,
+                  windows=windows)
     print(metrics.format_table(figures, acceptance))
+    for w in windows or ():
+        print(f"\n{w['name']}: {w['start_m']:g} - {w['end_m']:g} m")
+        print(metrics.format_table(w["pantographs"]))
     if args.compare_monolithic:
         print(format_comparison(main.run["compare_monolithic"]))
     r = main.run

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from fmu_catenary import CatenaryModel, load_catenary
+from fmu_catenary.line import LineModel, PenaltyHeads, build_model, load_description, solve_contacts
 from fmu_pantograph import LumpedPantograph, load_pantograph
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 
@@ -29,24 +29,7 @@ def solve_penalty(y_free, comp, w_free, C, k_c):
     Head k: y = y_free + comp*F (comp < 0); wire: w = w_free + C @ F. F = k_c max(0, y - w).
     Solved exactly by an active-set loop (the matrix is an M-matrix-like SPD system).
     """
-    n = len(y_free)
-    if n == 1:
-        F = (y_free[0] - w_free[0]) / (1.0 / k_c[0] + C[0, 0] - comp[0])
-        return np.array([max(F, 0.0)])
-    active = np.ones(n, dtype=bool)
-    F = np.zeros(n)
-    for _ in range(4 * n + 2):
-        F[:] = 0.0
-        a = np.nonzero(active)[0]
-        if len(a):
-            A = C[np.ix_(a, a)] - np.diag(comp[a]) + np.diag(1.0 / k_c[a])
-            F[a] = np.linalg.solve(A, y_free[a] - w_free[a])
-        gap = y_free + comp * F - (w_free + C @ F)
-        new = (F > 0) | (~active & (gap > 0))
-        if np.array_equal(new, active) and np.all(F >= 0):
-            return np.maximum(F, 0.0)
-        active = new
-    return np.maximum(F, 0.0)
+    return solve_contacts(y_free, comp, np.arange(len(y_free)), w_free, C, k_c)
 
 
 def check_monolithic(scenario) -> None:
@@ -65,9 +48,9 @@ def run_monolithic(scenario, progress=None) -> RunResult:
     Only built-in pantographs (check_monolithic)."""
     check_monolithic(scenario)
     sim = scenario.simulation
-    cat = load_catenary(scenario.catenary_file)
+    cat = load_description(scenario.catenary_file)          # a catenary or a line
     t_setup = time.perf_counter()
-    model = CatenaryModel(cat, sim.f_cutoff_hz, n_pantographs=len(scenario.pantographs))
+    model = build_model(cat, sim.f_cutoff_hz, n_pantographs=len(scenario.pantographs))
     setup_s = time.perf_counter() - t_setup
     v = sim.speed_mps
     h = sim.macro_step_s
@@ -96,6 +79,9 @@ def run_monolithic(scenario, progress=None) -> RunResult:
 
     def contact(w_free, C):
         return solve_penalty(y_free, comp, w_free, C, k_c)
+
+    if isinstance(model, LineModel):        # contact points per (pantograph, wire)
+        contact = PenaltyHeads(y_free, comp, k_c)
 
     for i in range(1, n + 1):
         t = i * h

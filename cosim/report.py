@@ -84,7 +84,7 @@ def _exact_keys(d, keys: Sequence[str], where: str) -> dict:
 
 # --------------------------------------------------------------------------- metrics.json
 
-def write_metrics_json(path, pantographs, acceptance, run) -> None:
+def write_metrics_json(path, pantographs, acceptance, run, windows=None) -> None:
     """Write ``metrics.json`` per docs/architecture.md §2.
 
     ``pantographs``: sequence of mappings with exactly ``name`` and the eight figures
@@ -94,6 +94,9 @@ def write_metrics_json(path, pantographs, acceptance, run) -> None:
     (``wall_s``, ``simulated_s``, ``real_time_factor``, ``macro_step_s``, ``macro_steps``,
     ``modes_contact_wire``, ``modes_messenger``, ``master``). numpy scalars are converted;
     missing/unknown keys or non-finite numbers raise ValueError before anything is written.
+    ``windows`` (extension, lines of tension sections): None (key omitted) or a list of
+    ``{"name", "start_m", "end_m", "pantographs": [{"name", <figures>}]}``; a figure that
+    cannot be computed from the run (uplift without per-arm records) is ``null``.
     """
     if isinstance(pantographs, Mapping) or not isinstance(pantographs, Sequence):
         raise ValueError("pantographs must be a sequence of mappings")
@@ -116,6 +119,8 @@ def write_metrics_json(path, pantographs, acceptance, run) -> None:
     if not isinstance(run, Mapping):
         raise ValueError("run must be a mapping")
     doc["run"] = _plain(dict(run), "run")
+    if windows is not None:
+        doc["windows"] = _plain(list(windows), "windows")
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     _atomic_write_bytes(path, text.encode("utf-8"))
 
@@ -152,7 +157,8 @@ def write_timeseries_csv(path, columns: Mapping[str, np.ndarray]) -> None:
 # --------------------------------------------------------------------------- report.png
 
 def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=None,
-                     uplift_m=None, acceptance=None, title=None, dpi: int = 110) -> None:
+                     uplift_m=None, acceptance=None, title=None, dpi: int = 110,
+                     section_ends_m=(), overlaps_m=()) -> None:
     """Write a one-figure report, one column per pantograph.
 
     ``pantographs``: sequence of mappings with
@@ -162,7 +168,9 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
     ``support_x`` / ``dropper_x``: positions [m] drawn as solid grey / dotted vertical lines.
     ``window_m``: ``(start_m, end_m)`` analysis window, shaded. ``uplift_m``: optional
     (time × supports) support uplift [m] on the same samples, drawn in mm against each
-    pantograph's position. ``acceptance``: the :func:`cosim.metrics.evaluate_acceptance` dict
+    pantograph's position. ``section_ends_m``: first and last supports of the tension sections
+    of a line [m] (dashed black lines); ``overlaps_m``: their overlaps as (start_m, end_m),
+    shaded orange. ``acceptance``: the :func:`cosim.metrics.evaluate_acceptance` dict
     or None; panel 3 shows each pantograph's figures, ranges and OK/FAIL in green/red cells.
 
     matplotlib is optional for the package: RuntimeError if it is not installed. Uses the Agg
@@ -202,6 +210,13 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
             if window_m is not None:
                 ax.axvspan(float(window_m[0]), float(window_m[1]), color="tab:blue", alpha=0.10,
                            lw=0, label="analysis window" if ax is ax1 else None)
+            for k, (a, b) in enumerate(overlaps_m):
+                ax.axvspan(float(a), float(b), color="tab:orange", alpha=0.15, lw=0,
+                           label="overlap" if ax is ax1 and k == 0 else None)
+            if len(section_ends_m):
+                ax.vlines(np.asarray(section_ends_m, dtype=float), 0, 1, color="k", lw=1.2,
+                          ls="--", transform=ax.get_xaxis_transform(),
+                          label="section end" if ax is ax1 else None)
             # one collection per kind (hundreds of axvline artists make the figure slow)
             for xs, label, style in ((support_x, "support", dict(color="0.55", lw=0.9, ls="-")),
                                      (dropper_x, "dropper", dict(color="0.7", lw=0.6, ls=":"))):

@@ -13,17 +13,19 @@ import time
 from pathlib import Path
 
 
-from fmu_catenary import load_catenary
+from fmu_catenary.line import Line, extent, load_description
 
 from . import metrics, report
 from .scenario import check_against_catenary
 
 
 def check_scenario(scenario):
-    """Checks that need the catenary description (wave speed, section bounds); raises InputError."""
-    cat = load_catenary(scenario.catenary_file)
-    check_against_catenary(scenario, wave_speed_mps=cat.contact_wire.wave_speed_mps,
-                           section_start_m=0.0, section_end_m=cat.section_length_m)
+    """Checks that need the catenary description (wave speed, section bounds); raises InputError.
+    Returns the description: a catenary, or a line of tension sections (fmu_catenary.line)."""
+    cat = load_description(scenario.catenary_file)
+    start, end, wave_speed = extent(cat)
+    check_against_catenary(scenario, wave_speed_mps=wave_speed,
+                           section_start_m=start, section_end_m=end)
     return cat
 
 
@@ -46,15 +48,53 @@ def evaluate(result, scenario):
     return figures, acceptance
 
 
-def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, catenary=None):
+def line_windows(line, analysis):
+    """Analysis windows of a line, clipped to the scenario's window: each overlap, and each
+    section between its overlaps (its running part). [(name, start_m, end_m)] in line order."""
+    if not isinstance(line, Line):
+        return []
+    out = []
+    for i, s in enumerate(line.sections):
+        lo = line.overlaps[i - 1].end_m if i > 0 else s.start_m
+        hi = line.overlaps[i].start_m if i < len(line.overlaps) else s.end_m
+        out.append((f"section {s.name}", lo, hi))
+        if i < len(line.overlaps):
+            o = line.overlaps[i]
+            out.append((f"overlap {s.name}-{line.sections[o.second].name}", o.start_m, o.end_m))
+    clipped = [(n, max(a, analysis.start_m), min(b, analysis.end_m)) for n, a, b in out]
+    return [(n, a, b) for n, a, b in clipped if b > a]
+
+
+def window_figures(result, scenario, line):
+    """The figures of every pantograph over each window of :func:`line_windows` (metrics.json
+    "windows"). Uplift needs the per-arm record of a monolithic run; else it is None."""
+    per_arm = result.run.get("uplift_source") is None and result.uplift.shape[1] == len(result.support_x)
+    windows = []
+    for name, lo, hi in line_windows(line, scenario.analysis):
+        pants = []
+        for k, pname in enumerate(result.names):
+            fig = metrics.contact_figures(result.t, result.x[:, k], result.F[:, k], start_m=lo,
+                                          end_m=hi, lowpass_hz=scenario.analysis.lowpass_hz)
+            in_window = (result.x[:, k] >= lo) & (result.x[:, k] <= hi)
+            fig["uplift_max_mm"] = (metrics.uplift_max_mm(result.uplift, support_x=result.support_x,
+                                                          start_m=lo, end_m=hi, time_mask=in_window)
+                                    if per_arm else None)
+            pants.append({"name": pname, **{key: fig[key] for key in metrics.FIGURES}})
+        windows.append({"name": name, "start_m": lo, "end_m": hi, "pantographs": pants})
+    return windows or None
+
+
+def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, catenary=None,
+                  windows=None):
     """metrics.json, timeseries.csv and report.png, replacing ``out_dir`` atomically.
     ``catenary`` (the loaded description) gives the support and dropper lines of the plot; by
-    default they are the result's own (the co-simulation knows only the uplift it observed)."""
+    default they are the result's own (the co-simulation knows only the uplift it observed); a
+    line also gives its section ends and overlaps. ``windows``: window_figures() or None."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
     try:
-        report.write_metrics_json(tmp / "metrics.json", figures, acceptance, result.run)
+        report.write_metrics_json(tmp / "metrics.json", figures, acceptance, result.run, windows)
         cols = {"t_s": result.t}
         for k in range(len(result.names)):
             i = k + 1
@@ -74,7 +114,8 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
             report.write_report_png(tmp / "report.png", pants, support_x=sx,
                                     dropper_x=dx, window_m=(a.start_m, a.end_m),
                                     uplift_m=result.uplift, acceptance=acceptance,
-                                    title=f"{scenario.path.name}: {result.run.get('master')}")
+                                    title=f"{scenario.path.name}: {result.run.get('master')}",
+                                    **_line_marks(catenary))
         old = None
         if out_dir.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
@@ -86,6 +127,14 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
+
+
+def _line_marks(desc):
+    """Section ends and overlaps of a line for the report (nothing for one catenary)."""
+    if not isinstance(desc, Line):
+        return {}
+    return {"section_ends_m": sorted({x for s in desc.sections for x in (s.start_m, s.end_m)}),
+            "overlaps_m": [(o.start_m, o.end_m) for o in desc.overlaps]}
 
 
 class Progress:

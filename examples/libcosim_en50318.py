@@ -24,6 +24,16 @@ Run it (10-20 s on an idle 2-core machine, most of it the 8.64 s of simulated ti
     python examples/libcosim_en50318.py --compare       # ... and against modalcat run
     python examples/libcosim_en50318.py --json out.json # machine-readable (tests/test_libcosim.py)
 
+``--catenary-contact``: the pantograph in force-input mode (``internal_contact = false``) and the
+contact law in the catenary (``contact_on_catenary = true``, docs/lines.md), four plain
+connections: pantograph.x -> catenary.x_1, pantograph.y_head -> catenary.y_1,
+pantograph.v_head -> catenary.vy_1, catenary.F_contact_1_next -> pantograph.F_contact_in
+(libcosim hands over the values of the step's start, Jacobi: the head height is extrapolated
+with its velocity, the force to the step's end); plus the start value catenary.F_1 = F_static
+(the catenary starts pressed) and catenary.w_1 -> pantograph.w_wire, which in force-input mode
+only sets the pantograph's static start on the wire (its ground spring makes its absolute
+height matter; docs/lines.md).
+
 Start-up: libcosim leaves initialisation mode in all slaves at once, after exchanging the
 values the slaves report *in* initialisation mode.  Our FMUs report their static state for the
 inputs set so far while in initialisation mode, so the catenary starts loaded by the pantograph
@@ -64,7 +74,8 @@ NS = 1_000_000_000  # libcosim time unit: nanoseconds
 def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.0,
                  step_s: float = 0.5e-3, duration_s: float = 8.64, f_cutoff_hz: float = 60.0,
                  catenary_file: str = "", x0_m: float = 0.0,
-                 uplift_window: tuple[float, float] | None = (240.0, 360.0)) -> dict:
+                 uplift_window: tuple[float, float] | None = (240.0, 360.0),
+                 catenary_contact: bool = False) -> dict:
     """Co-simulate catenary + pantograph in libcosim; return the observed series.
 
     ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (cosim.build.cached_fmus()).
@@ -114,8 +125,12 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
     check(execution.integer_initial_value(cat, rc["n_pantographs"], 1), "catenary.n_pantographs")
     for name, value in (("speed_kmh", speed_kmh), ("F_static", F_static), ("x0", x0_m)):
         check(execution.real_initial_value(pan, rp[name], float(value)), f"P1.{name}")
-    check(execution.boolean_initial_value(pan, rp["internal_contact"], True),
+    check(execution.boolean_initial_value(pan, rp["internal_contact"], not catenary_contact),
           "P1.internal_contact")
+    if catenary_contact:
+        check(execution.boolean_initial_value(cat, rc["contact_on_catenary"], True),
+              "catenary.contact_on_catenary")
+        check(execution.real_initial_value(cat, rc["F_1"], float(F_static)), "catenary.F_1")
     if uplift_window and {"uplift_start_m", "uplift_end_m"} <= set(rc):
         # as modalcat run does: uplift_max covers only the registration arms in the window
         for name, value in zip(("uplift_start_m", "uplift_end_m"), uplift_window):
@@ -124,14 +139,20 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
         uplift_window = None
 
     # the three plain connections (connect_* return 0 on success)
-    for src, out, dst, inp in ((pan, rp["x"], cat, rc["x_1"]),
-                               (pan, rp["F_contact"], cat, rc["F_1"]),
-                               (cat, rc["w_1"], pan, rp["w_wire"])):
+    links = ((pan, rp["x"], cat, rc["x_1"]), (pan, rp["F_contact"], cat, rc["F_1"]),
+             (cat, rc["w_1"], pan, rp["w_wire"]))
+    if catenary_contact:   # the fourth link only sets the pantograph's static start height
+        links = ((pan, rp["x"], cat, rc["x_1"]), (pan, rp["y_head"], cat, rc["y_1"]),
+                 (pan, rp["v_head"], cat, rc["vy_1"]),
+                 (cat, rc["F_contact_1_next"], pan, rp["F_contact_in"]),
+                 (cat, rc["w_1"], pan, rp["w_wire"]))
+    for src, out, dst, inp in links:
         check(execution.connect_real_variables(src, out, dst, inp) == 0, "connect_real_variables")
 
     observer = CosimObserver.create_time_series(n + 1)
     check(execution.add_observer(observer), "add_observer")
-    signals = {"x": (pan, rp["x"]), "F": (pan, rp["F_contact"]), "y_head": (pan, rp["y_head"]),
+    force = (cat, rc["F_contact_1"]) if catenary_contact else (pan, rp["F_contact"])
+    signals = {"x": (pan, rp["x"]), "F": force, "y_head": (pan, rp["y_head"]),
                "w": (cat, rc["w_1"]), "uplift_max": (cat, rc["uplift_max"])}
     for index, vr in signals.values():
         check(observer.start_time_series(index, vr, CosimVariableType.REAL), "start_time_series")
@@ -223,6 +244,8 @@ def main(argv=None) -> int:
                         help="catenary modes kept [Hz] (default 60)")
     parser.add_argument("--catenary-file", default="",
                         help="catenary TOML (default: the built-in EN 50318:2002 catenary)")
+    parser.add_argument("--catenary-contact", action="store_true",
+                        help="pantograph in force-input mode, contact law in the catenary FMU")
     parser.add_argument("--fmu-dir", help="folder with ModalCatenary.fmu and "
                         "LumpedPantograph.fmu (default: cosim.build.cached_fmus())")
     args = parser.parse_args(argv)
@@ -235,7 +258,8 @@ def main(argv=None) -> int:
         fmus = cached_fmus()
 
     series = run_libcosim(fmus, duration_s=args.duration, step_s=args.step,
-                          f_cutoff_hz=args.f_cutoff, catenary_file=args.catenary_file)
+                          f_cutoff_hz=args.f_cutoff, catenary_file=args.catenary_file,
+                          catenary_contact=args.catenary_contact)
     if args.npz:
         np.savez(args.npz, **{k: v for k, v in series.items() if isinstance(v, np.ndarray)})
     full = args.duration * 250.0 / 3.6 >= 360.0 and not args.catenary_file

@@ -32,6 +32,10 @@ class Section:
     stagger_m: float = 0.2        # +- stagger at the registration arms [m] (Eq. 14)
     presag_per_span: float = 0.0  # mid-span presag / span length [-]
     gravity_mps2: float = 9.81
+    # design height of the contact wire above its nominal height at each support (n_spans + 1
+    # values, or none), linear between supports: the rise of an out-of-running wire in an
+    # overlap towards its anchor [mm]; the registration arms hold the wire at that height
+    support_rise_mm: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -143,9 +147,9 @@ def _build(cls, table: dict, where: str, file: str):
     kw = {}
     for key, value in table.items():
         name = f"{where}.{key}"
-        if key == "positions_m":
+        if key in ("positions_m", "support_rise_mm"):
             if not isinstance(value, list) or not all(_is_number(v) for v in value):
-                raise CatenaryInputError.at(file, name, value, "must be a list of numbers [m]")
+                raise CatenaryInputError.at(file, name, value, "must be a list of numbers [" + key.rsplit("_", 1)[1] + "]")
             if not all(math.isfinite(v) for v in value):
                 raise CatenaryInputError.at(file, name, value, "must be finite")
             kw[key] = tuple(float(v) for v in value)
@@ -223,6 +227,12 @@ def _check_geometry(cat: Catenary, file: str) -> None:
     if not 0 <= cat.registration_arms.mass_fraction <= 1:
         raise CatenaryInputError.at(file, "registration_arms.mass_fraction",
                                     cat.registration_arms.mass_fraction, "must be within [0, 1]")
+    rise = s.support_rise_mm
+    if rise and (len(rise) != s.n_spans + 1 or min(rise) < 0
+                 or max(rise) >= 1000 * s.encumbrance_m):
+        raise CatenaryInputError.at(file, "section.support_rise_mm", list(rise),
+                                    f"must be n_spans + 1 = {s.n_spans + 1} values in "
+                                    f"[0, 1000 * encumbrance_m) mm")
     if abs(s.presag_per_span) > 0.01:
         raise CatenaryInputError.at(file, "section.presag_per_span", s.presag_per_span,
                                     "must be within +-0.01 (1/100 of the span)")

@@ -5,6 +5,9 @@ outputs out.  The modal basis is built in exit_initialization_mode, after the ma
 parameters; the catenary then starts in static equilibrium under the forces F_k set before
 exitInitializationMode (CatenaryModel.set_static_contact: with F_k = 0 that is the dead-load state).
 do_step(t, h) takes the current inputs x_k, F_k as their values at the END of the step t + h.
+``catenary_file`` may also be a line file of several tension sections (fmu_catenary.line), and
+``contact_on_catenary`` = true replaces the force inputs F_k by the head heights y_k: the penalty
+contact (``contact_stiffness`` per wire) is then solved with the catenary step (docs/lines.md).
 Error reporting and the pythonfmu 0.7.0 work-arounds: fmu_catenary/fmi_support.py.
 """
 from __future__ import annotations
@@ -13,10 +16,10 @@ import math
 import operator
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
 
-from fmu_catenary import CatenaryModel, load_catenary
 from fmu_catenary.contract import N_MAX
+from fmu_catenary.line import LineModel, PenaltyHeads, as_line, build_model, load_description
 from fmu_catenary.fmi_support import SlaveSupport, describe, hook_exit
 
 
@@ -40,6 +43,16 @@ class ModalCatenary(SlaveSupport):
             setattr(self, f"F_{k}", 0.0)
             setattr(self, f"w_{k}", 0.0)
             setattr(self, f"v_{k}", 0.0)
+            setattr(self, f"y_{k}", 0.0)
+            setattr(self, f"vy_{k}", 0.0)
+            for name in (f"F_contact_{k}", f"F_contact_{k}_wire1", f"F_contact_{k}_wire2",
+                         f"F_contact_{k}_next"):
+                setattr(self, name, 0.0)
+        self.contact_on_catenary = False
+        self.contact_stiffness = 50e3
+        self._F_out_names = {n: [f"F_contact_{k}{w}" for w in ("", "_wire1", "_wire2")
+                                 for k in range(1, n + 1)] for n in range(1, N_MAX + 1)}
+        self._F_prev = None      # total forces of the previous communication point
         self.uplift_start_m = 0.0
         self.uplift_end_m = 1.0e9
         self.uplift_max = 0.0
@@ -56,7 +69,10 @@ class ModalCatenary(SlaveSupport):
         self._input_getter = (None, None)   # (n, getter of x_1..x_n, F_1..F_n)
         self._x_names = [f"x_{k}" for k in range(1, N_MAX + 1)]
         self._F_names = [f"F_{k}" for k in range(1, N_MAX + 1)]
+        self._y_names = [f"y_{k}" for k in range(1, N_MAX + 1)]
+        self._vy_names = [f"vy_{k}" for k in range(1, N_MAX + 1)]
         self._arms = None
+        self._y = [0.0]
         self._model = None
         self._built_with = None
         self._time = 0.0
@@ -77,6 +93,16 @@ class ModalCatenary(SlaveSupport):
         self.register_variable(Real(
             "uplift_end_m", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
             description="registration arms at x <= uplift_end_m count for uplift_max [m]"))
+        self.register_variable(Boolean(
+            "contact_on_catenary", causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed,
+            description="true: inputs y_k (head heights), the penalty contact is solved here and "
+                        "F_contact_k is its force; false: inputs F_k [-]"))
+        self.register_variable(Real(
+            "contact_stiffness", causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed,
+            description="penalty contact stiffness per wire k_c; with F_k inputs it shares a "
+                        "force among the wires of an overlap [N/m]"))
         for k in range(1, N_MAX + 1):
             self.register_variable(Real(
                 f"x_{k}", causality=Fmi2Causality.input,
@@ -86,6 +112,17 @@ class ModalCatenary(SlaveSupport):
                 f"F_{k}", causality=Fmi2Causality.input,
                 description=f"contact force of pantograph {k} on the contact wire at the end of "
                             f"the step, upward positive [N]"))
+            self.register_variable(Real(
+                f"y_{k}", causality=Fmi2Causality.input,
+                description=f"head height of pantograph {k} at the end of the step, relative to "
+                            f"the nominal contact-wire height, upward positive; used when "
+                            f"contact_on_catenary = true [m]"))
+            self.register_variable(Real(
+                f"vy_{k}", causality=Fmi2Causality.input,
+                description=f"head velocity of pantograph {k}: the head height at the end of the "
+                            f"step is taken as y_{k} + vy_{k} h; connect it when the master gives "
+                            f"y_{k} of the step's start (Jacobi), leave it 0 when y_{k} is that of "
+                            f"the step's end [m/s]"))
         for k in range(1, N_MAX + 1):
             self.register_variable(Real(
                 f"w_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
@@ -97,6 +134,20 @@ class ModalCatenary(SlaveSupport):
                 getter=self._output_getter(f"v_{k}"),
                 description=f"vertical velocity of the contact wire at x_{k}, upward positive "
                             f"[m/s]"))
+        for k in range(1, N_MAX + 1):
+            for name, what in ((f"F_contact_{k}", "total contact force"),
+                               (f"F_contact_{k}_wire1", "contact force on the first wire reached "
+                                                        "(along the line)"),
+                               (f"F_contact_{k}_wire2", "contact force on the second wire reached "
+                                                        "(in an overlap; else 0)"),
+                               (f"F_contact_{k}_next", "F_contact_k extrapolated linearly to the "
+                                                       "next communication point (2 F(t) - F(t-h)), "
+                                                       "for a Jacobi master's pantograph input")):
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                    getter=self._output_getter(name),
+                    description=f"{what} of pantograph {k} at the end of the step, upward on "
+                                f"the wire [N]"))
         self.register_variable(Real(
             "uplift_max", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
             description="largest uplift of the contact wire over its static height at the "
@@ -149,7 +200,13 @@ class ModalCatenary(SlaveSupport):
         """Build the model (if needed) and put it in static equilibrium under the inputs."""
         self._build()
         self._arms = None
-        self._model.set_static_contact(*self._xF)
+        model = self._model
+        if isinstance(model, LineModel):
+            model.k_split = float(self.contact_stiffness)
+        if self.contact_on_catenary and not any(f > 0 for f in self._xF[1]):
+            model.set_static_heads(self._xF[0], self._y, float(self.contact_stiffness))
+        else:             # catenary-side contact with start forces F_k > 0: static under them
+            model.set_static_contact(*self._xF)
         self._outputs()
 
     def _check_parameters(self) -> str | None:
@@ -164,16 +221,20 @@ class ModalCatenary(SlaveSupport):
                 return f"parameter {name} = {getattr(self, name)!r}: must be finite"
         if not isinstance(self.catenary_file, str):
             return f"parameter catenary_file = {self.catenary_file!r}: must be a string"
+        kc = self.contact_stiffness
+        if isinstance(kc, bool) or not isinstance(kc, (int, float)) or not (math.isfinite(kc) and kc > 0):
+            return f"parameter contact_stiffness = {kc!r}: must be finite and > 0 N/m"
         return None
 
     def _build(self) -> None:
         """(Re)build the modal model for the current parameters; raises on a bad catenary."""
-        key = (self.catenary_file, float(self.f_cutoff_hz), int(self.n_pantographs))
+        key = (self.catenary_file, float(self.f_cutoff_hz), int(self.n_pantographs),
+               bool(self.contact_on_catenary))
         if self._model is not None and self._built_with == key:
             return
         try:
-            cat = load_catenary(self.catenary_file or None)
-            model = CatenaryModel(cat, key[1], key[2])
+            desc = load_description(self.catenary_file or None)    # a catenary or a line
+            model = build_model(as_line(desc) if key[3] else desc, key[1], key[2])
         except ValueError as exc:  # CatenaryInputError names file, key and value
             raise ValueError(f"parameter catenary_file = {self.catenary_file!r}: {exc}") from None
         self._model, self._built_with = model, key
@@ -188,13 +249,16 @@ class ModalCatenary(SlaveSupport):
         if self._input_getter[0] != n:
             self._input_getter = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
         xF = self._input_getter[1](self)    # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
-        if not math.isfinite(sum(xF)):
+        y = [getattr(self, name) for name in self._y_names[:n]] if self.contact_on_catenary else [0.0]
+        vy = [getattr(self, name) for name in self._vy_names[:n]] if self.contact_on_catenary else [0.0]
+        if not math.isfinite(sum(xF) + sum(y) + sum(vy)):
             for k in range(1, n + 1):
-                for name in (f"x_{k}", f"F_{k}"):
+                for name in (f"x_{k}", f"F_{k}", f"y_{k}", f"vy_{k}"):
                     v = getattr(self, name)
                     if not math.isfinite(v):
                         return f"input {name} = {v!r}: must be finite"
         self._xF = (xF[:n], xF[n:])
+        self._y, self._vy = y, vy
         return None
 
     def _outputs(self) -> None:
@@ -206,11 +270,30 @@ class ModalCatenary(SlaveSupport):
         for name, value in zip(self._wv_names[len(w)], w.tolist() + v.tolist()):
             setattr(self, name, value)
         self.uplift_max = max(uplift.tolist(), default=0.0)
+        if isinstance(model, LineModel):
+            Fw = model.F_wire
+            values = Fw.sum(axis=1).tolist() + Fw[:, 0].tolist() + Fw[:, 1].tolist()
+        else:
+            F = list(self._xF[1])
+            values = F + F + [0.0] * len(F)
+        for name, value in zip(self._F_out_names[len(w)], values):
+            setattr(self, name, value)
+        F_now = values[:len(w)]
+        prev = F_now if self._F_prev is None or self._initializing else self._F_prev
+        for k, (f, p) in enumerate(zip(F_now, prev), start=1):
+            setattr(self, f"F_contact_{k}_next", 2.0 * f - p)
+        self._F_prev = F_now
         self.n_slack = slack = model.n_slack
         self.n_slack_real = float(slack)
 
     def _advance(self, dt: float) -> None:
-        self._model.step(dt, *self._xF)
+        if self.contact_on_catenary:
+            n = len(self._y)
+            y = [a + b * dt for a, b in zip(self._y, self._vy)]
+            self._model.step(dt, self._xF[0], contact=PenaltyHeads(
+                y, [0.0] * n, [float(self.contact_stiffness)] * n))
+        else:
+            self._model.step(dt, *self._xF)
 
     def _ready(self) -> bool:
         return self._model is not None
@@ -220,10 +303,12 @@ class ModalCatenary(SlaveSupport):
 
     # --- FMU state ------------------------------------------------------------------------
     def _core_state(self) -> dict:
-        return {"core": None if self._model is None else self._model.get_state(), "time": self._time}
+        return {"core": None if self._model is None else self._model.get_state(), "time": self._time,
+                "F_prev": self._F_prev}
 
     def _restore_core(self, extra: dict) -> None:
         self._time = float(extra["time"])
+        self._F_prev = extra.get("F_prev")
         if extra["core"] is None:
             self._model = None
             return

@@ -226,6 +226,9 @@ class CatenaryModel:
         m_cc = d.clamp_mass_contact_kg + d.mass_kg / 2
         fg = (-g * cw.mass_kg_per_m * self._wire_integral(self.contact, self.offset, self.offset + cat.section_length_m)
               - g * m_cc * self._Pd_c.sum(axis=1))
+        rise = np.asarray(s.support_rise_mm, dtype=float) * 1e-3
+        if len(rise):                         # arms clamped at the raised heights (overlaps)
+            fg = fg + k_arm * Pa @ rise
         Kc_fac = scipy.linalg.cho_factor(Kc)
         flex = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, self._Pd_c)      # Eq. 18 (inverse)
         y_g = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, fg)
@@ -241,7 +244,7 @@ class CatenaryModel:
         fu = self._f_up - self._Pd_u @ (self.T0 + g * m_cm)
         self.q_static_u = np.linalg.solve(Ku, fu)
         self.weight_contact_N = g * (cw.mass_kg_per_m * cat.section_length_m + m_cc * len(self.dropper_x))
-        self.arm_reactions_N = -k_arm * (Pa.T @ self.q_static_c)
+        self.arm_reactions_N = -k_arm * (Pa.T @ self.q_static_c - (rise if len(rise) else 0.0))
         w_c = self._Pd_c.T @ self.q_static_c
         w_u = self._Pd_u.T @ self.q_static_u
         self.dropper_length_m = s.encumbrance_m + w_u - w_c
@@ -260,10 +263,15 @@ class CatenaryModel:
             self.F_buckle = math.pi ** 2 * d.bending_stiffness_Nm2 / self.dropper_length_m ** 2
 
     def design_profile(self, x):
-        """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
+        """Design height of the contact wire at section positions x [m]: parabolic presag per span,
+        plus the support rises (``section.support_rise_mm``) interpolated linearly between supports."""
         s = self.cat.section
-        u = np.mod(np.asarray(x, dtype=float), s.span_length_m) / s.span_length_m
-        return -s.presag_per_span * s.span_length_m * 4 * u * (1 - u)
+        x = np.asarray(x, dtype=float)
+        u = np.mod(x, s.span_length_m) / s.span_length_m
+        h = -s.presag_per_span * s.span_length_m * 4 * u * (1 - u)
+        if s.support_rise_mm:
+            h = h + 1e-3 * np.interp(x, self.support_x, s.support_rise_mm)
+        return h
 
     def _eigen(self):
         """Eigenmodes of the linear catenary (all droppers linear), mass-normalised."""

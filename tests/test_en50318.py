@@ -53,12 +53,12 @@ def run_with(speed, overrides, **sim):
             d[table][key] = value
     cat = catenary_from_dict(d, "sensitivity")
     sc = scenario(speed, **sim)
-    original = mono.load_catenary
-    mono.load_catenary = lambda _path: cat
+    original = mono.load_description
+    mono.load_description = lambda _path: cat
     try:
         return evaluate(mono.run_monolithic(sc), sc)[0][0]
     finally:
-        mono.load_catenary = original
+        mono.load_description = original
 
 
 @pytest.fixture(scope="module")
