@@ -73,6 +73,8 @@ from xml.sax.saxutils import quoteattr
 
 from fmu_catenary import contract as cat_c
 
+from fmu_catenary.line import extent
+
 from .errors import InputError
 from .system import CATENARY_COMPONENT
 
@@ -223,7 +225,7 @@ def export_ssp(scenario, out_path: str | os.PathLike,
                                 "built-in and LumpedPantograph-contract FMUs, and "
                                 "displacement_in FMUs with a position output)")
     h, _warning = jacobi_step(scenario)
-    stop = n_steps_for(scenario, cat_desc.section_length_m) * float(scenario.simulation.macro_step_s)
+    stop = n_steps_for(scenario, extent(cat_desc)[1]) * float(scenario.simulation.macro_step_s)
 
     system = open_system(scenario, fmus, ordering="jacobi")
     try:

@@ -9,6 +9,11 @@ Parameters ``catenary_file`` (String; "" = the built-in EN 50318:2002 reference 
 ``x_k`` [m] (position along the section) and ``F_k`` [N] (contact force on the wire, upward
 positive); outputs ``w_k`` [m] (wire height at x_k relative to the nominal height, static sag
 included, upward positive) and ``v_k`` [m/s].
+
+Lines and catenary-side contact (docs/lines.md): ``catenary_file`` may be a line file; parameters
+``contact_on_catenary`` (Boolean) and ``contact_stiffness`` [N/m]; inputs ``y_k`` [m] (head
+height) and ``vy_k`` [m/s] (head velocity); outputs ``F_contact_k``, ``F_contact_k_wire1``,
+``F_contact_k_wire2`` and ``F_contact_k_next`` [N].
 """
 
 MODEL = "ModalCatenary"
@@ -46,3 +51,24 @@ def w(k: int) -> str:
 def v(k: int) -> str:
     """Output: vertical velocity of the contact wire at x_k [m/s]."""
     return f"v_{k}"
+
+
+#: Catenary-side contact (docs/lines.md).
+CONTACT_PARAMETERS = ("contact_on_catenary", "contact_stiffness")
+
+
+def y(k: int) -> str:
+    """Input (contact_on_catenary): head height of pantograph k, catenary frame [m]."""
+    return f"y_{k}"
+
+
+def vy(k: int) -> str:
+    """Input (contact_on_catenary): head velocity of pantograph k [m/s]."""
+    return f"vy_{k}"
+
+
+def F_contact(k: int, part: str = "") -> str:
+    """Output: contact force of pantograph k [N]; part "" (total), "_wire1", "_wire2" (first and
+    second wire reached along the line) or "_next" (extrapolated to the next communication
+    point)."""
+    return f"F_contact_{k}{part}"

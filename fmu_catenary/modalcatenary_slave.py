@@ -18,7 +18,7 @@ import operator
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
 
-from fmu_catenary.contract import N_MAX
+from fmu_catenary.contract import N_MAX, F_contact, vy, y
 from fmu_catenary.line import LineModel, PenaltyHeads, as_line, build_model, load_description
 from fmu_catenary.fmi_support import SlaveSupport, describe, hook_exit
 
@@ -50,7 +50,7 @@ class ModalCatenary(SlaveSupport):
                 setattr(self, name, 0.0)
         self.contact_on_catenary = False
         self.contact_stiffness = 50e3
-        self._F_out_names = {n: [f"F_contact_{k}{w}" for w in ("", "_wire1", "_wire2")
+        self._F_out_names = {n: [F_contact(k, w) for w in ("", "_wire1", "_wire2")
                                  for k in range(1, n + 1)] for n in range(1, N_MAX + 1)}
         self._F_prev = None      # total forces of the previous communication point
         self.uplift_start_m = 0.0
@@ -69,8 +69,8 @@ class ModalCatenary(SlaveSupport):
         self._input_getter = (None, None)   # (n, getter of x_1..x_n, F_1..F_n)
         self._x_names = [f"x_{k}" for k in range(1, N_MAX + 1)]
         self._F_names = [f"F_{k}" for k in range(1, N_MAX + 1)]
-        self._y_names = [f"y_{k}" for k in range(1, N_MAX + 1)]
-        self._vy_names = [f"vy_{k}" for k in range(1, N_MAX + 1)]
+        self._y_names = [y(k) for k in range(1, N_MAX + 1)]
+        self._vy_names = [vy(k) for k in range(1, N_MAX + 1)]
         self._arms = None
         self._y = [0.0]
         self._model = None
@@ -249,16 +249,16 @@ class ModalCatenary(SlaveSupport):
         if self._input_getter[0] != n:
             self._input_getter = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
         xF = self._input_getter[1](self)    # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
-        y = [getattr(self, name) for name in self._y_names[:n]] if self.contact_on_catenary else [0.0]
-        vy = [getattr(self, name) for name in self._vy_names[:n]] if self.contact_on_catenary else [0.0]
-        if not math.isfinite(sum(xF) + sum(y) + sum(vy)):
+        ys = [getattr(self, name) for name in self._y_names[:n]] if self.contact_on_catenary else [0.0]
+        vys = [getattr(self, name) for name in self._vy_names[:n]] if self.contact_on_catenary else [0.0]
+        if not math.isfinite(sum(xF) + sum(ys) + sum(vys)):
             for k in range(1, n + 1):
                 for name in (f"x_{k}", f"F_{k}", f"y_{k}", f"vy_{k}"):
                     v = getattr(self, name)
                     if not math.isfinite(v):
                         return f"input {name} = {v!r}: must be finite"
         self._xF = (xF[:n], xF[n:])
-        self._y, self._vy = y, vy
+        self._y, self._vy = ys, vys
         return None
 
     def _outputs(self) -> None:
@@ -289,9 +289,9 @@ class ModalCatenary(SlaveSupport):
     def _advance(self, dt: float) -> None:
         if self.contact_on_catenary:
             n = len(self._y)
-            y = [a + b * dt for a, b in zip(self._y, self._vy)]
+            heads = [a + b * dt for a, b in zip(self._y, self._vy)]
             self._model.step(dt, self._xF[0], contact=PenaltyHeads(
-                y, [0.0] * n, [float(self.contact_stiffness)] * n))
+                heads, [0.0] * n, [float(self.contact_stiffness)] * n))
         else:
             self._model.step(dt, *self._xF)
 
