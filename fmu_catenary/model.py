@@ -80,9 +80,15 @@ def _positions(x) -> np.ndarray:
 
 
 def design_profile(section, x):
-    """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
-    u = np.mod(np.asarray(x, dtype=float), section.span_length_m) / section.span_length_m
-    return -section.presag_per_span * section.span_length_m * 4 * u * (1 - u)
+    """Design height of the contact wire at section positions x [m]: parabolic presag per span,
+    plus the support rises (``section.support_rise_mm``) interpolated linearly between supports."""
+    x = np.asarray(x, dtype=float)
+    u = np.mod(x, section.span_length_m) / section.span_length_m
+    h = -section.presag_per_span * section.span_length_m * 4 * u * (1 - u)
+    if section.support_rise_mm:
+        supports = section.span_length_m * np.arange(section.n_spans + 1)
+        h = h + 1e-3 * np.interp(x, supports, section.support_rise_mm)
+    return h
 
 
 def eigen_low_rank_mass(w2, U, k, m):
@@ -321,6 +327,9 @@ class _Setup:
         m_cc = d.clamp_mass_contact_kg + d.mass_kg / 2
         fg = (-g * cw.mass_kg_per_m * self._wire_integral(self.contact, self.offset, self.offset + cat.section_length_m)
               - g * m_cc * self._Pd_c.sum(axis=1))
+        rise = np.asarray(s.support_rise_mm, dtype=float) * 1e-3
+        if len(rise):                         # arms clamped at the raised heights (overlaps)
+            fg = fg + k_arm * Pa @ rise
         Kc_fac = scipy.linalg.cho_factor(Kc)
         flex = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, self._Pd_c)      # Eq. 18 (inverse)
         y_g = self._Pd_c.T @ scipy.linalg.cho_solve(Kc_fac, fg)
@@ -338,7 +347,7 @@ class _Setup:
         fu = self._f_up - self._Pd_u @ (self.T0 + g * m_cm)
         self.q_static_u = np.linalg.solve(Ku, fu)
         self.weight_contact_N = g * (cw.mass_kg_per_m * cat.section_length_m + m_cc * len(self.dropper_x))
-        self.arm_reactions_N = -k_arm * (Pa.T @ self.q_static_c)
+        self.arm_reactions_N = -k_arm * (Pa.T @ self.q_static_c - (rise if len(rise) else 0.0))
         w_c = self._Pd_c.T @ self.q_static_c
         w_u = self._Pd_u.T @ self.q_static_u
         self.dropper_length_m = s.encumbrance_m + w_u - w_c
@@ -459,7 +468,7 @@ class CatenaryModel:
         self.reset()
 
     def design_profile(self, x):
-        """Design height of the contact wire at section positions x [m]: parabolic presag per span."""
+        """Design height of the contact wire at section positions x [m] (module function)."""
         return design_profile(self.cat.section, x)
 
     # ------------------------------------------------------------------ shape tables
