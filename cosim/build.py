@@ -17,9 +17,14 @@ honoured), keyed by a hash of the shipped sources, this file and the pythonfmu v
 that directory afterwards.  It builds into a temporary sibling directory and renames it into place
 (atomic), so concurrent runs never see half-written FMUs.  After a build it removes all but the
 ``KEEP_BUILDS`` most recently used builds (each about 1.4 MB), so upgrades do not pile up.
+Temporary build directories (``.build-<pid>.<host>-*`` in the cache, ``modalcat-build-*`` in
+$TMPDIR) of killed runs are removed by the next build.  A cache that cannot be written
+(read-only HOME) is not an error: the FMUs are built into a temporary directory of the process,
+with a one-line note.
 """
 from __future__ import annotations
 
+import atexit
 import hashlib
 import importlib.machinery
 import importlib.metadata
@@ -31,6 +36,8 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
+
+from . import tempdirs
 
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
 
@@ -137,18 +144,23 @@ def build_fmus(out_dir: str | os.PathLike, names: list[str] | None = None) -> di
     for name in names:
         if name not in FMUS:
             raise BuildError(f"unknown FMU {name!r} (known: {', '.join(FMUS)})")
-    partial = {name: out / f".{name}.{os.getpid()}.{threading.get_ident()}.fmu" for name in names}
+    for name in names:   # partial FMUs of killed builds
+        tempdirs.remove_dead(out, f".{name}.fmu-")
+    tag = f"{tempdirs.owner_tag()}-{threading.get_ident()}"
+    partial = {name: out / f".{name}.fmu-{tag}.fmu" for name in names}   # .fmu: a file
+    tmp = None
     try:
-        with tempfile.TemporaryDirectory(prefix="modalcat_build_") as tmp:
-            jobs = []
-            for name in names:
-                package, slave = FMUS[name]
-                script, pkg = _stage(name, package, slave, Path(tmp) / name)
-                jobs.append({"script": str(script), "dest": str(partial[name]),
-                             "package": str(pkg), "options": BUILD_OPTIONS})
-            env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-            proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(jobs)],
-                                  cwd=tmp, env=env, capture_output=True, text=True)
+        tempdirs.clean_temp_leftovers()
+        tmp = tempdirs.make_dir(tempfile.gettempdir(), "modalcat-build-")
+        jobs = []
+        for name in names:
+            package, slave = FMUS[name]
+            script, pkg = _stage(name, package, slave, tmp / name)
+            jobs.append({"script": str(script), "dest": str(partial[name]),
+                         "package": str(pkg), "options": BUILD_OPTIONS})
+        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+        proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(jobs)],
+                              cwd=tmp, env=env, capture_output=True, text=True)
         if proc.returncode != 0:
             tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
             raise BuildError(f"pythonfmu failed to build {', '.join(names)}:\n{tail}")
@@ -157,11 +169,14 @@ def build_fmus(out_dir: str | os.PathLike, names: list[str] | None = None) -> di
             if not partial[name].is_file():
                 raise BuildError(f"pythonfmu did not write {partial[name]}")
             result[name] = out / f"{name}.fmu"
+            os.chmod(partial[name], tempdirs.file_mode())
             os.replace(partial[name], result[name])   # readers never see a half-written FMU
         return result
     finally:
         for path in partial.values():
             path.unlink(missing_ok=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def default_cache_dir() -> Path:
@@ -201,8 +216,12 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
         except OSError:
             pass                        # a read-only cache still serves its FMUs
         return wanted
-    base.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=base))
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        tempdirs.remove_dead(base, ".build-")       # builds of killed runs
+        tmp = tempdirs.make_dir(base, ".build-")
+    except OSError as exc:
+        return _uncached_fmus(base, exc)
     try:
         build_fmus(tmp)
         if final.exists() and not all(p.is_file() for p in wanted.values()):
@@ -217,6 +236,23 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
             shutil.rmtree(tmp, ignore_errors=True)
     _prune(base)
     return wanted
+
+
+def _uncached_fmus(base: Path, exc: OSError) -> dict[str, Path]:
+    """Both FMUs built into a temporary directory of this process (removed at exit), when the
+    cache cannot be written; one note on stderr.  Raises InputError if $TMPDIR fails too."""
+    from .errors import InputError
+    print(f"modalcat: note: FMU cache {base} not writable ({exc.strerror or exc}); building "
+          "into a temporary directory (set XDG_CACHE_HOME to a writable directory to keep "
+          "the build)", file=sys.stderr)
+    try:
+        tmp = tempdirs.make_dir(tempfile.gettempdir(), "modalcat-build-")
+    except OSError as exc2:
+        raise InputError.at(tempfile.gettempdir(), reason="cannot build the FMUs: neither the "
+                            f"cache {base} nor this temporary directory is writable "
+                            f"({exc2.strerror or exc2})") from None
+    atexit.register(shutil.rmtree, tmp, True)
+    return build_fmus(tmp / source_hash())
 
 
 if __name__ == "__main__":  # python -m cosim.build [OUT_DIR]

@@ -2,32 +2,64 @@
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from pathlib import Path
 
 from fmu_catenary import CatenaryInputError
+from fmu_catenary.resources import MEMORY_LIMIT_ENV
 from fmu_pantograph import PantographInputError
 
+from .build import BuildError
 from .errors import InputError
 
 BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 
 def _run(args) -> int:
-    from . import metrics
-    from .run import (Progress, check_scenario, compare, evaluate, format_comparison, window_figures,
-                      write_outputs)
+    from . import tempdirs
+    from .run import check_output, check_scenario
     from .scenario import load_scenario
 
+    if args.memory_limit_gb is not None:     # read by every model set-up of this process
+        os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
+    tempdirs.clean_temp_leftovers()
     scenario = load_scenario(args.scenario)
     cat = check_scenario(scenario)
-    out = Path(args.out) if args.out else Path(scenario.output.dir)
-    if out.exists() and not out.is_dir():
-        raise InputError.at(str(args.out or scenario.path), "--out" if args.out else "output.dir",
-                            str(out), "exists and is not a directory")
     if args.monolithic or args.compare_monolithic:
         from .monolithic import check_monolithic
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
+    key, file = ("--out", "<command line>") if args.out else ("output.dir", str(scenario.path))
+    value = args.out or scenario.output.dir
+    out = check_output(value, file, key)
+    try:
+        lock = tempdirs.OutputLock(out).acquire()
+    except OSError as exc:
+        raise InputError.at(file, key, value, exc.strerror or str(exc)) from None
+    with lock:
+        return _run_checked(args, scenario, cat, out)
+
+
+def _catenary_input_error(exc, scenario):
+    """The catenary FMU refused its set-up: the core's own one-line reason if the catenary
+    description is the cause (the same message as on the --monolithic path), else None."""
+    if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
+        return None
+    from fmu_catenary import CatenaryModel, load_catenary
+    try:
+        CatenaryModel(load_catenary(scenario.catenary_file), scenario.simulation.f_cutoff_hz,
+                      n_pantographs=len(scenario.pantographs))
+    except CatenaryInputError as cause:
+        return cause
+    return None
+
+
+def _run_checked(args, scenario, cat, out) -> int:
+    from . import metrics
+    from .fmu import FmuError
+    from .run import Progress, compare, evaluate, format_comparison, window_figures, write_outputs
+
     results = {}
     if args.monolithic or args.compare_monolithic:
         from .monolithic import run_monolithic
@@ -37,8 +69,15 @@ def _run(args) -> int:
     if not args.monolithic:
         from .master import run_scenario_cosim
         bar = Progress("co-simulation")
-        results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
-                                              dropper_x=cat.dropper_x, ordering=args.master)
+        try:
+            results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
+                                                  dropper_x=cat.dropper_x,
+                                                  ordering=args.master)
+        except FmuError as exc:
+            cause = _catenary_input_error(exc, scenario)
+            if cause is not None:
+                raise cause from None
+            raise
         bar.done()
     main = results["monolithic" if args.monolithic else "cosim"]
     figures, acceptance = evaluate(main, scenario)
@@ -68,7 +107,11 @@ def _run(args) -> int:
 
 def _build(args) -> int:
     from .build import build_fmus
-    paths = build_fmus(Path(args.out))
+    try:
+        paths = build_fmus(Path(args.out))
+    except OSError as exc:
+        raise InputError.at("<command line>", "--out", args.out,
+                            f"cannot write there: {exc.strerror or exc}") from None
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0
@@ -105,6 +148,16 @@ def _study(args) -> int:
     return 0 if doc["summary"]["failed"] == 0 else 1
 
 
+def _positive_gb(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number of GB > 0")
+    return value
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="modalcat", description="Modal pantograph-catenary "
                                      "dynamics: FMI co-simulation and EN 50318 validation.")
@@ -121,6 +174,9 @@ def main(argv=None) -> int:
                    help="coupling algorithm, overriding the scenario's simulation.master")
     p.add_argument("--animate", action="store_true", help="also write animation.gif: the "
                    "contact-wire deflection with the moving pantograph(s) (from a monolithic run)")
+    p.add_argument("--memory-limit-gb", type=_positive_gb, metavar="GB",
+                   help=f"refuse a run whose estimated peak memory exceeds GB (default: "
+                   f"${MEMORY_LIMIT_ENV}, else half of the available memory)")
     p.set_defaults(func=_run)
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")
@@ -141,14 +197,43 @@ def main(argv=None) -> int:
     e.add_argument("out", help="the .ssp file to write")
     e.set_defaults(func=_export_ssp)
     args = parser.parse_args(argv)
+    from .fmu import cleanup_extracted
+    from .run import handle_signals, received_signal
+    handle_signals()
     try:
-        return args.func(args)
-    except BAD_INPUT as exc:
+        rc = args.func(args)
+    except BaseException as exc:
+        rc = _failure(exc)
+    finally:
+        handle_signals(armed=False)   # the clean-up below is not interrupted
+        cleanup_extracted()
+    signum = received_signal()
+    if signum is not None and rc == 0:   # it came when the work was done
+        print(f"modalcat: interrupted by {signal.Signals(signum).name} after the work was "
+              "complete", file=sys.stderr)
+        rc = 128 + signum
+    return rc
+
+
+def _failure(exc) -> int:
+    """One line on stderr and the exit status for an exception that ends a command."""
+    from .fmu import FmuError
+    from .run import received_signal
+    signum = received_signal()
+    if signum is not None:    # whatever it became on its way (an FMU reports a failed call)
+        print(f"modalcat: interrupted by {signal.Signals(signum).name}; no results written, "
+              "temporary files removed", file=sys.stderr)
+        return 128 + signum
+    if isinstance(exc, BAD_INPUT):
         print(f"modalcat: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    if isinstance(exc, KeyboardInterrupt):
         print("modalcat: interrupted", file=sys.stderr)
         return 130
+    if isinstance(exc, (FmuError, BuildError)):
+        print(f"modalcat: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+    raise exc
 
 
 if __name__ == "__main__":

@@ -39,7 +39,8 @@ only then.
 Process exit: loading an FMU installs :func:`cosim.fmu_exit.install_exit_guard`, against the
 pythonfmu 0.7 use-after-free at exit (docs/fmu_host.md).
 
-Extracted FMUs live under one temporary directory per process (``modalcat-fmus-*``), one
+Extracted FMUs live under one temporary directory per process (``modalcat-fmus-<pid>.<host>-*``,
+removed by the next process once its owner is dead, see cosim.tempdirs), one
 sub-directory per FMU file (keyed by absolute path, size and modification time, so a rebuilt FMU
 is extracted afresh), shared by all instances of that FMU.  :func:`cleanup_extracted` removes it;
 it is registered with :mod:`atexit` (a process that leaves through ``os._exit`` must call it
@@ -65,6 +66,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from . import tempdirs
 from .fmu_exit import install_exit_guard
 
 __all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
@@ -179,7 +181,8 @@ def _extract_root() -> str:
     path an FMU can live in (``uri_safe``): $TMPDIR (tempfile's choice), else /tmp, /var/tmp."""
     for base in (tempfile.gettempdir(), "/tmp", "/var/tmp"):
         if uri_safe(base) and os.path.isdir(base) and os.access(base, os.W_OK | os.X_OK):
-            return tempfile.mkdtemp(prefix="modalcat-fmus-", dir=base)
+            tempdirs.remove_dead(base, "modalcat-fmus-")     # of killed earlier runs
+            return str(tempdirs.make_dir(base, "modalcat-fmus-"))
     raise FmuError(f"no temporary directory to unpack FMUs into: {tempfile.gettempdir()!r} holds "
                    f"characters (non-ASCII, %, #) that pythonfmu FMUs cannot take in their "
                    f"resource path, and /tmp, /var/tmp are not writable; set TMPDIR to a plain path")
@@ -200,7 +203,7 @@ def _extract(path: str) -> tuple[tuple[str, int, int], str]:
         if _root is None or not os.path.isdir(_root):
             _root = _extract_root()
         stem = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem)   # keep the path uri_safe
-        target = tempfile.mkdtemp(prefix=stem + "-", dir=_root)
+        target = str(tempdirs.make_dir(_root, stem + "-"))
         try:
             extract(path, unzipdir=target)
         except BaseException:

@@ -1,32 +1,126 @@
-"""From a scenario to its results: run (co-simulation or monolithic), evaluate, write the outputs.
+"""From a scenario to its results: check, run (co-simulation or monolithic), evaluate, write.
 
-Outputs go to a temporary sibling directory that replaces the output directory only when every
-file is written, so a failed run never leaves something that looks like a result.
+Outputs go to a temporary sibling directory (``.NAME.tmp-<pid>.<host>-*``) that replaces the
+output directory in one atomic exchange only when every file is written, so a failed run never
+leaves something that looks like a result, and a reader sees the old or the new results, never a
+mixture (cosim.tempdirs).  Signals: :func:`handle_signals` turns SIGINT/SIGTERM into
+:class:`Interrupted`, raised once, and remembers the signal whatever code it lands in.
 """
 from __future__ import annotations
 
 import os
 import shutil
+import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 
+from fmu_catenary import resources
 from fmu_catenary.line import Line, extent, load_description
+from fmu_pantograph import PantographInputError
 
-from . import criteria, metrics, report
+from . import criteria, metrics, report, tempdirs
+from .errors import InputError
+from .results import n_steps_for
 from .scenario import check_against_catenary
 
 
 def check_scenario(scenario):
-    """Checks that need the catenary description (wave speed, section bounds); raises InputError.
-    Returns the description: a catenary, or a line of tension sections (fmu_catenary.line)."""
+    """Every check before the run that needs more than the scenario file: wave speed, section
+    bounds and duration, the built-in pantograph parameters, and the estimated memory
+    (fmu_catenary.resources; every tension section of a line) against the limits.  Raises
+    InputError naming the scenario file.  Returns the description: a catenary, or a line of
+    tension sections (fmu_catenary.line)."""
+    file = str(scenario.path)
     cat = load_description(scenario.catenary_file)
     start, end, wave_speed = extent(cat)
     check_against_catenary(scenario, wave_speed_mps=wave_speed,
                            section_start_m=start, section_end_m=end)
+    from .monolithic import builtin_pantograph
+    for k, p in enumerate(scenario.pantographs, start=1):
+        if p.mapping is None:
+            try:
+                builtin_pantograph(p.params, scenario.simulation.speed_kmh)
+            except PantographInputError as exc:   # "KEY = VALUE: reason"
+                raise InputError(f"{file}: [[pantograph]][{k}].params.{exc}") from None
+    sim = scenario.simulation
+    duration = n_steps_for(scenario, end) * sim.macro_step_s
+    sections = [s.catenary for s in cat.sections] if isinstance(cat, Line) else [cat]
+    try:
+        for section in sections:
+            resources.check(section, sim.f_cutoff_hz, len(scenario.pantographs),
+                            sim.macro_step_s, duration,
+                            where=f"{file}: simulation.f_cutoff_hz = {sim.f_cutoff_hz!r}",
+                            where_run=f"{file}: simulation.macro_step_s = {sim.macro_step_s!r}")
+    except resources.ResourceError as exc:
+        raise InputError(str(exc)) from None
     return cat
+
+
+def check_output(out_dir, file, key):
+    """Before the run: ``out_dir`` must be a directory or creatable, in a writable directory.
+    Creates its parents, removes the leftovers of dead runs beside it (tempdirs.repair_dir) and
+    returns the absolute path.  Raises InputError "FILE: KEY = VALUE: reason"."""
+    out = Path(os.path.abspath(Path(out_dir).expanduser()))
+
+    def bad(reason):
+        return InputError.at(file, key, str(out_dir), reason)
+
+    if os.path.lexists(out) and not out.is_dir():
+        raise bad("exists and is not a directory")
+    up = out.parent
+    while not os.path.lexists(up):
+        up = up.parent
+    if not up.is_dir():
+        raise bad(f"is under {up}, which is not a directory")
+    try:
+        tempdirs.make_dir(up, ".modalcat-probe-").rmdir()
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise bad(f"cannot write in {up}: {exc.strerror or exc}") from None
+    tempdirs.repair_dir(out)
+    return out
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived (``signum``); exit status 128 + signum."""
+
+    def __init__(self, signum):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Signals:
+    received: int | None = None
+    armed = True
+
+
+def handle_signals(armed: bool = True) -> None:
+    """SIGINT and SIGTERM: remember the first one and raise Interrupted once, where the main
+    thread runs (``armed``), or only remember it (during the final clean-up)."""
+    _Signals.armed = armed
+
+    def on_signal(signum, frame):
+        if _Signals.received is None:
+            _Signals.received = signum
+            if _Signals.armed:
+                raise Interrupted(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+
+
+def received_signal() -> int | None:
+    """The signal received since handle_signals(), or None."""
+    return _Signals.received
+
+
+def raise_if_interrupted() -> None:
+    """Raise Interrupted if a signal came (in case the code it landed in swallowed it: an FMU
+    reports a Python exception as a failed call)."""
+    if _Signals.received is not None:
+        raise Interrupted(_Signals.received)
 
 
 def evaluate(result, scenario):
@@ -96,9 +190,9 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
     ``catenary`` (the loaded description) gives the support and dropper lines of the plot; by
     default they are the result's own (the co-simulation knows only the uplift it observed); a
     line also gives its section ends and overlaps. ``windows``: window_figures() or None."""
-    out_dir = Path(out_dir)
+    out_dir = Path(os.path.abspath(out_dir))
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    tmp = tempdirs.make_dir(out_dir.parent, f".{out_dir.name}.tmp-")
     try:
         report.write_metrics_json(tmp / "metrics.json", figures, acceptance, result.run, windows)
         cols = {"t_s": result.t}
@@ -123,13 +217,8 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
                                     title=f"{scenario.path.name}: {result.run.get('master')}",
                                     parameters=run_parameters(scenario, result),
                                     **_line_marks(catenary))
-        old = None
-        if out_dir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
-            os.replace(out_dir, old / out_dir.name)
-        os.replace(tmp, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        raise_if_interrupted()
+        tempdirs.replace_dir(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -181,7 +270,8 @@ def _line_marks(desc):
 
 
 class Progress:
-    """A one-line progress bar on stderr (only on a terminal, and only after 2 s)."""
+    """A one-line progress bar on stderr (only on a terminal, and only after 2 s); raises
+    Interrupted if a signal came."""
 
     def __init__(self, label, stream=None):
         stream = sys.stderr if stream is None else stream     # the stderr of now, not of import
@@ -190,6 +280,7 @@ class Progress:
         self.shown = False
 
     def __call__(self, fraction):
+        raise_if_interrupted()
         if not self.enabled or time.perf_counter() - self.t0 < 2.0:
             return
         n = int(30 * fraction)

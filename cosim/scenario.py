@@ -9,10 +9,11 @@ File format (all keys; units in the key names)::
 
     [simulation]
     speed_kmh    = 250.0        # required, > 0            train speed [km/h]
-    macro_step_s = 0.5e-3       # default 0.5e-3, > 0      co-simulation communication step [s]
+    macro_step_s = 0.5e-3       # default 0.5e-3, 1e-7..1  co-simulation communication step [s]
     f_cutoff_hz  = 60.0         # default 60, > 0          highest catenary mode kept [Hz]
     duration_s   = 2.0          # optional, > 0            default: until the first pantograph
-                                #                          reaches the end of the section
+                                #                          reaches the end of the section (a longer
+                                #                          duration is refused)
     master       = "jacobi"     # "jacobi" | "gauss-seidel"
 
     [catenary]                  # optional table
@@ -99,6 +100,7 @@ __all__ = [
     "load_scenario", "check_against_catenary",
     "PANTOGRAPH_PARAM_KEYS", "KNOWN_STANDARDS", "MASTERS", "MAPPING_MODES",
     "DEFAULT_ANALYSIS_START_M", "DEFAULT_ANALYSIS_END_M", "DEFAULT_LOWPASS_HZ", "MAX_PANTOGRAPHS",
+    "MACRO_STEP_BOUNDS_S",
 ]
 
 MAX_PANTOGRAPHS = N_MAX
@@ -115,6 +117,9 @@ DEFAULT_ANALYSIS_START_M = 240.0   # spans 5-6 of the built-in 10 x 60 m section
 DEFAULT_ANALYSIS_END_M = 360.0
 DEFAULT_LOWPASS_HZ = 20.0
 DEFAULT_MACRO_STEP_S = 0.5e-3
+#: Accepted macro steps [s], the step bounds the FMUs accept (finer steps resolve nothing the
+#: modes below any affordable cutoff carry; coarser ones miss the dropper spacing at speed).
+MACRO_STEP_BOUNDS_S = (1e-7, 1.0)
 DEFAULT_F_CUTOFF_HZ = 60.0
 BUILTIN = "builtin"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
@@ -345,11 +350,20 @@ def _simulation(r: _Reader, data: dict) -> Simulation:
     r.keys(t, _SIMULATION_KEYS, p)
     return Simulation(
         speed_kmh=r.number(t, "speed_kmh", p, positive=True),
-        macro_step_s=r.number(t, "macro_step_s", p, DEFAULT_MACRO_STEP_S, positive=True),
+        macro_step_s=_macro_step(r, t, p),
         f_cutoff_hz=r.number(t, "f_cutoff_hz", p, DEFAULT_F_CUTOFF_HZ, positive=True),
         duration_s=r.number(t, "duration_s", p, None, positive=True),
         master=r.string(t, "master", p, "jacobi", choices=MASTERS),
     )
+
+
+def _macro_step(r: _Reader, t: dict, p: str) -> float:
+    h = r.number(t, "macro_step_s", p, DEFAULT_MACRO_STEP_S, positive=True)
+    lo, hi = MACRO_STEP_BOUNDS_S
+    if not lo <= h <= hi:
+        raise r.error(p + "macro_step_s", t["macro_step_s"],
+                      f"must be within [{lo:g}, {hi:g}] s (the step bounds of the FMUs)")
+    return h
 
 
 def _catenary(r: _Reader, data: dict) -> str | None:
@@ -516,8 +530,9 @@ def check_against_catenary(scenario: Scenario, *, wave_speed_mps: float,
     """Checks that need the catenary, made by the caller once it is loaded.
 
     Raises InputError (naming the scenario file) if the speed is not below the contact wire's wave
-    speed, if the analysis window is not inside [section_start_m, section_end_m], or if a
-    pantograph starts outside the section.
+    speed, if the analysis window is not inside [section_start_m, section_end_m], if a
+    pantograph starts outside the section, or if ``duration_s`` takes a pantograph past the
+    section end.
     """
     file = str(scenario.path)
     sim = scenario.simulation
@@ -537,3 +552,11 @@ def check_against_catenary(scenario: Scenario, *, wave_speed_mps: float,
             raise InputError.at(file, f"[[pantograph]][{k}].x0_m", p.x0_m,
                                 f"outside the section [{section_start_m:.6g}, "
                                 f"{section_end_m:.6g}) m")
+    if sim.duration_s is not None:
+        lead = max(p.x0_m for p in scenario.pantographs)
+        reach = lead + sim.speed_mps * sim.duration_s
+        if reach > section_end_m * (1 + 1e-12):
+            raise InputError.at(file, "simulation.duration_s", sim.duration_s,
+                                f"runs past the section: the leading pantograph would reach "
+                                f"x = {reach:.6g} m > section end {section_end_m:.6g} m (at most "
+                                f"{(section_end_m - lead) / sim.speed_mps:.6g} s)")

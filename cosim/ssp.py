@@ -75,6 +75,7 @@ from fmu_catenary import contract as cat_c
 
 from fmu_catenary.line import extent
 
+from . import tempdirs
 from .errors import InputError
 from .system import CATENARY_COMPONENT
 
@@ -238,7 +239,9 @@ def export_ssp(scenario, out_path: str | os.PathLike,
         system.close()
 
     ssd = _ssd_text(scenario, list(components.values()), system.connections, stop, h)
-    tmp = Path(tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)[1])
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    tmp = Path(tmp)
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("SystemStructure.ssd", ssd)
@@ -246,6 +249,7 @@ def export_ssp(scenario, out_path: str | os.PathLike,
                 zf.write(path, "resources/" + name, compress_type=zipfile.ZIP_STORED)
         if catenary_copy is not None:
             shutil.copyfile(scenario.catenary_file, catenary_copy)
+        os.chmod(tmp, tempdirs.file_mode())     # mkstemp gives 0600: the user's umask instead
         os.replace(tmp, out)
     except OSError as exc:
         raise InputError.at(str(out_path), reason=f"cannot write the package: "

@@ -223,6 +223,9 @@ def _check_geometry(cat: Catenary, file: str) -> None:
     if s.n_spans < 1:
         raise CatenaryInputError.at(file, "section.n_spans", s.n_spans, "must be >= 1")
     pos = d.positions_m
+    if not pos:
+        raise CatenaryInputError.at(file, "droppers.positions_m", [], "no droppers: at least one "
+                                    "per span carries the contact wire from the messenger")
     if list(pos) != sorted(pos) or len(set(pos)) != len(pos):
         raise CatenaryInputError.at(file, "droppers.positions_m", list(pos), "must be strictly increasing")
     if pos and (pos[0] <= 0 or pos[-1] >= s.span_length_m):

@@ -49,6 +49,7 @@ import scipy.linalg
 from . import setup_cache, threads
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
+from .resources import check as check_resources
 
 
 def expm_stack(A):
@@ -436,6 +437,7 @@ class CatenaryModel:
             raise CatenaryInputError(f"n_pantographs = {n_pantographs!r}: must be an integer 1-4")
         if not (math.isfinite(f_cutoff_hz) and f_cutoff_hz > 0):
             raise CatenaryInputError(f"f_cutoff_hz = {f_cutoff_hz!r}: must be finite and > 0 Hz")
+        check_resources(cat, f_cutoff_hz, n_pantographs)   # ResourceError before any allocation
         try:
             step_threads, setup_threads = threads.step_threads(), threads.setup_threads()
         except ValueError as exc:

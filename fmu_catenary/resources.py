@@ -1,0 +1,197 @@
+"""Resources of a catenary model and of a run, known before they are spent (numpy-free).
+
+:func:`estimate` gives, from the catenary description, the cutoff and the number of pantographs
+(and, for a run, the macro step and the duration), the number of modes, the peak memory of the
+model set-up, the number of steps and the memory of the recorded series.  :func:`check` refuses
+(:class:`ResourceError`, one line with the estimate and the limit) what exceeds a limit:
+
+- memory: ``MODALCAT_MEMORY_LIMIT_GB`` (environment, GB = 1e9 bytes) if set, else half of the
+  machine's available memory (``MemAvailable`` of /proc/meminfo, else ``MemTotal``, else 4 GB):
+  the other half is left to the rest of the machine and to the error of the estimate;
+- modes: ``MODALCAT_MAX_MODES`` if set, else 8000 (all wires together).  The coupled
+  eigenproblem costs ~n^3 (2.7 s at 1248 modes, so ~10 min at 8000 on this 2-core machine),
+  far beyond the cutoffs a pantograph study needs (60 Hz: 1248 modes for 10 spans, 2953 for 25);
+  without it a 3-span section at 1e4 Hz (11162 modes, 7.6 GB) would fit the memory and compute
+  for an hour;
+- a cutoff below the first mode of the contact wire or the messenger (no modes) is refused too.
+
+Mode count: a clamped-clamped tensioned beam (``modes.BeamModes``) has trig wavenumbers with
+a_n (l - 2/b_n) = n pi to first order in a/b (the clamped ends shift the phase by 2 a/b), so the
+modes below the cutoff number floor(a_max (l - 2/b_max) / pi), with a_max, b_max those of the
+cutoff frequency.  That is exact for the EN 50318:2002 catenary: 680 + 568 modes at 60 Hz,
+235 + 195 at 20 Hz, 1849 + 1572 at 200 Hz.
+
+Memory (float64 arrays of ``model.CatenaryModel``; n = all modes, n_c contact-wire modes, n_g
+points of the shape-table grid): the set-up peaks either in the coupled eigenproblem (K, M,
+their element terms, the LAPACK work space and the eigenvectors: about 6 n^2 values) or while the
+shape tables are built (eigenvectors n^2, the table n_g x 2 x (n + 1), one product n_g x n, and the
+wire shapes and slopes 2 n_c x n_g).  The process peak is an interpreter base (Python, numpy,
+scipy: ~80 MB) plus 1.25 times that array peak (allocator and BLAS buffers): measured peak RSS
+272 MB for 10 spans at 60 Hz (estimate 0.28 GB), about 1 GB for 25 spans.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+from .description import Catenary, CatenaryInputError
+
+__all__ = ["ResourceError", "Estimate", "estimate", "check", "memory_limit", "mode_limit",
+           "mode_count", "MEMORY_LIMIT_ENV", "MAX_MODES_ENV", "MAX_MODES", "TABLE_DX_M"]
+
+MEMORY_LIMIT_ENV = "MODALCAT_MEMORY_LIMIT_GB"
+MAX_MODES_ENV = "MODALCAT_MAX_MODES"
+MAX_MODES = 8000            # default limit of all modes together (set-up time grows as n^3)
+TABLE_DX_M = 0.2            # shape-table grid spacing of model.py [m]
+BASE_BYTES = 80e6           # interpreter with numpy and scipy imported [bytes]
+OVERHEAD = 1.25             # process peak / array peak above the base (measured)
+_GB = 1e9
+
+
+class ResourceError(CatenaryInputError):
+    """A model or run whose estimated memory exceeds the limit (bad input: exit 2 in the CLI)."""
+
+
+def mode_count(length_m: float, tension_N: float, EI_Nm2: float, mass_kg_per_m: float,
+               f_cutoff_hz: float) -> int:
+    """Clamped-clamped modes of a tensioned beam below ``f_cutoff_hz`` (see the module doc)."""
+    s = tension_N / EI_Nm2
+    omega = 2 * math.pi * f_cutoff_hz
+    a = math.sqrt((-s + math.sqrt(s * s + 4 * mass_kg_per_m * omega ** 2 / EI_Nm2)) / 2)
+    b = math.sqrt(a * a + s)
+    return max(0, math.floor(a * (length_m - 2 / b) / math.pi))
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Estimated resources: modes, model and recorder memory [bytes], macro steps."""
+    modes_contact: int
+    modes_messenger: int
+    modes_stitch: int           # all stitch-wire coordinates (modes + 2 end heights each)
+    model_bytes: float          # set-up peak of the model, above the interpreter base
+    steps: int = 0              # macro steps of the run (0: no run given)
+    recorder_bytes: float = 0.0  # recorded series and their CSV output
+
+    @property
+    def n_modes(self) -> int:
+        return self.modes_contact + self.modes_messenger + self.modes_stitch
+
+    @property
+    def total_bytes(self) -> float:
+        """Estimated peak memory of the process [bytes]."""
+        return BASE_BYTES + self.model_bytes + self.recorder_bytes
+
+
+def estimate(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
+             macro_step_s: float | None = None, duration_s: float | None = None) -> Estimate:
+    """Modes, memory and steps of ``CatenaryModel(cat, f_cutoff_hz, n_pantographs)`` and, with
+    ``macro_step_s`` and ``duration_s`` [s], of a run recording every macro step."""
+    s, cw, mw = cat.section, cat.contact_wire, cat.messenger
+    l_c = cat.section_length_m + 2 * s.extra_spans * s.span_length_m
+    n_c = mode_count(l_c, cw.tension_N, cw.EI_Nm2, cw.mass_kg_per_m, f_cutoff_hz)
+    n_m = mode_count(cat.section_length_m, mw.tension_N, mw.EI_Nm2, mw.mass_kg_per_m, f_cutoff_hz)
+    n_st = 0
+    for sw in cat.stitch_wires[:1]:   # one at every interior support
+        n_st = (s.n_spans - 1) * (2 + mode_count(sw.length_m, sw.tension_N, sw.EI_Nm2,
+                                                 sw.mass_kg_per_m, f_cutoff_hz))
+    n = n_c + n_m + n_st
+    n_g = max(1, round(l_c / TABLE_DX_M)) + 1
+    eigen = 6.0 * n * n
+    tables = n * n + 2.0 * n_g * (n + 1) + n_g * n + 2.0 * n_c * n_g
+    model = OVERHEAD * 8.0 * max(eigen, tables)
+    steps, recorder = 0, 0.0
+    if macro_step_s and duration_s:
+        steps = max(1, math.floor(duration_s / macro_step_s + 1e-9))
+        n_p = n_pantographs
+        # recorder: t, x/F/w/y_head per pantograph, uplift per support, slack count (8 bytes
+        # each); CSV: t, 4 per pantograph, uplift, slack as stacked floats and ~20-byte text twice
+        per_sample = 8.0 * (2 + 4 * n_p + s.n_spans + 1) + 48.0 * (3 + 4 * n_p)
+        recorder = per_sample * (steps + 1)
+    return Estimate(n_c, n_m, n_st, model, steps, recorder)
+
+
+def _env_number(name: str) -> float | None:
+    """Positive number from the environment variable ``name``, None if unset."""
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ResourceError(f"environment: {name} = {text!r}: must be a number > 0")
+    return value
+
+
+def mode_limit() -> tuple[int, str]:
+    """(most modes, where it comes from): $MODALCAT_MAX_MODES, else MAX_MODES."""
+    value = _env_number(MAX_MODES_ENV)
+    if value is not None:
+        return int(value), MAX_MODES_ENV
+    return MAX_MODES, f"default: the eigenproblem costs ~n^3, about 10 min at {MAX_MODES} " \
+                      f"modes on 2 cores; set {MAX_MODES_ENV} to change it"
+
+
+def _meminfo_bytes(key: str) -> float | None:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return float(line.split()[1]) * 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def memory_limit() -> tuple[float, str]:
+    """(limit [bytes], where it comes from): $MODALCAT_MEMORY_LIMIT_GB, else half of the
+    available memory.  A malformed variable raises ResourceError."""
+    gb = _env_number(MEMORY_LIMIT_ENV)
+    if gb is not None:
+        return gb * _GB, MEMORY_LIMIT_ENV
+    for key in ("MemAvailable", "MemTotal"):
+        avail = _meminfo_bytes(key)
+        if avail:
+            return 0.5 * avail, f"half of {key}; set {MEMORY_LIMIT_ENV} to change it"
+    return 4 * _GB, f"default; set {MEMORY_LIMIT_ENV} to change it"
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / _GB:.3g} GB" if n_bytes >= 0.1 * _GB else f"{n_bytes / 1e6:.3g} MB"
+
+
+def _modes(est: Estimate) -> str:
+    text = f"{est.n_modes} modes: {est.modes_contact} contact wire + {est.modes_messenger} messenger"
+    return text + (f" + {est.modes_stitch} stitch wires" if est.modes_stitch else "")
+
+
+def describe(est: Estimate) -> str:
+    """'0.288 GB (1248 modes: 680 contact wire + 568 messenger, 17281 steps recording 8.16 MB)'."""
+    steps = f", {est.steps} steps recording {_size(est.recorder_bytes)}" if est.steps else ""
+    return f"{_size(est.total_bytes)} ({_modes(est)}{steps})"
+
+
+def check(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
+          macro_step_s: float | None = None, duration_s: float | None = None,
+          where: str | None = None, where_run: str | None = None) -> Estimate:
+    """The estimate, or ResourceError if it exceeds :func:`mode_limit` or :func:`memory_limit`.
+    ``where`` ("FILE: KEY = VALUE") starts the message (default: the catenary file and the
+    cutoff); ``where_run`` instead when the recorded series dominate the memory."""
+    est = estimate(cat, f_cutoff_hz, n_pantographs, macro_step_s, duration_s)
+    where = where or f"{cat.source}: f_cutoff_hz = {f_cutoff_hz!r}"
+    if est.modes_contact < 1 or est.modes_messenger < 1:
+        raise ResourceError(f"{where}: below the first mode of the contact wire or the "
+                            f"messenger ({_modes(est)})")
+    max_modes, source = mode_limit()
+    if est.n_modes > max_modes:
+        raise ResourceError(f"{where}: {_modes(est)}, more than the limit of {max_modes} "
+                            f"({source})")
+    limit, source = memory_limit()
+    if est.total_bytes > limit:
+        if where_run and est.recorder_bytes > est.model_bytes:
+            where = where_run
+        raise ResourceError(f"{where}: needs an estimated {describe(est)}, above the memory "
+                            f"limit {_size(limit)} ({source})")
+    return est
