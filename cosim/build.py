@@ -210,6 +210,7 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
     base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     final = base / source_hash()
     wanted = {name: final / f"{name}.fmu" for name in FMUS}
+    tempdirs.remove_dead(base, ".build-")           # builds of killed runs
     if all(p.is_file() for p in wanted.values()):
         try:
             os.utime(final)             # most recently used: kept by _prune
@@ -218,7 +219,6 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
         return wanted
     try:
         base.mkdir(parents=True, exist_ok=True)
-        tempdirs.remove_dead(base, ".build-")       # builds of killed runs
         tmp = tempdirs.make_dir(base, ".build-")
     except OSError as exc:
         return _uncached_fmus(base, exc)

@@ -37,8 +37,35 @@ def _run(args) -> int:
         lock = tempdirs.OutputLock(out).acquire()
     except OSError as exc:
         raise InputError.at(file, key, value, exc.strerror or str(exc)) from None
+    if not args.no_plot:
+        _matplotlib_config_dir()
     with lock:
         return _run_checked(args, scenario, cat, out)
+
+
+def _matplotlib_config_dir() -> None:
+    """A temporary MPLCONFIGDIR (removed at exit) when matplotlib's default configuration or
+    cache directory is not writable (read-only HOME or cache), instead of its two-line warning."""
+    import atexit
+    import shutil
+    import tempfile
+
+    from . import tempdirs
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    home = Path.home()
+    try:
+        for base, default in (("XDG_CONFIG_HOME", ".config"), ("XDG_CACHE_HOME", ".cache")):
+            d = Path(os.environ.get(base) or home / default) / "matplotlib"
+            d.mkdir(parents=True, exist_ok=True)
+            if not os.access(d, os.W_OK):
+                raise PermissionError(d)
+        return
+    except OSError:
+        pass
+    tmp = tempdirs.make_dir(tempfile.gettempdir(), "modalcat-mpl-")
+    atexit.register(shutil.rmtree, tmp, True)
+    os.environ["MPLCONFIGDIR"] = str(tmp)
 
 
 def _catenary_input_error(exc, scenario):

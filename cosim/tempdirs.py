@@ -32,8 +32,9 @@ from pathlib import Path
 __all__ = ["owner_tag", "make_dir", "remove_dead", "file_mode", "replace_dir", "repair_dir", "OutputLock",
            "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES"]
 
-#: prefixes of our temporary directories in $TMPDIR (extracted FMUs, fallback FMU builds)
-TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-")
+#: prefixes of our temporary directories in $TMPDIR (extracted FMUs, FMU builds, matplotlib
+#: configuration when HOME is read-only)
+TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-", "modalcat-mpl-")
 _umask_lock = threading.Lock()
 
 
