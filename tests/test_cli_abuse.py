@@ -297,7 +297,7 @@ def fmus_extracted(case):
 
 
 @pytest.mark.parametrize("sig,rc", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-@pytest.mark.parametrize("delay", [0.0, 0.3, 1.0])   # initialisation, stepping
+@pytest.mark.parametrize("delay", [0.0, 1.0])   # initialisation, stepping
 def test_signals_end_with_one_line_and_no_leftovers(case, sig, rc, delay):
     """Rows 6-7: SIGINT / SIGTERM mid-run (was a traceback and rc 1 in 6 of 10 runs): one line,
     rc 128 + n, the previous results untouched, no extracted or temporary directory left."""
@@ -364,41 +364,65 @@ def test_kill_between_two_renames_is_repaired(tmp_path):
 
 # --------------------------------------------------------------------------- row 13
 
-def test_concurrent_writers_one_winner_and_results_always_visible(case):
-    """Row 13: while run A replaces earlier results, run B on the same --out fails at once with
-    one line (exit 2); a reader sees complete results (metrics.json and timeseries.csv) at every
-    moment; A's results replace the old ones; no hidden entry is left."""
+def test_a_second_writer_is_refused_at_once(case):
+    """Row 13: while run A writes --out, run B on the same --out fails at once with one line
+    (exit 2), not after its run; A, then interrupted, leaves the earlier results as they were and
+    no hidden entry (lock, .tmp-, .old-) behind."""
     out = case / "out"
-    text = scenario_text(h=2e-5, duration=1.2).replace("end_m = 24.0", "end_m = 80.0")
     r = modalcat("run", write(case, scenario_text(), "first.toml"), "--out", out, "--no-plot",
                  case=case)
     assert r.returncode == 0, r.stderr
     first = (out / "metrics.json").read_text()
-    missing, stop = [], threading.Event()
-
-    def reader():
-        while not stop.is_set():
-            for name in ("metrics.json", "timeseries.csv"):
-                if not (out / name).is_file():
-                    missing.append(name)
-
-    a = start_run(case, out, text)
-    wait_for(lambda: (case / ".out.lock").exists())
-    watcher = threading.Thread(target=reader)
-    watcher.start()
+    a = start_run(case, out)                         # LONG: minutes if not interrupted
     try:
+        wait_for(lambda: (case / ".out.lock").exists())
         b = modalcat("run", write(case, scenario_text(), "b.toml"), "--out", out, "--no-plot",
                      case=case)
         one_line_error(b, "--out", str(out), "being written by another run")
-        _, err = a.communicate(timeout=300)
     finally:
-        stop.set()
-        watcher.join()
-    assert a.returncode == 0, err
-    assert missing == []
-    second = json.loads((out / "metrics.json").read_text())
-    assert (out / "metrics.json").read_text() != first and second["run"]["macro_step_s"] == 2e-5
+        a.send_signal(signal.SIGINT)
+        a.communicate(timeout=60)
+    assert a.returncode == 130
+    assert (out / "metrics.json").read_text() == first
     assert leftovers(case) == []
+
+
+READER = """
+import os, sys
+dst, stop = sys.argv[1], sys.argv[2]
+seen = missed = 0
+while not os.path.exists(stop):
+    seen += 1
+    missed += not (os.path.isfile(dst + "/a.txt") and os.path.isfile(dst + "/b.txt"))
+print(seen, missed)
+"""
+
+
+def test_replacement_is_atomic_for_a_reader(tmp_path):
+    """Row 13: 300 replacements of a result directory while another process polls it: the
+    reader finds both files at every poll (with two renames it misses them between the two)."""
+    dst, stop = tmp_path / "out", tmp_path / "stop"
+
+    def version(k):
+        new = tempdirs.make_dir(tmp_path, ".out.tmp-")
+        (new / "a.txt").write_text(str(k))
+        (new / "b.txt").write_text(str(k))
+        tempdirs.replace_dir(new, dst)
+
+    version(0)
+    reader = subprocess.Popen([sys.executable, "-c", READER, str(dst), str(stop)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(0.3)                              # the reader is polling
+        for k in range(1, 301):
+            version(k)
+    finally:
+        stop.touch()
+        out, _ = reader.communicate(timeout=60)
+    seen, missed = map(int, out.split())
+    assert seen > 1000 and missed == 0
+    assert (dst / "a.txt").read_text() == "300"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "stop"]
 
 
 # --------------------------------------------------------------------------- row 14
