@@ -131,10 +131,12 @@ def test_memory_estimate_is_the_models_array_peak(f_cutoff_hz):
 @pytest.mark.slow
 def test_memory_estimate_is_the_peak_rss_for_10_spans():
     """The EN 50318 section (10 spans, 60 Hz): estimated process peak within 15 % of the
-    measured peak RSS of a process that builds the model (0.29 GB)."""
-    code = ("import resource; from fmu_catenary import CatenaryModel, load_catenary; "
-            "CatenaryModel(load_catenary(None), 60.0); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
+    measured peak RSS (VmHWM; ru_maxrss would include the forking pytest's) of a process that
+    builds the model (0.29 GB)."""
+    code = ("from fmu_catenary import CatenaryModel, load_catenary; "
+            "CatenaryModel(load_catenary(None), 60.0); "      # VmHWM: this process image only
+            "print([int(l.split()[1]) * 1024 for l in open('/proc/self/status') "
+            "if l.startswith('VmHWM')][0])")
     rss = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              check=True, timeout=300).stdout)
     est = resources.estimate(catenary_from_dict(en50318_dict()), 60.0)
