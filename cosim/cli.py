@@ -226,14 +226,19 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from .fmu import cleanup_extracted
     from .run import handle_signals, received_signal
-    handle_signals()
+    owns_process = argv is None     # the program itself, not a call from Python code
+    previous = handle_signals()
     try:
         rc = args.func(args)
     except BaseException as exc:
         rc = _failure(exc)
     finally:
-        handle_signals(armed=False)   # the clean-up below is not interrupted
-        cleanup_extracted()
+        if owns_process:
+            handle_signals(armed=False)   # the clean-up below is not interrupted
+            cleanup_extracted()
+        else:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     signum = received_signal()
     if signum is not None and rc == 0:   # it came when the work was done
         print(f"modalcat: interrupted by {signal.Signals(signum).name} after the work was "

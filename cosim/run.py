@@ -96,10 +96,13 @@ class _Signals:
     armed = True
 
 
-def handle_signals(armed: bool = True) -> None:
+def handle_signals(armed: bool = True) -> dict:
     """SIGINT and SIGTERM: remember the first one and raise Interrupted once, where the main
-    thread runs (``armed``), or only remember it (during the final clean-up)."""
+    thread runs (``armed``), or only remember it (during the final clean-up).  Returns the
+    previous handlers {signal: handler}."""
     _Signals.armed = armed
+    if armed:
+        _Signals.received = None
 
     def on_signal(signum, frame):
         if _Signals.received is None:
@@ -107,8 +110,7 @@ def handle_signals(armed: bool = True) -> None:
             if _Signals.armed:
                 raise Interrupted(signum)
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
+    return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
 
 
 def received_signal() -> int | None:

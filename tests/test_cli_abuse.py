@@ -113,7 +113,8 @@ def test_mode_count_is_the_models_count():
     assert resources.estimate(stitched, 20.0).n_modes == model.n
 
 
-@pytest.mark.parametrize("f_cutoff_hz", [60.0, 200.0])   # table-bound, eigenproblem-bound
+@pytest.mark.parametrize("f_cutoff_hz", [                 # table-bound, eigenproblem-bound
+    60.0, pytest.param(200.0, marks=pytest.mark.slow)])
 def test_memory_estimate_is_the_models_array_peak(f_cutoff_hz):
     """The array part of the estimate (model_bytes / OVERHEAD) is the peak of the numpy
     allocations of the set-up measured by tracemalloc, within 10 %."""
