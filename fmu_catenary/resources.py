@@ -9,10 +9,9 @@ model set-up, the number of steps and the memory of the recorded series.  :func:
   machine's available memory (``MemAvailable`` of /proc/meminfo, else ``MemTotal``, else 4 GB):
   the other half is left to the rest of the machine and to the error of the estimate;
 - modes: ``MODALCAT_MAX_MODES`` if set, else 8000 (all wires together).  The coupled
-  eigenproblem costs ~n^3 (2.7 s at 1248 modes, so ~10 min at 8000 on this 2-core machine),
-  far beyond the cutoffs a pantograph study needs (60 Hz: 1248 modes for 10 spans, 2953 for 25);
-  without it a 3-span section at 1e4 Hz (11162 modes, 7.6 GB) would fit the memory and compute
-  for an hour;
+  eigenproblem costs ~n^3 (2.4 s at 2953 modes on the 2-core machine, so ~1 min at 8000), and
+  no pantograph study needs more (60 Hz: 1248 modes for 10 spans, 2953 for 25, ~4700 for 40);
+  a cutoff of 1e4 Hz (11162 modes on 3 spans, 30798 on 10) is a mistake, not a study;
 - a cutoff below the first mode of the contact wire or the messenger (no modes) is refused too.
 
 Mode count: a clamped-clamped tensioned beam (``modes.BeamModes``) has trig wavenumbers with
@@ -21,13 +20,14 @@ modes below the cutoff number floor(a_max (l - 2/b_max) / pi), with a_max, b_max
 cutoff frequency.  That is exact for the EN 50318:2002 catenary: 680 + 568 modes at 60 Hz,
 235 + 195 at 20 Hz, 1849 + 1572 at 200 Hz.
 
-Memory (float64 arrays of ``model.CatenaryModel``; n = all modes, n_c contact-wire modes, n_g
-points of the shape-table grid): the set-up peaks either in the coupled eigenproblem (K, M,
-their element terms, the LAPACK work space and the eigenvectors: about 6 n^2 values) or while the
-shape tables are built (eigenvectors n^2, the table n_g x 2 x (n + 1), one product n_g x n, and the
-wire shapes and slopes 2 n_c x n_g).  The process peak is an interpreter base (Python, numpy,
-scipy: ~80 MB) plus 1.25 times that array peak (allocator and BLAS buffers): measured peak RSS
-272 MB for 10 spans at 60 Hz (estimate 0.28 GB), about 1 GB for 25 spans.
+Memory (float64 arrays of ``model.CatenaryModel``; n = all modes): the set-up peaks in the
+coupled eigenproblem at about 2.4 n^2 values plus ~2.5 MB (wire modes, kernels); stepping adds
+the shape-table blocks kept around the pantographs, (2 n_p + 2) blocks of (span/0.2 m + 1) x 2 x
+(n + 1) values.  The process peak is the base of a run's process (~110 MB: Python, numpy, scipy,
+fmpy, the cosim modules) plus 1.25 times the array peak (allocator).  Measured peak RSS (VmHWM,
+cold set-up) of ``modalcat run --monolithic`` on the EN 50318:2002 section (10 spans, 60 Hz,
+17280 steps): 164 MB, estimate 0.19 GB; a bare model of 25 spans: 255 MB, estimate 0.33 GB.
+The estimate errs on the safe side (above the measured peak, by up to ~30 %).
 """
 from __future__ import annotations
 
@@ -44,8 +44,11 @@ MEMORY_LIMIT_ENV = "MODALCAT_MEMORY_LIMIT_GB"
 MAX_MODES_ENV = "MODALCAT_MAX_MODES"
 MAX_MODES = 8000            # default limit of all modes together (set-up time grows as n^3)
 TABLE_DX_M = 0.2            # shape-table grid spacing of model.py [m]
-BASE_BYTES = 80e6           # interpreter with numpy and scipy imported [bytes]
+BASE_BYTES = 110e6          # a run's process without the model: Python, numpy, scipy, fmpy,
+                            # the cosim modules, BLAS buffers [bytes] (measured ~100 MB)
 OVERHEAD = 1.25             # process peak / array peak above the base (measured)
+EIGEN_VALUES_PER_N2 = 2.4   # float64 values per n^2 at the set-up's peak (measured 2.0-2.35)
+SETUP_FIXED_BYTES = 2.5e6   # set-up arrays that do not grow with n^2 (measured 2-2.6 MB)
 _GB = 1e9
 
 
@@ -69,7 +72,7 @@ class Estimate:
     modes_contact: int
     modes_messenger: int
     modes_stitch: int           # all stitch-wire coordinates (modes + 2 end heights each)
-    model_bytes: float          # set-up peak of the model, above the interpreter base
+    model_bytes: float          # model peak (set-up + table blocks), above the interpreter base
     steps: int = 0              # macro steps of the run (0: no run given)
     recorder_bytes: float = 0.0  # recorded series and their CSV output
 
@@ -96,10 +99,10 @@ def estimate(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
         n_st = (s.n_spans - 1) * (2 + mode_count(sw.length_m, sw.tension_N, sw.EI_Nm2,
                                                  sw.mass_kg_per_m, f_cutoff_hz))
     n = n_c + n_m + n_st
-    n_g = max(1, round(l_c / TABLE_DX_M)) + 1
-    eigen = 6.0 * n * n
-    tables = n * n + 2.0 * n_g * (n + 1) + n_g * n + 2.0 * n_c * n_g
-    model = OVERHEAD * 8.0 * max(eigen, tables)
+    block_rows = max(2, round(s.span_length_m / TABLE_DX_M)) + 1
+    setup = 8.0 * EIGEN_VALUES_PER_N2 * n * n + SETUP_FIXED_BYTES
+    blocks = 8.0 * (2 * n_pantographs + 2) * block_rows * 2 * (n + 1)
+    model = OVERHEAD * (setup + blocks)
     steps, recorder = 0, 0.0
     if macro_step_s and duration_s:
         steps = max(1, math.floor(duration_s / macro_step_s + 1e-9))
@@ -130,8 +133,8 @@ def mode_limit() -> tuple[int, str]:
     value = _env_number(MAX_MODES_ENV)
     if value is not None:
         return int(value), MAX_MODES_ENV
-    return MAX_MODES, f"default: the eigenproblem costs ~n^3, about 10 min at {MAX_MODES} " \
-                      f"modes on 2 cores; set {MAX_MODES_ENV} to change it"
+    return MAX_MODES, f"default: the set-up grows as n^3, about 1 min at {MAX_MODES} modes " \
+                      f"on 2 cores; set {MAX_MODES_ENV} to change it"
 
 
 def _meminfo_bytes(key: str) -> float | None:

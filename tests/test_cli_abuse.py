@@ -21,7 +21,7 @@ import pytest
 from conftest import en50318_dict, short_catenary_dict, write_toml
 from cosim import tempdirs
 from fmu_catenary import CatenaryModel, ResourceError, catenary_from_dict
-from fmu_catenary import resources
+from fmu_catenary import resources, setup_cache
 from fmu_catenary.modes import BeamModes
 
 SCENARIO = """
@@ -113,35 +113,44 @@ def test_mode_count_is_the_models_count():
     assert resources.estimate(stitched, 20.0).n_modes == model.n
 
 
-@pytest.mark.parametrize("f_cutoff_hz", [                 # table-bound, eigenproblem-bound
-    60.0, pytest.param(200.0, marks=pytest.mark.slow)])
-def test_memory_estimate_is_the_models_array_peak(f_cutoff_hz):
-    """The array part of the estimate (model_bytes / OVERHEAD) is the peak of the numpy
-    allocations of the set-up measured by tracemalloc, within 10 %."""
-    cat = catenary_from_dict(short_catenary_dict(3))
-    est = resources.estimate(cat, f_cutoff_hz)
+@pytest.mark.parametrize("n_spans,f_cutoff_hz", [(3, 60.0), pytest.param(3, 200.0,
+                         marks=pytest.mark.slow), pytest.param(25, 60.0, marks=pytest.mark.slow)])
+def test_memory_estimate_bounds_the_models_array_peak(n_spans, f_cutoff_hz):
+    """The set-up part of the estimate (2.4 n^2 values + 2.5 MB) is at or above the peak of the
+    numpy allocations of a cold set-up (tracemalloc), and at most 30 % above it."""
+    cat = catenary_from_dict(short_catenary_dict(n_spans))
+    n = resources.estimate(cat, f_cutoff_hz).n_modes
+    setup = 8.0 * resources.EIGEN_VALUES_PER_N2 * n * n + resources.SETUP_FIXED_BYTES
+    setup_cache.clear_memory()
+    os.environ["MODALCAT_SETUP_CACHE"] = "off"
     tracemalloc.start()
     try:
-        CatenaryModel(cat, f_cutoff_hz)
+        model = CatenaryModel(cat, f_cutoff_hz)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert est.model_bytes / resources.OVERHEAD == pytest.approx(peak, rel=0.10)
+        del os.environ["MODALCAT_SETUP_CACHE"]
+    assert model.setup_source.startswith("built")
+    assert peak <= setup <= 1.3 * peak
 
 
 @pytest.mark.slow
-def test_memory_estimate_is_the_peak_rss_for_10_spans():
-    """The EN 50318 section (10 spans, 60 Hz): estimated process peak within 15 % of the
-    measured peak RSS (VmHWM; ru_maxrss would include the forking pytest's) of a process that
-    builds the model (0.29 GB)."""
-    code = ("from fmu_catenary import CatenaryModel, load_catenary; "
-            "CatenaryModel(load_catenary(None), 60.0); "      # VmHWM: this process image only
+def test_memory_estimate_bounds_the_peak_rss_of_a_run(tmp_path):
+    """`modalcat run --monolithic` on the EN 50318 section (10 spans, 60 Hz, 17280 steps, cold
+    set-up): the estimated process peak is at or above the measured peak RSS (VmHWM; ru_maxrss
+    would include the forking pytest's) and at most 30 % above it."""
+    (tmp_path / "en.toml").write_text('[simulation]\nspeed_kmh = 250.0\n[[pantograph]]\nname = "P1"\n')
+    code = ("from cosim.cli import main; "
+            "assert main(['run', 'en.toml', '--monolithic', '--no-plot', '--out', 'out']) == 0; "
             "print([int(l.split()[1]) * 1024 for l in open('/proc/self/status') "
             "if l.startswith('VmHWM')][0])")
-    rss = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True, timeout=300).stdout)
-    est = resources.estimate(catenary_from_dict(en50318_dict()), 60.0)
-    assert est.total_bytes == pytest.approx(rss, rel=0.15)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                       cwd=tmp_path, env=dict(os.environ, MODALCAT_SETUP_CACHE="off"))
+    assert r.returncode == 0, r.stderr
+    rss = int(r.stdout.strip().splitlines()[-1])
+    est = resources.estimate(catenary_from_dict(en50318_dict()), 60.0, 1, 0.5e-3,
+                             600.0 / (250.0 / 3.6))
+    assert rss <= est.total_bytes <= 1.3 * rss
 
 
 def test_core_refuses_before_allocating(monkeypatch):
@@ -224,7 +233,7 @@ def test_a_finest_step_over_the_section_is_refused_by_its_memory(case, path):
 @pytest.mark.parametrize("path", PATHS)
 def test_memory_limit_option_and_environment(case, path):
     """--memory-limit-gb and $MODALCAT_MEMORY_LIMIT_GB override the default limit: a 50 MB limit
-    refuses the 3-span run (its interpreter alone is estimated at 80 MB)."""
+    refuses the 3-span run (its process base alone is estimated at 110 MB)."""
     s = write(case, scenario_text())
     r = modalcat("run", s, "--out", case / "out", "--memory-limit-gb", "0.05", *path, case=case)
     one_line_error(r, "s.toml", "simulation.f_cutoff_hz = 20.0", "memory limit 50 MB")
