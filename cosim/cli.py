@@ -73,9 +73,13 @@ def _catenary_input_error(exc, scenario):
     description is the cause (the same message as on the --monolithic path), else None."""
     if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
         return None
-    from fmu_catenary import CatenaryModel, load_catenary
+    from fmu_catenary import Catenary, CatenaryModel
+    from fmu_catenary.line import load_description
     try:
-        CatenaryModel(load_catenary(scenario.catenary_file), scenario.simulation.f_cutoff_hz,
+        desc = load_description(scenario.catenary_file)
+        if not isinstance(desc, Catenary):
+            return None
+        CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
                       n_pantographs=len(scenario.pantographs))
     except CatenaryInputError as cause:
         return cause
