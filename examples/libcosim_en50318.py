@@ -42,7 +42,10 @@ joint equilibrium ``modalcat run`` computes (the contact force differs by up to 
 steps, a transient that dies out); measured against ``modalcat run`` of the same scenario at
 Jacobi 1 ms, every EN 50318 figure is within 0.30 % (the actual minimum; mean and σ within
 0.02 %; tests/test_foreign_masters.py).  Our own master given the same start reproduces
-libcosim's contact force sample by sample (tests/test_libcosim.py).
+libcosim's contact force sample by sample (tests/test_libcosim.py).  Given the catenary's
+``x0_1`` and the pantograph's static law (``catenary_reals``: ``F_static_1``, ``k_static_1``
+from the pantograph's ``F_static_contact``, ``k_static``), both FMUs start in the joint
+equilibrium with no transient (docs/use_in_your_tool.md, "The start").
 
 Exit: the process loads pythonfmu FMU binaries, whose exit handling reads freed memory
 (docs/fmu_host.md); ``cosim.fmu_exit.install_exit_guard()`` is called first, so the process
@@ -75,7 +78,8 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
                  step_s: float = 0.5e-3, duration_s: float = 8.64, f_cutoff_hz: float = 60.0,
                  catenary_file: str = "", x0_m: float = 0.0,
                  uplift_window: tuple[float, float] | None = (240.0, 360.0),
-                 catenary_contact: bool = False) -> dict:
+                 catenary_contact: bool = False,
+                 catenary_reals: dict | None = None) -> dict:
     """Co-simulate catenary + pantograph in libcosim; return the observed series.
 
     ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (cosim.build.cached_fmus()).
@@ -84,6 +88,8 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
     "init_s" (loading + initialisation + first step), "wall_s" (the remaining steps) and
     "uplift_window" (the window set on the catenary's uplift_start_m/uplift_end_m, or None if the
     FMU has no such parameters).
+    ``catenary_reals``: further Real parameters of the catenary {name: value} (e.g. the
+    start "x0_1", "F_static_1" of docs/use_in_your_tool.md "The start").
     """
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
@@ -123,6 +129,8 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
     check(execution.real_initial_value(cat, rc["f_cutoff_hz"], float(f_cutoff_hz)),
           "catenary.f_cutoff_hz")
     check(execution.integer_initial_value(cat, rc["n_pantographs"], 1), "catenary.n_pantographs")
+    for name, value in (catenary_reals or {}).items():
+        check(execution.real_initial_value(cat, rc[name], float(value)), f"catenary.{name}")
     for name, value in (("speed_kmh", speed_kmh), ("F_static", F_static), ("x0", x0_m)):
         check(execution.real_initial_value(pan, rp[name], float(value)), f"P1.{name}")
     check(execution.boolean_initial_value(pan, rp["internal_contact"], not catenary_contact),

@@ -3,7 +3,9 @@
 Thin adapter: registers the fmu_catenary/contract.py variables, copies inputs in, steps the core, copies
 outputs out.  The modal basis is built in exit_initialization_mode, after the master set the
 parameters; the catenary then starts in static equilibrium under the forces F_k set before
-exitInitializationMode (CatenaryModel.set_static_contact: with F_k = 0 that is the dead-load state).
+exitInitializationMode (CatenaryModel.set_static_contact: with F_k = 0 that is the dead-load state),
+or, for a pantograph k whose static law is given (F_static_k > 0) or whose F_k was not set, under
+the force of that law in joint equilibrium with the wire.
 do_step(t, h) takes the current inputs x_k, F_k as their values at the END of the step t + h.
 ``catenary_file`` may also be a line file of several tension sections (fmu_catenary.line), and
 ``contact_on_catenary`` = true replaces the force inputs F_k by the head heights y_k: the penalty
@@ -142,8 +144,10 @@ class ModalCatenary(SlaveSupport):
             for name, doc in (
                     (f"x0_{k}", f"start position of contact point {k}, used when x_{k} is not "
                                 f"set before exitInitializationMode [m]"),
-                    (f"F_static_{k}", f"static law of pantograph {k}, used when F_{k} is not set "
-                                      f"before exitInitializationMode: the catenary starts in "
+                    (f"F_static_{k}", f"static law of pantograph {k}, used when > 0 (then in "
+                                      f"place of an F_{k} set during initialisation) or when "
+                                      f"F_{k} is not set before exitInitializationMode: the "
+                                      f"catenary starts in "
                                       f"joint static equilibrium with the force F_static_{k} - "
                                       f"k_static_{k} w_{k} (its static contact force against a "
                                       f"rigid wire at height w_{k}); 0 <= F_static_{k} <= "
@@ -206,16 +210,19 @@ class ModalCatenary(SlaveSupport):
 
     def _start(self) -> None:
         """Build the model (if needed) and put it in static equilibrium: contact point k at x_k,
-        or x0_k if x_k was not set, under the force F_k, or, if F_k was not set, the force of
-        the static law F_static_k - k_static_k w_k in equilibrium with the wire (one linear
-        solve: the static wire is linear, w = w0 + C F). The unset inputs take those values."""
+        or x0_k if x_k was not set, under the force F_k, or, if F_static_k > 0 or F_k was not
+        set, the force of the static law F_static_k - k_static_k w_k in equilibrium with the wire
+        (one linear solve: the static wire is linear, w = w0 + C F). A given law wins over an F_k
+        set during initialisation: a master's exchange there (one pass in libcosim and ecospy)
+        has not converged, the law is its fixed point. The inputs not used take those values."""
         self._build()
         self._arms = None
         n = self.n_pantographs
         for k in range(1, n + 1):
             if not self._was_set(f"x_{k}"):
                 setattr(self, f"x_{k}", float(getattr(self, f"x0_{k}")))
-        law = [k - 1 for k in range(1, n + 1) if not self._was_set(f"F_{k}")]
+        law = [k - 1 for k in range(1, n + 1)
+               if not self._was_set(f"F_{k}") or getattr(self, f"F_static_{k}") > 0.0]
         if law:
             x = [getattr(self, f"x_{k}") for k in range(1, n + 1)]
             F = np.array([getattr(self, f"F_{k}") for k in range(1, n + 1)], dtype=float)

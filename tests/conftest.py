@@ -62,3 +62,12 @@ def en_monolithic():
     from cosim.run import evaluate
     return {speed: evaluate(run_monolithic(en_scenario(speed)), en_scenario(speed))
             for speed in (250, 300)}
+
+
+def pantograph_static_law(params: dict) -> tuple[float, float]:
+    """(F0 [N], k [N/m]) of the built-in pantograph with these overrides, from its core: static
+    seats against a rigid wire at 0 and 1 cm (the law F = F0 - k w is linear while in contact)."""
+    from fmu_pantograph import LumpedPantograph, load_pantograph
+    core = LumpedPantograph(load_pantograph(None).replace(**params))
+    f0 = core.set_static(0.0, 50e3)
+    return f0, (f0 - core.set_static(0.01, 50e3)) / 0.01

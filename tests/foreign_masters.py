@@ -1,13 +1,14 @@
 """Run the two FMUs in a foreign master, in this process alone, and write the observed series.
 
     python tests/foreign_masters.py MASTER OUT.npz --step S --duration T [--f-cutoff HZ]
-        [--catenary-file FILE] [--fmu-dir DIR] [--ssp PACKAGE]
+        [--catenary-file FILE] [--fmu-dir DIR] [--static-law F0 K] [--ssp PACKAGE]
 
 MASTER:
 
 * ``libcosim``, ``ecospy``, ``fmpy-loop``: only the physical parameters (speed 250 km/h,
-  F_static 120 N, x0 0, internal_contact, cutoff, catenary file, uplift window) and the three
-  plain connections pant.x → cat.x_1, pant.F_contact → cat.F_1, cat.w_1 → pant.w_wire.
+  F_static 120 N, x0 0, internal_contact, cutoff, catenary file, uplift window; on the catenary
+  the pantograph's start x0_1 = 0 and static force F_static_1 = 120 N, or with
+  ``--static-law`` its exact static law) and the three plain connections pant.x → cat.x_1, pant.F_contact → cat.F_1, cat.w_1 → pant.w_wire.
   ``fmpy-loop`` is the plainest master: set parameters, enter and exit initialization mode
   without exchanging values, then get → set → doStep (Jacobi).
 * ``ecospy-ssp``, ``libcosim-ssp``, ``fmpy-ssp``: the package written by ``modalcat export-ssp``
@@ -41,14 +42,28 @@ CONNECTIONS = (("P1", "x", "catenary", "x_1"), ("P1", "F_contact", "catenary", "
                ("catenary", "w_1", "P1", "w_wire"))
 
 
-def physical_parameters(f_cutoff_hz: float, catenary_file: str) -> dict:
-    """{(component, variable): value}: what a user sets from the scenario, nothing computed."""
-    return {("catenary", "catenary_file"): catenary_file,
+def physical_parameters(f_cutoff_hz: float, catenary_file: str,
+                        static_law: tuple[float, float] | None = None) -> dict:
+    """{(component, variable): value}: what a user sets from the scenario, nothing computed. The
+    catenary is told the pantograph's start position x0_1 and static force F_static_1 (its
+    static law F = F_static_1 - k_static_1 w with k_static_1 at its default, 0); *static_law*
+    (F0 [N], k [N/m]), the pantograph's own law (its calculated parameters F_static_contact and
+    k_static), replaces F_static_1 and k_static_1 for a start without any transient."""
+    F0, k = static_law if static_law is not None else (120.0, None)
+    law = {("catenary", "F_static_1"): float(F0)}
+    if k is not None:
+        law[("catenary", "k_static_1")] = float(k)
+    return {("catenary", "x0_1"): 0.0, **law,
+            ("catenary", "catenary_file"): catenary_file,
             ("catenary", "f_cutoff_hz"): float(f_cutoff_hz),
             ("catenary", "n_pantographs"): 1,
             ("catenary", "uplift_start_m"): 240.0, ("catenary", "uplift_end_m"): 360.0,
             ("P1", "speed_kmh"): 250.0, ("P1", "F_static"): 120.0, ("P1", "x0"): 0.0,
             ("P1", "internal_contact"): True}
+
+
+def _parameters(args) -> dict:
+    return physical_parameters(args.f_cutoff, args.catenary_file, args.static_law)
 
 
 def _libcosim(args, fmus, n):
@@ -57,7 +72,9 @@ def _libcosim(args, fmus, n):
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
     s = example.run_libcosim(fmus, step_s=args.step, duration_s=n * args.step,
-                             f_cutoff_hz=args.f_cutoff, catenary_file=args.catenary_file)
+                             f_cutoff_hz=args.f_cutoff, catenary_file=args.catenary_file,
+                             catenary_reals={v: value for (c, v), value in _parameters(args).items()
+                                             if c == "catenary" and v[-2:] == "_1"})
     return {key: s[key][1:] for key in ("t", *SIGNALS)}
 
 
@@ -71,7 +88,7 @@ def _ecospy(args, fmus, n, ssp=None):
             structure.make_real_connection(f"{src}::{svar}", f"{dst}::{dvar}")
         structure.add_parameter_set("physical", {
             f"{c}::{v}": value for (c, v), value in
-            physical_parameters(args.f_cutoff, args.catenary_file).items()})
+            _parameters(args).items()})
         sim, name = EcosSimulation(step_size=args.step, structure=structure), "physical"
     else:
         from cosim.ssp import PARAMETER_SET
@@ -94,7 +111,7 @@ def _fmpy_loop(args, fmus, n):
     from cosim.fmu import FmuSlave
     slaves = {"catenary": FmuSlave(fmus["ModalCatenary"], "catenary"),
               "P1": FmuSlave(fmus["LumpedPantograph"], "P1")}
-    for (c, v), value in physical_parameters(args.f_cutoff, args.catenary_file).items():
+    for (c, v), value in _parameters(args).items():
         slaves[c].set(v, value)
     for s in slaves.values():
         s.setup_experiment(0.0, n * args.step)
@@ -140,6 +157,9 @@ def main(argv=None) -> int:
     parser.add_argument("--f-cutoff", type=float, default=60.0)
     parser.add_argument("--catenary-file", default="")
     parser.add_argument("--fmu-dir", required=True)
+    parser.add_argument("--static-law", type=float, nargs=2, metavar=("F0", "K"),
+                        help="the pantograph's static law for the catenary's F_static_1 [N], "
+                             "k_static_1 [N/m] (default: F_static_1 = 120 N only)")
     parser.add_argument("--ssp", help="the exported package (the *-ssp masters)")
     args = parser.parse_args(argv)
     fmus = {name: str(Path(args.fmu_dir) / f"{name}.fmu")

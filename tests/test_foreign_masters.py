@@ -9,13 +9,17 @@ Masters (tests/foreign_masters.py, each in its own process):
 
 The reference is `modalcat run` of the same scenario switched to Jacobi at the same step.
 
-* Short (CI): 3-span catenary, modes to 20 Hz, 0.5 s at 250 km/h: the contact-force series.
-* Slow: EN 50318:2002 at 250 km/h, Jacobi 1 ms: all 8 figures within 1 % and equal loss of
-  contact.
+* Short (CI): 3-span catenary, modes to 20 Hz, 0.5 s at 250 km/h: the contact-force series,
+  the catenary given the pantograph's exact static law (F_static_1, k_static_1 copied from the
+  pantograph's calculated parameters F_static_contact, k_static) besides x0_1.
+* Slow: EN 50318:2002 at 250 km/h, Jacobi 1 ms, the catenary given only the physical x0_1 = 0
+  and F_static_1 = 120 N (the pantograph's static force): all 8 figures within 1 % and equal
+  loss of contact.
 
-The masters given only physical parameters see no static start unless the FMUs start
-themselves in the joint static equilibrium (issue 10, item 1); until they do, ecospy and the
-plain fmpy loop start with a transient (worst figure 14.5 % and 17.3 % off) and are marked xfail.
+The FMUs start themselves in the joint static equilibrium (docs/use_in_your_tool.md "The
+start"): the catenary solves it with the static law F_static_1 - k_static_1 w_1, also when the
+master sets F_1 during initialization mode (libcosim, ecospy), and the pantograph seats against
+the w_wire it is given last.
 """
 from __future__ import annotations
 
@@ -30,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import short_catenary_dict, write_toml
+from conftest import pantograph_static_law, short_catenary_dict, write_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = Path(__file__).with_name("foreign_masters.py")
@@ -51,27 +55,20 @@ def _ecospy_loads() -> str | None:
 
 
 ECOSPY_PROBLEM = _ecospy_loads()
-SELF_STARTING = pytest.mark.xfail(
-    reason="needs FMUs that start themselves in the joint static equilibrium (issue 10 item 1): "
-           "given only the physical parameters, this master starts off it", strict=False)
 
 
-def _needs(master: str, exchanging_init_passes: bool):
-    """Marks of *master*'s test; libcosim exchanges values during initialization mode, which
-    brings it within 1 % on the EN 50318 figures but not sample by sample (5 N at the start)."""
+def _needs(master: str):
+    """Skip marks of *master*'s test."""
     marks = []
     if master.startswith("libcosim") and not HAS_LIBCOSIM:
         marks.append(pytest.mark.skip(reason="libcosimpy is not installed"))
     if master.startswith("ecospy") and ECOSPY_PROBLEM:
         marks.append(pytest.mark.skip(reason=ECOSPY_PROBLEM))
-    if master in ("ecospy", "fmpy-loop") or (master == "libcosim" and not exchanging_init_passes):
-        marks.append(SELF_STARTING)
     return marks
 
 
-_NAMES = ("libcosim", "ecospy", "fmpy-loop", "ecospy-ssp", "libcosim-ssp", "fmpy-ssp")
-SHORT_MASTERS = [pytest.param(m, marks=_needs(m, False)) for m in _NAMES]
-MASTERS = [pytest.param(m, marks=_needs(m, True)) for m in _NAMES]
+MASTERS = [pytest.param(m, marks=_needs(m)) for m in
+           ("libcosim", "ecospy", "fmpy-loop", "ecospy-ssp", "libcosim-ssp", "fmpy-ssp")]
 
 
 def _env():
@@ -85,6 +82,8 @@ def _run_master(master, case, out):
     args = [sys.executable, str(SCRIPT), master, str(out), "--step", repr(case["step"]),
             "--duration", repr(case["duration"]), "--fmu-dir", str(case["fmu_dir"]),
             "--ssp", str(case["ssp"]), "--f-cutoff", repr(case["f_cutoff"])]
+    if case["static_law"]:
+        args += ["--static-law", *map(repr, case["static_law"])]
     if case["catenary_file"]:
         args += ["--catenary-file", str(case["catenary_file"])]
     proc = subprocess.run(args, capture_output=True, text=True, env=_env(), timeout=900)
@@ -92,7 +91,7 @@ def _run_master(master, case, out):
     return dict(np.load(out))
 
 
-def _case(tmp, scenario_text, *, step, duration, f_cutoff, catenary_file):
+def _case(tmp, scenario_text, *, step, duration, f_cutoff, catenary_file, static_law=None):
     """Scenario (Jacobi at *step*), its SSP, `modalcat run` of it (CLI) and its series."""
     from cosim.build import cached_fmus
     from cosim.cli import main
@@ -107,7 +106,7 @@ def _case(tmp, scenario_text, *, step, duration, f_cutoff, catenary_file):
     metrics = json.loads((tmp / "run" / "metrics.json").read_text())
     series = np.genfromtxt(tmp / "run" / "timeseries.csv", delimiter=",", names=True)
     return {"dir": tmp, "step": step, "duration": duration, "f_cutoff": f_cutoff,
-            "catenary_file": catenary_file, "fmu_dir": Path(fmus["ModalCatenary"]).parent,
+            "catenary_file": catenary_file, "static_law": static_law, "fmu_dir": Path(fmus["ModalCatenary"]).parent,
             "ssp": tmp / "package.ssp", "metrics": metrics, "series": series}
 
 
@@ -140,15 +139,16 @@ def short_case(tmp_path_factory):
     d = tmp_path_factory.mktemp("foreign_short")
     write_toml(d / "cat3.toml", short_catenary_dict(3))
     return _case(d, SHORT, step=0.5e-3, duration=0.5, f_cutoff=20.0,
-                 catenary_file=d / "cat3.toml")
+                 catenary_file=d / "cat3.toml",
+                 static_law=pantograph_static_law({"F_static": 120.0}))
 
 
-@pytest.mark.parametrize("master", SHORT_MASTERS)
+@pytest.mark.parametrize("master", MASTERS)
 def test_short_contact_force_as_modalcat_run(short_case, master, tmp_path):
     """The contact force after every step equals `modalcat run`'s: within 1e-6 N for the
     exported package (same system, same start: measured 1e-9), within 1 % of the static force
-    for the masters given only the physical parameters (needs self-starting FMUs; measured
-    today: libcosim 5.0 N at the start)."""
+    for the masters given the parameters and the pantograph's static law (the FMUs start
+    themselves: no start-up transient)."""
     s = _run_master(master, short_case, tmp_path / "s.npz")
     ref = short_case["series"]
     n = len(s["t"])
@@ -174,8 +174,8 @@ def en50318_case(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("master", MASTERS)
 def test_en50318_figures_as_modalcat_run(en50318_case, master, tmp_path):
-    """EN 50318:2002, 250 km/h, Jacobi 1 ms: all 8 figures within 1 % of `modalcat run`'s and
-    the same loss of contact."""
+    """EN 50318:2002, 250 km/h, Jacobi 1 ms, only physical parameters: all 8 figures within 1 %
+    of `modalcat run`'s and the same loss of contact."""
     from cosim import metrics
     s = _run_master(master, en50318_case, tmp_path / "s.npz")
     fig = metrics.contact_figures(s["t"], s["x"], s["F"], start_m=240.0, end_m=360.0,

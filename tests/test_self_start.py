@@ -22,13 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import en_scenario
+from conftest import en_scenario, pantograph_static_law
 from cosim import metrics
 from cosim.build import cached_fmus
 from cosim.master import run_scenario_cosim
 from cosim.run import check_scenario, evaluate
-from fmu_pantograph import LumpedPantograph as PantographCore
-from fmu_pantograph import load_pantograph
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-3
@@ -92,14 +90,6 @@ def _plain_loop(sc, n_steps: int) -> dict:
     return out
 
 
-def _static_law(params: dict) -> tuple[float, float]:
-    """(F0, k) of the built-in pantograph with these overrides, from its core: static seats
-    against a rigid wire at 0 and 1 cm (the law is linear while in contact)."""
-    core = PantographCore(load_pantograph(None).replace(**params))
-    f0 = core.set_static(0.0, 50e3)
-    return f0, (f0 - core.set_static(0.01, 50e3)) / 0.01
-
-
 def test_plain_loop_starts_without_transient():
     """Over the first second (from step 1 on) the plain loop's contact force equals `modalcat
     run`'s (Jacobi 1 ms) within 0.3 N and over its last half within 0.05 N, and at step 1 it is
@@ -109,7 +99,7 @@ def test_plain_loop_starts_without_transient():
     cat = check_scenario(sc)
     ref = run_scenario_cosim(sc, support_x=cat.support_x, dropper_x=cat.dropper_x)
     out = _plain_loop(sc, n_steps=1000)
-    f0, k = _static_law(dict(sc.pantographs[0].params))
+    f0, k = pantograph_static_law(dict(sc.pantographs[0].params))
     assert out["law"] == pytest.approx([f0, k], rel=1e-9)
     assert 100.0 < out["F_start"] < f0      # loaded by the law, lifted by the wire's height
     rows = out["rows"]
@@ -142,3 +132,45 @@ def test_plain_loop_gives_the_modalcat_run_figures():
                 "uplift_max_mm"):
         assert fig[key] == pytest.approx(ref[key], rel=0.01), key
     assert fig["loss_of_contact_pct"] == ref["loss_of_contact_pct"]
+
+
+_INIT_SET = r"""
+import json, sys
+args = json.loads(sys.argv[1])
+sys.path.insert(0, args["tests"])
+from test_fmus import Fmu, Slave
+fmu, out = Fmu(args["fmu"]), {}
+for case, (law, inputs) in args["cases"].items():
+    cat = Slave(fmu, case, dict(args["cat"], **law), inputs=inputs)
+    w_init = cat.get("w_1")[0]                  # as a master reads it during initialisation
+    cat.init()
+    out[case] = [w_init, *cat.get("w_1", "F_1")]
+    cat.free()
+print(json.dumps(out))
+"""
+
+
+def test_catenary_prefers_its_static_law_to_inputs_set_during_initialisation(tmp_path):
+    """With F_static_1 > 0 the catenary starts in the joint equilibrium of its law,
+    F_1 = F_static_1 - k_static_1 w_1, whatever F_1 a master set during initialisation mode (a
+    one-pass exchange, as libcosim and ecospy make, is not converged), and reports that start
+    already during initialisation; with F_static_1 = 0 (the default) an F_1 set then is used
+    as it is (modalcat run, SSP start values)."""
+    from conftest import short_catenary_dict, write_toml
+    write_toml(tmp_path / "cat3.toml", short_catenary_dict(3))
+    law = {"F_static_1": 118.5, "k_static_1": 49.4}
+    args = {"fmu": str(cached_fmus()["ModalCatenary"]), "tests": str(ROOT / "tests"),
+            "cat": {"catenary_file": str(tmp_path / "cat3.toml"), "f_cutoff_hz": 20.0,
+                    "n_pantographs": 1, "x0_1": 10.0},
+            "cases": {"law": [law, {}], "law_and_F_set": [law, {"x_1": 10.0, "F_1": 0.0}],
+                      "F_set": [{}, {"x_1": 10.0, "F_1": 100.0}]}}
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, "-c", _INIT_SET, json.dumps(args)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    w, F = out["law"][1:]
+    assert F == pytest.approx(law["F_static_1"] - law["k_static_1"] * w, abs=1e-9)
+    assert w > 0.0                                          # lifted by the static force
+    assert out["law_and_F_set"] == pytest.approx([w, w, F], abs=1e-12)
+    assert out["F_set"][2] == 100.0
