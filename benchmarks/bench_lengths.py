@@ -30,16 +30,19 @@ from cosim.scenario import load_scenario
 from fmu_catenary import load_catenary
 cat = load_catenary(None)
 cat = dataclasses.replace(cat, section=dataclasses.replace(cat.section, n_spans=n_spans))
-mono.load_catenary = lambda _path: cat
+# the reader and the model factory of the tree under test (lines: load_description, build_model)
+setattr(mono, "load_description" if hasattr(mono, "load_description") else "load_catenary",
+        lambda _path: cat)
+factory = "build_model" if hasattr(mono, "build_model") else "CatenaryModel"
 sc = load_scenario(root + "/scenarios/en50318_2002_250.toml")
 sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, duration_s=duration))
 built = []
-original = mono.CatenaryModel
+original = getattr(mono, factory)
 def model(*a, **k):
     m = original(*a, **k)
     built.append((m, time.process_time()))
     return m
-mono.CatenaryModel = model
+setattr(mono, factory, model)
 r = mono.run_monolithic(sc)
 (m, cpu0), = built
 cpu = time.process_time() - cpu0                # CPU time of all threads, stepping
