@@ -45,6 +45,19 @@ def write_toml(path, d):
     return Path(path)
 
 
+def scenario_toml(*, macro_step_s="1e-3", f_cutoff_hz="20.0", duration_s="1.2", F_static="120.0",
+                  start_m="20.0", end_m="80.0", catenary="cat.toml", master=None, output_dir=None):
+    """Text of a one-pantograph test scenario at 250 km/h (values as written into the TOML)."""
+    lines = ["[simulation]", "speed_kmh = 250.0", f"macro_step_s = {macro_step_s}",
+             f"f_cutoff_hz = {f_cutoff_hz}", f"duration_s = {duration_s}"]
+    lines += [f'master = "{master}"'] if master else []
+    lines += ["[catenary]", f'file = "{catenary}"', "[[pantograph]]", 'name = "P1"', "x0_m = 0.0",
+              "[pantograph.params]", f"F_static = {F_static}", "[analysis]",
+              f"start_m = {start_m}", f"end_m = {end_m}"]
+    lines += ["[output]", f'dir = "{output_dir}"'] if output_dir else []
+    return "\n".join(lines) + "\n"
+
+
 @pytest.fixture
 def short_catenary_file(tmp_path):
     return write_toml(tmp_path / "short.toml", short_catenary_dict())

@@ -6,27 +6,9 @@ import sys
 
 import pytest
 
-from conftest import short_catenary_dict, write_toml
+from conftest import scenario_toml, short_catenary_dict, write_toml
 
-GOOD = """
-[simulation]
-speed_kmh = 250.0
-macro_step_s = 1e-3
-f_cutoff_hz = 20.0
-duration_s = 1.2
-[catenary]
-file = "cat.toml"
-[[pantograph]]
-name = "P1"
-x0_m = 0.0
-[pantograph.params]
-F_static = 120.0
-[analysis]
-start_m = 20.0
-end_m = 80.0
-[output]
-dir = "OUT"
-"""
+GOOD = scenario_toml(output_dir="OUT")
 
 
 def modalcat(*args, cwd):

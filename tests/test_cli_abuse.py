@@ -18,33 +18,15 @@ from pathlib import Path
 
 import pytest
 
-from conftest import en50318_dict, short_catenary_dict, write_toml
+from conftest import en50318_dict, scenario_toml, short_catenary_dict, write_toml
 from cosim import tempdirs
 from fmu_catenary import CatenaryModel, ResourceError, catenary_from_dict
 from fmu_catenary import resources, setup_cache
 from fmu_catenary.modes import BeamModes
 
-SCENARIO = """
-[simulation]
-speed_kmh = 250.0
-macro_step_s = {h}
-f_cutoff_hz = {fc}
-duration_s = {duration}
-[catenary]
-file = "cat.toml"
-[[pantograph]]
-name = "P1"
-x0_m = 0.0
-[pantograph.params]
-F_static = {F_static}
-[analysis]
-start_m = 20.0
-end_m = 24.0
-"""
-
-
 def scenario_text(h=1e-3, fc=20.0, duration=0.35, F_static=120.0):
-    return SCENARIO.format(h=h, fc=fc, duration=duration, F_static=F_static)
+    return scenario_toml(macro_step_s=h, f_cutoff_hz=fc, duration_s=duration, F_static=F_static,
+                         end_m="24.0")
 
 
 @pytest.fixture

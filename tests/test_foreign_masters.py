@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import pantograph_static_law, short_catenary_dict, write_toml
+from conftest import pantograph_static_law, scenario_toml, short_catenary_dict, write_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = Path(__file__).with_name("foreign_masters.py")
@@ -112,26 +112,8 @@ def _case(tmp, scenario_text, *, step, duration, f_cutoff, catenary_file, static
 
 # --------------------------------------------------------------------------- short (CI)
 
-SHORT = """[simulation]
-speed_kmh = 250.0
-macro_step_s = 0.5e-3
-f_cutoff_hz = 20.0
-duration_s = 0.5
-master = "jacobi"
-
-[catenary]
-file = "cat3.toml"
-
-[[pantograph]]
-name = "P1"
-x0_m = 0.0
-[pantograph.params]
-F_static = 120.0
-
-[analysis]
-start_m = 0.0
-end_m = 30.0
-"""
+SHORT = scenario_toml(macro_step_s="0.5e-3", duration_s="0.5", master="jacobi", catenary="cat3.toml",
+                      start_m="0.0", end_m="30.0")
 
 
 @pytest.fixture(scope="module")
