@@ -25,11 +25,12 @@ Run it (10-20 s on an idle 2-core machine, most of it the 8.64 s of simulated ti
     python examples/libcosim_en50318.py --json out.json # machine-readable (tests/test_libcosim.py)
 
 ``--catenary-contact``: the pantograph in force-input mode (``internal_contact = false``) and the
-contact law in the catenary (``contact_on_catenary = true``, docs/lines.md), four plain
+contact law in the catenary (``contact_on_catenary = true``, docs/lines.md), three plain
 connections: pantograph.x -> catenary.x_1, pantograph.y_head -> catenary.y_1,
-pantograph.v_head -> catenary.vy_1, catenary.F_contact_1_next -> pantograph.F_contact_in
-(libcosim hands over the values of the step's start, Jacobi: the head height is extrapolated
-with its velocity, the force to the step's end); plus the start value catenary.F_1 = F_static
+catenary.F_contact_1_next -> pantograph.F_contact_in (libcosim hands over the values of the
+step's start, Jacobi: with ``extrapolate_heads = true`` the catenary extrapolates the head
+height from its last two inputs, and the force is extrapolated to the step's end); plus the
+start value catenary.F_1 = F_static
 (the catenary starts pressed) and catenary.w_1 -> pantograph.w_wire, which in force-input mode
 only sets the pantograph's static start on the wire (its ground spring makes its absolute
 height matter; docs/lines.md).
@@ -138,6 +139,8 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
     if catenary_contact:
         check(execution.boolean_initial_value(cat, rc["contact_on_catenary"], True),
               "catenary.contact_on_catenary")
+        check(execution.boolean_initial_value(cat, rc["extrapolate_heads"], True),
+              "catenary.extrapolate_heads")
         check(execution.real_initial_value(cat, rc["F_1"], float(F_static)), "catenary.F_1")
     if uplift_window and {"uplift_start_m", "uplift_end_m"} <= set(rc):
         # as modalcat run does: uplift_max covers only the registration arms in the window
@@ -151,7 +154,6 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
              (cat, rc["w_1"], pan, rp["w_wire"]))
     if catenary_contact:   # the fourth link only sets the pantograph's static start height
         links = ((pan, rp["x"], cat, rc["x_1"]), (pan, rp["y_head"], cat, rc["y_1"]),
-                 (pan, rp["v_head"], cat, rc["vy_1"]),
                  (cat, rc["F_contact_1_next"], pan, rp["F_contact_in"]),
                  (cat, rc["w_1"], pan, rp["w_wire"]))
     for src, out, dst, inp in links:

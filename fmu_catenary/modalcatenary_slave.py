@@ -58,6 +58,8 @@ class ModalCatenary(SlaveSupport):
         self._F_out_names = {n: [F_contact(k, w) for w in ("", "_wire1", "_wire2")
                                  for k in range(1, n + 1)] for n in range(1, N_MAX + 1)}
         self._F_prev = None      # total forces of the previous communication point
+        self.extrapolate_heads = False
+        self._y_hist = None      # (heads y_k, dt) of the last catenary-side contact step
         self.uplift_start_m = 0.0
         self.uplift_end_m = 1.0e9
         self.uplift_max = 0.0
@@ -193,6 +195,13 @@ class ModalCatenary(SlaveSupport):
                     getter=self._output_getter(name),
                     description=f"{what} of pantograph {k} at the end of the step, upward on "
                                 f"the wire [N]"))
+        self.register_variable(Boolean(   # registered after the above: their references stay
+            "extrapolate_heads", causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed,
+            description="with contact_on_catenary: true takes the head height at the end of the "
+                        "step as y_k + h (y_k - y_k_prev) / h_prev, extrapolated from the last two "
+                        "inputs (for a master that gives y_k of the step's start, with no vy_k "
+                        "connection); false (default) takes y_k + vy_k h [-]"))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -216,7 +225,7 @@ class ModalCatenary(SlaveSupport):
         set during initialisation: a master's exchange there (one pass in libcosim and ecospy)
         has not converged, the law is its fixed point. The inputs not used take those values."""
         self._build()
-        self._arms = None
+        self._arms, self._y_hist = None, None
         n = self.n_pantographs
         for k in range(1, n + 1):
             if not self._was_set(f"x_{k}"):
@@ -349,8 +358,14 @@ class ModalCatenary(SlaveSupport):
 
     def _advance(self, dt: float) -> None:
         if self.contact_on_catenary:
-            n = len(self._y)
-            heads = [a + b * dt for a, b in zip(self._y, self._vy)]
+            n, hist = len(self._y), self._y_hist
+            if not self.extrapolate_heads:
+                heads = [a + b * dt for a, b in zip(self._y, self._vy)]
+            elif hist is None or len(hist[0]) != n:
+                heads = list(self._y)
+            else:
+                heads = [a + (a - b) * dt / hist[1] for a, b in zip(self._y, hist[0])]
+            self._y_hist = (list(self._y), dt)
             self._model.step(dt, self._xF[0], contact=PenaltyHeads(
                 heads, [0.0] * n, [float(self.contact_stiffness)] * n))
         else:
@@ -365,11 +380,13 @@ class ModalCatenary(SlaveSupport):
     # --- FMU state ------------------------------------------------------------------------
     def _core_state(self) -> dict:
         return {"core": None if self._model is None else self._model.get_state(), "time": self._time,
-                "F_prev": self._F_prev}
+                "F_prev": self._F_prev, "y_hist": self._y_hist}
 
     def _restore_core(self, extra: dict) -> None:
         self._time = float(extra["time"])
         self._F_prev = extra.get("F_prev")
+        hist = extra.get("y_hist")
+        self._y_hist = None if hist is None else ([float(v) for v in hist[0]], float(hist[1]))
         if extra["core"] is None:
             self._model = None
             return

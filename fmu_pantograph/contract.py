@@ -15,6 +15,9 @@ PARAMETERS = CORE_PARAMETERS + ("x0", "contact_stiffness", "internal_contact")
 #: Parameters a scenario's [pantograph.params] may override (speed and x0 come from the scenario).
 OVERRIDABLE = tuple(p for p in CORE_PARAMETERS if p != "speed_kmh") + ("contact_stiffness",)
 INPUTS = ("w_wire", "F_contact_in")
+#: Optional parameter (this FMU has it; a contract FMU need not): with internal contact, meet
+#: the wire at its height extrapolated from the last two w_wire inputs (default true).
+EXTRAPOLATE_WIRE = "extrapolate_wire"
 OUTPUTS = ("x", "y_head", "v_head", "F_contact")
 #: Penalty contact stiffness k_c when nothing overrides it [N/m].
 DEFAULT_CONTACT_STIFFNESS = 50e3

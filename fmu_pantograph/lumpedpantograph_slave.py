@@ -46,6 +46,8 @@ class LumpedPantograph(SlaveSupport):
         self.x0 = 0.0
         self.contact_stiffness = DEFAULT_CONTACT_STIFFNESS
         self.internal_contact = True      # alone, it rests against a wire at w_wire = 0
+        self.extrapolate_wire = True
+        self._w_hist = None               # (w_wire, dt) of the last internal-contact step
         self.w_wire = 0.0
         self.F_contact_in = 0.0
         self.x = 0.0
@@ -102,6 +104,13 @@ class LumpedPantograph(SlaveSupport):
             self.register_variable(Real(name, causality=Fmi2Causality.calculatedParameter,
                                         variability=Fmi2Variability.fixed, description=doc,
                                         getter=self._law_getter(i)))
+        self.register_variable(Boolean(     # registered last: the earlier references stay
+            "extrapolate_wire", causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed,
+            description="with internal_contact: true (default) meets the wire at the end of the "
+                        "step at w_wire + h (w_wire - w_wire_prev) / h_prev, its height "
+                        "extrapolated along the head's path from the last two inputs (the "
+                        "coupling error is then second order in h); false holds it at w_wire [-]"))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -155,7 +164,7 @@ class LumpedPantograph(SlaveSupport):
             return msg
         core = _Core(params)
         core.set_static(w_wire=float(self.w_wire), k_contact=float(kc))
-        self._core = core
+        self._core, self._w_hist = core, None
         self._fixed()
         self._outputs()
         return None
@@ -164,6 +173,7 @@ class LumpedPantograph(SlaveSupport):
         """The parameters the step loop uses, converted once (fixed after initialisation)."""
         self._x0, self._v = float(self.x0), float(self.speed_kmh) / 3.6
         self._kc, self._internal = float(self.contact_stiffness), bool(self.internal_contact)
+        self._extrapolate = bool(self.extrapolate_wire)
 
     def _outputs(self) -> None:
         core = self._core
@@ -177,7 +187,10 @@ class LumpedPantograph(SlaveSupport):
             self._core.set_static(w_wire=float(self.w_wire), k_contact=self._kc)
             self._seat_pending = False
         if self._internal:
-            self._core.step_internal(dt, self.w_wire, self._kc)
+            w, hist = float(self.w_wire), self._w_hist
+            rate = (w - hist[0]) / hist[1] if self._extrapolate and hist is not None else 0.0
+            self._core.step_internal(dt, w, self._kc, rate)
+            self._w_hist = (w, dt)
         else:
             self._core.step(dt, self.F_contact_in)
 
@@ -198,11 +211,14 @@ class LumpedPantograph(SlaveSupport):
     # --- FMU state ------------------------------------------------------------------------
     def _core_state(self) -> dict:
         return {"core": None if self._core is None else self._core.get_state(),
-                "time": self._time, "t_start": self._t_start, "seat": self._seat_pending}
+                "time": self._time, "t_start": self._t_start, "seat": self._seat_pending,
+                "w_hist": self._w_hist}
 
     def _restore_core(self, extra: dict) -> None:
         self._time, self._t_start = float(extra["time"]), float(extra["t_start"])
         self._seat_pending = bool(extra.get("seat", False))
+        hist = extra.get("w_hist")
+        self._w_hist = None if hist is None else (float(hist[0]), float(hist[1]))
         if extra["core"] is None:
             self._core = None
             return

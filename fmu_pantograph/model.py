@@ -264,13 +264,15 @@ class LumpedPantograph:
         y_free, g = pred[1:] if pred is not None and pred[0] == float(dt) else self._free(float(dt))
         self._finish(float(dt), y_free + F * g, F)
 
-    def step_internal(self, dt: float, w_wire: float, k_contact: float) -> float:
-        """Advance dt [s] with the penalty contact F = k_contact * max(0, y_head - w_wire) against a
-        wire held at w_wire [m] during the step, solved exactly at the end of the step.
-        Returns F [N]."""
-        w, kc, dt = float(w_wire), float(k_contact), float(dt)
+    def step_internal(self, dt: float, w_wire: float, k_contact: float,
+                      v_wire: float = 0.0) -> float:
+        """Advance dt [s] with the penalty contact F = k_contact * max(0, y_head - w) solved exactly
+        at the end of the step, against the wire there at w = w_wire + v_wire * dt: w_wire [m]
+        the wire height under the head at the start of the step, v_wire [m/s] its rate of change
+        along the head's path (0: the wire held at w_wire). Returns F [N]."""
+        w, kc, dt = float(w_wire) + float(v_wire) * float(dt), float(k_contact), float(dt)
         if not math.isfinite(w):
-            raise ValueError(f"w_wire = {w_wire!r}: must be finite")
+            raise ValueError(f"w_wire = {w_wire!r}, v_wire = {v_wire!r}: must be finite")
         if not (math.isfinite(kc) and kc > 0):
             raise ValueError(f"k_contact = {k_contact!r}: must be finite and > 0 N/m")
         y_free, g = self._free(dt)

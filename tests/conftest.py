@@ -77,6 +77,16 @@ def en_monolithic():
             for speed in (250, 300)}
 
 
+@pytest.fixture(scope="session")
+def en_cosim_250():
+    """(figures, acceptance) of ``modalcat run`` (through the FMUs, the scenario's own master) on
+    the shipped EN 50318:2002 scenario at 250 km/h."""
+    from cosim.build import cached_fmus
+    from cosim.master import run_scenario_cosim
+    from cosim.run import evaluate
+    return evaluate(run_scenario_cosim(en_scenario(250), cached_fmus()), en_scenario(250))
+
+
 def pantograph_static_law(params: dict) -> tuple[float, float]:
     """(F0 [N], k [N/m]) of the built-in pantograph with these overrides, from its core: static
     seats against a rigid wire at 0 and 1 cm (the law F = F0 - k w is linear while in contact)."""

@@ -288,8 +288,8 @@ def test_pantograph_fmu_equals_core(pan_fmu, internal):
     for i in range(1, 401):
         F_in = 110.0 + 30.0 * math.sin(0.05 * i)
         fmu.step(w_wire=_wire(i), F_contact_in=F_in)
-        if internal:
-            core.step_internal(DT, _wire(i), kc)
+        if internal:      # the wire extrapolated from the last two inputs (none before step 1)
+            core.step_internal(DT, _wire(i), kc, 0.0 if i == 1 else (_wire(i) - _wire(i - 1)) / DT)
         else:
             core.step(DT, F_in)
         got.append(fmu.get(*names))
@@ -299,6 +299,25 @@ def test_pantograph_fmu_equals_core(pan_fmu, internal):
     for j, name in enumerate(names):
         _close(got[:, j], want[:, j])
     assert np.ptp(want[:, 3]) > 10     # the force really varies
+
+
+@pytest.mark.parametrize("extrapolate", [True, False])
+def test_pantograph_meets_a_uniformly_rising_wire_where_it_is_at_the_end_of_the_step(pan_fmu,
+                                                                                     extrapolate):
+    """A wire rising at 0.2 m/s, handed over at the start of each step (as a Gauss–Seidel or
+    Jacobi master does): with extrapolate_wire (default) the head meets it at its exact
+    end-of-step height from the second step on (linear extrapolation is exact for a linear
+    motion); with extrapolate_wire = false at the start-of-step height, one step behind."""
+    rise = 0.2 * DT                                   # m per step
+    fmu = Slave(pan_fmu, "pan", params={"internal_contact": True, "extrapolate_wire": extrapolate},
+                inputs={"w_wire": 0.0}).init()
+    core = PantographCore(load_pantograph(None))
+    core.set_static(0.0, 50e3)
+    for i in range(1, 301):
+        fmu.step(w_wire=(i - 1) * rise)              # the wire at the start of the step
+        core.step_internal(DT, (i if extrapolate and i > 1 else i - 1) * rise, 50e3)
+        assert fmu.get("F_contact")[0] == pytest.approx(core.F_contact, rel=1e-11)
+    fmu.free()
 
 
 def test_pantograph_starts_static_against_the_wire(pan_fmu):
@@ -443,7 +462,8 @@ def test_instances_are_independent(cat_fmu, pan_fmu, short_cat, damped_cat):
         for k, (p, core) in enumerate(zip(pans, pcores)):
             w = 0.003 * math.sin(0.05 * i + k)
             p.step(w_wire=w)
-            core.step_internal(DT, w, 50e3)
+            rate = 0.0 if i == 1 else (w - 0.003 * math.sin(0.05 * (i - 1) + k)) / DT
+            core.step_internal(DT, w, 50e3, rate)
             assert p.get("F_contact")[0] == pytest.approx(core.F_contact, rel=1e-12)
     assert cats[0].get("w_1") != cats[1].get("w_1") and pans[0].get("y_head") != pans[1].get("y_head")
     for s in cats + pans:

@@ -186,10 +186,11 @@ def test_short_libcosim_runs_never_abort_at_exit(tmp_path, short_catenary_file, 
         assert "100 steps" in out
 
 
-def test_catenary_side_contact_in_libcosim_gives_the_en50318_figures(tmp_path, fmu_dir, en_monolithic):
-    """The pantograph in force-input mode, the contact law in the catenary FMU
-    (examples/libcosim_en50318.py --catenary-contact, docs/lines.md): all 8 figures within 1 %
-    of the monolithic reference, as our own master gives them (tests/test_line_fmu.py)."""
+def test_catenary_side_contact_in_libcosim_gives_the_en50318_figures(tmp_path, fmu_dir, en_monolithic,
+                                                                    en_cosim_250):
+    """The pantograph in force-input mode, the contact law in the catenary FMU, three plain
+    connections (examples/libcosim_en50318.py --catenary-contact, docs/lines.md): all 8 figures
+    within 1 % of `modalcat run` (force input) and of the monolithic reference."""
     proc = _popen([EXAMPLE, "--catenary-contact", "--json", tmp_path / "cc.json",
                    "--fmu-dir", fmu_dir], tmp_path)
     rc, out, err = _finish(proc)
@@ -197,6 +198,8 @@ def test_catenary_side_contact_in_libcosim_gives_the_en50318_figures(tmp_path, f
     lib = json.loads((tmp_path / "cc.json").read_text())["libcosim"]
     ref = en_monolithic[250][0][0]
     assert lib["loss_of_contact_pct"] == ref["loss_of_contact_pct"] == 0.0
+    run = en_cosim_250[0][0]
     for key in ("mean_N", "std_N", "stat_max_N", "stat_min_N", "max_N", "min_N", "uplift_max_mm"):
-        rel = abs(lib[key] - ref[key]) / abs(ref[key])
-        assert rel <= 0.01, f"{key}: libcosim {lib[key]:.3f}, monolithic {ref[key]:.3f}"
+        for name, want in (("monolithic", ref[key]), ("modalcat run", run[key])):
+            rel = abs(lib[key] - want) / abs(want)
+            assert rel <= 0.01, f"{key}: libcosim {lib[key]:.3f}, {name} {want:.3f}"

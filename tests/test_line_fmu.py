@@ -5,8 +5,8 @@
 * ``contact_on_catenary = true``: inputs y_k, the penalty contact solved with the catenary step;
   its force is that of the core with the heads held at y_k;
 * the built-in pantograph in force-input mode (internal_contact = false) with three plain
-  connections (pant.x -> cat.x_1, pant.y_head -> cat.y_1, cat.F_contact_1 -> pant.F_contact_in)
-  and two start values (cat.F_1 = 120 N, pant.w_wire = the cat.w_1 of that static start) gives
+  connections (pant.x -> cat.x_1, pant.y_head -> cat.y_1, cat.F_contact_1_next ->
+  pant.F_contact_in; extrapolate_heads = true) and two start values (cat.F_1 = 120 N, pant.w_wire = the cat.w_1 of that static start) gives
   the 8 EN 50318 figures of ``modalcat run`` within 1 %.
 """
 from __future__ import annotations
@@ -41,13 +41,14 @@ def _line_file(tmp_path):
     return tmp_path / "line.toml"
 
 
-def _drive(fmus, path, n, x_of, inputs, on_catenary):
+def _drive(fmus, path, n, x_of, inputs, on_catenary, extrapolate=False):
     """Step the catenary FMU alone through n steps of 0.5 ms with prescribed inputs."""
     cat = FmuSlave(fmus["ModalCatenary"], "catenary")
     try:
         cat.set("catenary_file", str(path))
         cat.set("f_cutoff_hz", F_CUT)
         cat.set("contact_on_catenary", on_catenary)
+        cat.set("extrapolate_heads", extrapolate)
         cat.setup_experiment(0.0)
         cat.enter_initialization_mode()
         cat.set("x_1", x_of(0))
@@ -90,41 +91,45 @@ def test_line_file_through_the_fmu_is_the_line_core(tmp_path, fmus):
     assert shared.any()                                # the overlap shares the force
 
 
-def test_catenary_side_contact_is_the_core_with_heads_held_at_y(tmp_path, fmus):
+@pytest.mark.parametrize("extrapolate", [False, True])
+def test_catenary_side_contact_is_the_core_with_heads_held_at_y(tmp_path, fmus, extrapolate):
+    """The heads at y_k (vy_k = 0), or with extrapolate_heads at 2 y_k - y_k_prev (y_k from
+    the second step on: none before)."""
     n = 3000
     x_of = lambda i: 170.0 + 70.0 * i * 5e-4          # noqa: E731
     y_of = lambda i: 0.004 + 0.003 * np.sin(30.0 * i * 5e-4)  # noqa: E731
-    got = _drive(fmus, _line_file(tmp_path), n, x_of, y_of, True)
+    head = (lambda i: y_of(i) if i == 1 else 2 * y_of(i) - y_of(i - 1)) if extrapolate else y_of
+    got = _drive(fmus, _line_file(tmp_path), n, x_of, y_of, True, extrapolate)
     ref = _core(n, x_of, lambda c: c.set_static_heads([x_of(0)], [y_of(0)], K_C),
-                lambda c, i: c.step(5e-4, [x_of(i)], contact=PenaltyHeads([y_of(i)], [0.0], [K_C])))
+                lambda c, i: c.step(5e-4, [x_of(i)], contact=PenaltyHeads([head(i)], [0.0], [K_C])))
     np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
     assert got[:, 1].max() > 100.0 and np.all(got[:, 1] >= 0.0)
 
 
 @pytest.mark.slow
-def test_catenary_side_contact_gives_the_en50318_figures_within_1_percent(fmus, en_monolithic):
-    """EN 50318:2002, 250 km/h, Jacobi 0.5 ms (libcosim's algorithm): the pantograph FMU in
-    force-input mode connected by plain connections (x, y_head, v_head -> the catenary;
-    F_contact_1_next -> F_contact_in). All 8 figures within 1 % of the monolithic reference
-    (measured: within 0.7 %); against `modalcat run` (force input, with its own coupling error of
-    2.5 % on the actual minimum) mean, sigma, the maxima and the uplift within 1 %."""
+def test_catenary_side_contact_gives_the_en50318_figures_within_1_percent(fmus, en_monolithic,
+                                                                         en_cosim_250):
+    """EN 50318:2002, 250 km/h, Jacobi 1 ms (libcosim's algorithm): the pantograph FMU in
+    force-input mode connected by three plain connections (x -> x_1, y_head -> y_1,
+    F_contact_1_next -> F_contact_in; extrapolate_heads = true). All 8 figures within 1 % of
+    `modalcat run` (force input, Gauss–Seidel 1 ms; measured: within 0.7 %) and of the
+    monolithic reference."""
     ref = en_monolithic[250][0][0]
-    scenario = en_scenario(250)
-    cosim, _ = evaluate(run_scenario_cosim(scenario, fmus), scenario)
+    cosim = en_cosim_250[0]
     cat = FmuSlave(fmus["ModalCatenary"], "catenary")
     pan = FmuSlave(fmus["LumpedPantograph"], "P1")
     try:
         rec = Recorder([("catenary", "F_contact_1"), ("P1", "x"), ("catenary", "uplift_max")],
                        ["F", "x", "uplift"])
-        m = Master([cat, pan], 0.5e-3, observers=[rec],
+        m = Master([cat, pan], 1e-3, observers=[rec],
                    connections=[("P1", "x", "catenary", "x_1"), ("P1", "y_head", "catenary", "y_1"),
-                                ("P1", "v_head", "catenary", "vy_1"),
                                 ("catenary", "F_contact_1_next", "P1", "F_contact_in")])
         params = {("catenary", "contact_on_catenary"): True, ("catenary", "f_cutoff_hz"): 60.0,
+                  ("catenary", "extrapolate_heads"): True,
                   ("catenary", "uplift_start_m"): 240.0, ("catenary", "uplift_end_m"): 360.0,
                   ("P1", "internal_contact"): False, ("P1", "speed_kmh"): 250.0,
                   ("P1", "F_static"): 120.0, ("P1", "x0"): 0.0}
-        n = 17280
+        n = 8640
         # start values of two unconnected inputs: the catenary starts pressed by F_1 = 120 N,
         # and the pantograph (ground spring: its absolute height matters) starts on the wire
         # height the catenary then reports
@@ -142,7 +147,7 @@ def test_catenary_side_contact_gives_the_en50318_figures_within_1_percent(fmus, 
     for key in metrics.FIGURES[:-1]:
         rel = abs(fig[key] - ref[key]) / abs(ref[key])
         assert rel <= 0.01, f"{key}: catenary-side {fig[key]:.3f}, monolithic {ref[key]:.3f}"
-    for key in ("mean_N", "std_N", "stat_max_N", "max_N", "uplift_max_mm"):
+    for key in metrics.FIGURES[:-1]:
         rel = abs(fig[key] - cosim[0][key]) / abs(cosim[0][key])
         assert rel <= 0.01, f"{key}: catenary-side {fig[key]:.3f}, modalcat run {cosim[0][key]:.3f}"
     print("\n" + "  ".join(f"{k} {fig[k]:.3f} (mono {ref[k]:.3f}, modalcat run {cosim[0][k]:.3f})"
