@@ -177,6 +177,7 @@ def _result(system, rec, master, wall, init_s, section_end, source, extra, suppo
         "wall_s": wall, "init_s": init_s, "simulated_s": simulated,
         "real_time_factor": simulated / wall if wall > 0 else math.inf,
         "macro_step_s": system.h, "macro_steps": master.n, "master": system.ordering,
+        "contact": system.contact,
         "modes_contact_wire": _int_or_none(extra.get("n_modes_contact")),
         "modes_messenger": _int_or_none(extra.get("n_modes_messenger")),
         "section_end_m": section_end, "section_end_source": source,

@@ -15,6 +15,10 @@ File format (all keys; units in the key names)::
                                 #                          reaches the end of the section (a longer
                                 #                          duration is refused)
     master       = "jacobi"     # "jacobi" | "gauss-seidel"
+    contact      = "pantograph" # where the penalty contact law is solved: "pantograph" (each
+                                # pantograph FMU against the wire height w_k, or the master for a
+                                # force_in FMU) or "catenary" (the catenary FMU, against every
+                                # wire reached: exact in overlaps; docs/lines.md)
 
     [catenary]                  # optional table
     file = "my_catenary.toml"   # relative to the scenario file; omit the table (or write
@@ -91,20 +95,22 @@ from pathlib import Path
 from typing import Any
 
 from fmu_catenary.contract import N_MAX
-from fmu_pantograph.contract import OVERRIDABLE
+from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, OVERRIDABLE
 
 from .errors import InputError
 
 __all__ = [
     "Simulation", "Pantograph", "Analysis", "Acceptance", "Output", "Scenario",
     "load_scenario", "check_against_catenary",
-    "PANTOGRAPH_PARAM_KEYS", "KNOWN_STANDARDS", "MASTERS", "MAPPING_MODES",
+    "PANTOGRAPH_PARAM_KEYS", "KNOWN_STANDARDS", "MASTERS", "CONTACT_SIDES", "MAPPING_MODES",
     "DEFAULT_ANALYSIS_START_M", "DEFAULT_ANALYSIS_END_M", "DEFAULT_LOWPASS_HZ", "MAX_PANTOGRAPHS",
     "MACRO_STEP_BOUNDS_S",
 ]
 
 MAX_PANTOGRAPHS = N_MAX
 MASTERS = ("jacobi", "gauss-seidel")
+#: Where the contact law is solved ([simulation] contact).
+CONTACT_SIDES = ("pantograph", "catenary")
 MAPPING_MODES = ("force_in", "displacement_in")
 #: Overridable parameters of the built-in pantograph (SI units).  Masses, stiffnesses and dampings
 #: must be >= 0 (m1 and contact_stiffness > 0); the pantograph core makes the full check.
@@ -125,7 +131,7 @@ BUILTIN = "builtin"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 
 _TOP_KEYS = ("simulation", "catenary", "pantograph", "analysis", "acceptance", "output")
-_SIMULATION_KEYS = ("speed_kmh", "macro_step_s", "f_cutoff_hz", "duration_s", "master")
+_SIMULATION_KEYS = ("speed_kmh", "macro_step_s", "f_cutoff_hz", "duration_s", "master", "contact")
 _CATENARY_KEYS = ("file",)
 _PANTOGRAPH_KEYS = ("name", "fmu", "x0_m", "params", "mapping")
 _MAPPING_KEYS = ("mode", "force", "displacement", "position", "speed", "x0", "parameters")
@@ -149,6 +155,7 @@ class Simulation:
     f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ
     duration_s: float | None = None
     master: str = "jacobi"
+    contact: str = "pantograph"
 
     @property
     def speed_mps(self) -> float:
@@ -325,6 +332,8 @@ def load_scenario(path: str | Path) -> Scenario:
     acceptance = _acceptance(r, data, simulation, pantographs)
     output = _output(r, data, abs_path)
 
+    if simulation.contact == "catenary":
+        _check_catenary_contact(r, pantographs)
     for k, p in enumerate(pantographs, start=1):
         key = f"[[pantograph]][{k}].x0_m"
         if p.x0_m > analysis.start_m:
@@ -342,6 +351,23 @@ def load_scenario(path: str | Path) -> Scenario:
                     output=output)
 
 
+def _check_catenary_contact(r: _Reader, pantographs) -> None:
+    """contact = "catenary": every pantograph gives a head height (a force_in mapping or the
+    contract's y_head) and all share one contact stiffness (the catenary FMU has one)."""
+    stiffness = {}
+    for k, p in enumerate(pantographs, start=1):
+        if p.mapping is not None and p.mapping["mode"] != "force_in":
+            raise r.error(f"[[pantograph]][{k}].mapping.mode", p.mapping["mode"],
+                          'simulation.contact = "catenary" needs pantographs that take the force '
+                          'and give the head height (mode "force_in")')
+        stiffness[k] = p.params.get("contact_stiffness", DEFAULT_CONTACT_STIFFNESS)
+    if len(set(stiffness.values())) > 1:
+        k = next(k for k, v in stiffness.items() if v != stiffness[1])
+        raise r.error(f"[[pantograph]][{k}].params.contact_stiffness", stiffness[k],
+                      f'simulation.contact = "catenary" solves every contact with one stiffness; '
+                      f'pantograph 1 has {stiffness[1]!r} N/m')
+
+
 def _simulation(r: _Reader, data: dict) -> Simulation:
     t = r.table(data, "simulation", "", "[simulation]")
     if t is None:
@@ -354,6 +380,7 @@ def _simulation(r: _Reader, data: dict) -> Simulation:
         f_cutoff_hz=r.number(t, "f_cutoff_hz", p, DEFAULT_F_CUTOFF_HZ, positive=True),
         duration_s=r.number(t, "duration_s", p, None, positive=True),
         master=r.string(t, "master", p, "jacobi", choices=MASTERS),
+        contact=r.string(t, "contact", p, "pantograph", choices=CONTACT_SIDES),
     )
 
 

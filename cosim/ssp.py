@@ -218,7 +218,7 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     cat_desc = check_scenario(scenario)         # wave speed, window inside the section
     file = str(scenario.path)
     for k, p in enumerate(scenario.pantographs, start=1):
-        why = computed_by_master(p)
+        why = computed_by_master(p, scenario.simulation.contact)
         if why is not None:
             raise InputError.at(file, f"[[pantograph]][{k}].mapping.mode", p.mapping["mode"],
                                 f"pantograph {p.name!r} cannot be exported: it needs {why}, "
@@ -285,6 +285,8 @@ def _components(system, catenary_copy: Path | None) -> tuple[dict, dict]:
                 components[p.name].connector(var)
         if cat_c.v(p.k) in cat.variables:
             cat.connector(cat_c.v(p.k))
+        if system.contact == "catenary":     # the contact force is the catenary's output
+            cat.connector(cat_c.F_contact(p.k))
     for var in _CAT_GLOBAL_OUTPUTS:
         if var in cat.variables:
             cat.connector(var)

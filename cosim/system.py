@@ -105,6 +105,7 @@ class System:
     uplift_window: bool = False
     has_uplift: bool = False
     slack_var: str | None = None
+    contact: str = "pantograph"  # [simulation] contact: where the contact law is solved
     _start: dict = field(default_factory=dict)
 
     @property
@@ -174,6 +175,9 @@ class System:
                 out[(p.name, p.force)] = force_in_static(p, w)
             else:
                 out[(p.name, p.wire_input)] = w
+            if self.contact == "catenary":   # the head pressed into the wire by f / k_c
+                out[(cat.name, cat_c.y(p.k))] = w + f / p.k_c
+                out[(p.name, "F_contact_in" if p.kind == "internal" else p.force)] = f
         return out
 
     def close(self) -> None:
@@ -210,12 +214,12 @@ class PositionCheck:
                                     "and start position, e.g. with mapping.speed and mapping.x0)")
 
 
-def computed_by_master(p) -> str | None:
+def computed_by_master(p, contact: str = "pantograph") -> str | None:
     """What scenario pantograph *p* needs the master to compute each step (None: plain
-    connections suffice), as :func:`_wire` wires it."""
+    connections suffice), as :func:`_wire` wires it; ``contact``: ``[simulation] contact``."""
     if p.mapping is None:
         return None
-    if p.mapping["mode"] == "force_in":
+    if p.mapping["mode"] == "force_in" and contact == "pantograph":
         return ("the master's contact law F = k_c*max(0, y_head - w) between its displacement "
                 "output and its force input")
     if not p.mapping.get("position"):
@@ -352,7 +356,7 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
     cat = FmuSlave(fmu_path(fmus, cat_c.MODEL), cat_name)
     system = System(scenario=scenario, ordering=ordering, h=float(sim.macro_step_s),
                     v=float(sim.speed_mps), catenary=cat, catenary_parameters={},
-                    pantographs=[])
+                    pantographs=[], contact=sim.contact)
     try:
         n_p = len(scenario.pantographs)
         for var in cat_c.PARAMETERS:
@@ -367,13 +371,23 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
         if system.uplift_window:   # the FMU restricts uplift_max to the analysis window
             params.update(zip(cat_c.UPLIFT_WINDOW, (float(scenario.analysis.start_m),
                                                     float(scenario.analysis.end_m))))
+        if sim.contact == "catenary":      # the contact law in the catenary FMU
+            for var in cat_c.CONTACT_PARAMETERS + (cat_c.EXTRAPOLATE_HEADS,):
+                cat.check(var, "parameter")
+            params.update({"contact_on_catenary": True,
+                           "contact_stiffness": float(scenario.pantographs[0].params.get(
+                               "contact_stiffness", lp_c.DEFAULT_CONTACT_STIFFNESS)),
+                           cat_c.EXTRAPOLATE_HEADS: ordering == "jacobi"})
         system.catenary_parameters = params
         _set_all(cat, params, system.file, lambda var: None)
         for k, p in enumerate(scenario.pantographs, start=1):
             make = _contract_pantograph if p.mapping is None else _mapped_pantograph
             system.pantographs.append(make(k, p, scenario, fmus))
         for link in system.pantographs:
-            static_state(link)
+            static_state(link)      # the static law: a contract pantograph with its own contact
+            if sim.contact == "catenary" and link.kind == "internal":
+                link.parameters["internal_contact"] = False   # then it takes the force
+                link.slave.set("internal_contact", False)
         _wire(system)
     except BaseException:
         system.close()
@@ -397,7 +411,15 @@ def _wire(system: System) -> None:
                                     [x_k]))
             x_sig = Position(p.x0, v, name=f"x_{k}")
         y_sig: Any
-        if p.kind == "force_in":
+        if system.contact == "catenary":   # head height in, the catenary's force out
+            head = "y_head" if p.kind == "internal" else p.disp
+            force_in = "F_contact_in" if p.kind == "internal" else p.force
+            system.connections += [(pn, head, cat, cat_c.y(k)),
+                                   (cat, cat_c.F_contact(k, "_next"), pn, force_in)]
+            if p.kind == "internal":       # its static start height (not used while stepping)
+                system.connections.append((*w_k, pn, p.disp))
+            f_sig, y_sig = (cat, cat_c.F_contact(k)), (pn, head)
+        elif p.kind == "force_in":
             law = ContactLaw((pn, p.disp), w_k, k_c=p.k_c, name=f"F_{k}")
             system.computed.append((law, [(pn, p.force), F_k]))
             f_sig, y_sig = law, (pn, p.disp)

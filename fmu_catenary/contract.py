@@ -55,6 +55,8 @@ def v(k: int) -> str:
 
 #: Catenary-side contact (docs/lines.md).
 CONTACT_PARAMETERS = ("contact_on_catenary", "contact_stiffness")
+#: With catenary-side contact: extrapolate the head heights from the last two y_k (Boolean).
+EXTRAPOLATE_HEADS = "extrapolate_heads"
 
 
 def y(k: int) -> str:

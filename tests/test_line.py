@@ -245,6 +245,45 @@ def test_modalcat_run_of_a_line_writes_window_figures(tmp_path):
     assert (out / "report.png").stat().st_size > 10000
 
 
+def _two_section_run(tmp_path, tail, args):
+    """`modalcat run` of the 2-section line (30 Hz, 250 km/h, Gauss–Seidel 1 ms) with the extra
+    [simulation] lines ``tail``; returns {(window, pantograph): figures}."""
+    import json
+
+    from cosim.cli import main
+    from conftest import write_toml
+    d = line_dict()
+    write_toml(tmp_path / "sec.toml", d["tension_section"][0]["catenary"])
+    (tmp_path / "line.toml").write_text(
+        '[[tension_section]]\nname = "A"\nfile = "sec.toml"\nstart_m = 0.0\n'
+        '[[tension_section]]\nname = "B"\nfile = "sec.toml"\nstart_m = 180.0\n'
+        '[[overlap]]\nsections = ["A", "B"]\nspans = 2\nrise_out_mm = [0, 0, 300]\nrise_in_mm = [300, 0, 0]\n')
+    (tmp_path / "sc.toml").write_text(
+        '[simulation]\nspeed_kmh = 250.0\nf_cutoff_hz = 30.0\nduration_s = 6.0\n'
+        'macro_step_s = 1e-3\nmaster = "gauss-seidel"\n' + tail +
+        '[catenary]\nfile = "line.toml"\n[[pantograph]]\nx0_m = 20.01\n'
+        '[analysis]\nstart_m = 60.0\nend_m = 420.0\n')
+    out = tmp_path / ("out" + "".join(args) + tail.strip().replace(" ", "").replace('"', ""))
+    assert main(["run", str(tmp_path / "sc.toml"), "--out", str(out), *args]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    return {w["name"]: w["pantographs"][0] for w in doc["windows"]}
+
+
+def test_catenary_side_contact_through_the_fmus_is_the_monolithic_result_in_the_overlap(tmp_path):
+    """Through the FMUs with contact = "catenary" (the pantograph FMU takes the force, the
+    catenary FMU solves the penalty contact on every wire it reaches), every figure of every
+    window is within 0.5 % of the monolithic reference (measured: 0.3 %), in the overlap too,
+    where the force-input coupling (the pantograph's own law against the lowest wire, one spring
+    where the two wires act as two in parallel) has a σ several per cent off (measured +6.7 %)."""
+    mono = _two_section_run(tmp_path, "", ["--monolithic"])
+    cat = _two_section_run(tmp_path, 'contact = "catenary"\n', [])
+    pan = _two_section_run(tmp_path, "", [])
+    for name, ref in mono.items():
+        for key in ("mean_N", "std_N", "max_N", "min_N"):
+            assert cat[name][key] == pytest.approx(ref[key], rel=5e-3), (name, key)
+    assert pan["overlap A-B"]["std_N"] > 1.03 * mono["overlap A-B"]["std_N"]
+
+
 def test_a_bad_line_file_is_one_line_and_exit_code_2(tmp_path, capsys):
     from cosim.cli import main
     (tmp_path / "line.toml").write_text(

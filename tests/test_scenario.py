@@ -252,6 +252,10 @@ BAD = [
      "[[pantograph]][1].params.m1", '"heavy"'),
     ("master-unknown", "[simulation]\nspeed_kmh = 250.0\nmaster = 'newton'\n" + PANT,
      "simulation.master", '"newton"'),
+    ("contact-unknown", SIM + "contact = 'wire'\n" + PANT, "simulation.contact", '"wire"'),
+    ("contact-stiffness-differs", SIM + "contact = 'catenary'\n" + PANT
+     + '[[pantograph]]\nname = "P2"\n[pantograph.params]\ncontact_stiffness = 8e4\n',
+     "[[pantograph]][2].params.contact_stiffness", "80000.0"),
     ("output-dir-number", SIM + PANT + "[output]\ndir = 5\n", "output.dir", "5"),
     ("standard-number", SIM + PANT + "[acceptance]\nstandard = 50318\n",
      "acceptance.standard", "50318"),
@@ -422,3 +426,17 @@ def test_check_against_catenary_x0_outside(tmp_path):
         check_against_catenary(sc, wave_speed_mps=121.7, section_start_m=0.0,
                                section_end_m=600.0)
     assert exc.value.key == "[[pantograph]][1].x0_m"
+
+
+def test_catenary_side_contact_needs_a_head_height(tmp_path):
+    """contact = "catenary": a displacement_in FMU (it computes the force itself) is refused,
+    naming its mode; a force_in one is accepted."""
+    (tmp_path / "third.fmu").write_bytes(b"PK")
+    head = SIM + "contact = 'catenary'\n" + '[[pantograph]]\nname = "T"\nfmu = "third.fmu"\n'
+    path = write(tmp_path, head + "[pantograph.mapping]\nmode = 'displacement_in'\n"
+                 "force = 'F'\ndisplacement = 'w'\n")
+    with pytest.raises(InputError) as exc:
+        load_scenario(path)
+    assert exc.value.key == "[[pantograph]][1].mapping.mode" and "\n" not in str(exc.value)
+    assert load_scenario(write(tmp_path, head + MAP_OK)).simulation.contact == "catenary"
+

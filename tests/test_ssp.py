@@ -382,6 +382,28 @@ def test_package_runs_in_fmpy_and_libcosim(short, fmus):
           f"libcosim with fmpy's first step {f_l0:.9f} N")
 
 
+def test_catenary_side_contact_exports_and_runs_in_fmpy_as_in_modalcat_run(tmp_path, fmus):
+    """[simulation] contact = "catenary": the package holds the plain connections y_head -> y_1,
+    F_contact_1_next -> F_contact_in and the catenary's contact parameters, and fmpy running it
+    gives the contact force series of `modalcat run` (Jacobi, same step) to 1e-9."""
+    from cosim.master import run_scenario_cosim
+    from cosim.scenario import load_scenario
+    from cosim.ssp import run_with_fmpy
+    write_toml(tmp_path / "cat3.toml", short_catenary_dict(3))
+    scen = tmp_path / "cc.toml"
+    scen.write_text(SHORT.replace("[catenary]", 'contact = "catenary"\n\n[catenary]'))
+    ssp = tmp_path / "cc.ssp"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["export-ssp", str(scen), str(ssp)]) == 0
+    info = read_ssd_parameters(ssp)
+    params = info["components"]["catenary"]["parameters"]
+    assert params["contact_on_catenary"] is True and params["extrapolate_heads"] is True
+    got = np.array(run_with_fmpy(ssp)["catenary.F_contact_1"])
+    want = run_scenario_cosim(load_scenario(scen), fmus).F[1:, 0]
+    assert len(got) == len(want) and want.max() > 50.0
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
 # --------------------------------------------------------------------------- variable tables
 
 def test_vartable_units_and_causalities(fmus):
