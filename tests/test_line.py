@@ -208,6 +208,17 @@ def test_shipped_line_scenario_is_valid():
     assert min(p.x0_m for p in sc.pantographs) + sc.speed_mps * sc.simulation.duration_s >= sc.analysis.end_m
 
 
+def _write_two_section_line(tmp_path):
+    """line.toml (+ sec.toml) in tmp_path: the 2-section line of line_dict(), 180 m apart."""
+    from conftest import write_toml
+    d = line_dict()
+    write_toml(tmp_path / "sec.toml", d["tension_section"][0]["catenary"])
+    (tmp_path / "line.toml").write_text(
+        '[[tension_section]]\nname = "A"\nfile = "sec.toml"\nstart_m = 0.0\n'
+        '[[tension_section]]\nname = "B"\nfile = "sec.toml"\nstart_m = 180.0\n'
+        '[[overlap]]\nsections = ["A", "B"]\nspans = 2\nrise_out_mm = [0, 0, 300]\nrise_in_mm = [300, 0, 0]\n')
+
+
 def test_modalcat_run_of_a_line_writes_window_figures(tmp_path):
     """A 2-section line through `modalcat run --monolithic`: metrics.json has one entry per
     window (section A, the overlap, section B), each the figures of cosim.metrics over that
@@ -217,13 +228,7 @@ def test_modalcat_run_of_a_line_writes_window_figures(tmp_path):
 
     from cosim import metrics
     from cosim.cli import main
-    from conftest import write_toml
-    d = line_dict()
-    write_toml(tmp_path / "sec.toml", d["tension_section"][0]["catenary"])
-    (tmp_path / "line.toml").write_text(
-        '[[tension_section]]\nname = "A"\nfile = "sec.toml"\nstart_m = 0.0\n'
-        '[[tension_section]]\nname = "B"\nfile = "sec.toml"\nstart_m = 180.0\n'
-        '[[overlap]]\nsections = ["A", "B"]\nspans = 2\nrise_out_mm = [0, 0, 300]\nrise_in_mm = [300, 0, 0]\n')
+    _write_two_section_line(tmp_path)
     (tmp_path / "sc.toml").write_text(
         '[simulation]\nspeed_kmh = 250.0\nf_cutoff_hz = 30.0\nduration_s = 6.0\n'
         '[catenary]\nfile = "line.toml"\n[[pantograph]]\nx0_m = 20.01\n'
@@ -251,13 +256,7 @@ def _two_section_run(tmp_path, tail, args):
     import json
 
     from cosim.cli import main
-    from conftest import write_toml
-    d = line_dict()
-    write_toml(tmp_path / "sec.toml", d["tension_section"][0]["catenary"])
-    (tmp_path / "line.toml").write_text(
-        '[[tension_section]]\nname = "A"\nfile = "sec.toml"\nstart_m = 0.0\n'
-        '[[tension_section]]\nname = "B"\nfile = "sec.toml"\nstart_m = 180.0\n'
-        '[[overlap]]\nsections = ["A", "B"]\nspans = 2\nrise_out_mm = [0, 0, 300]\nrise_in_mm = [300, 0, 0]\n')
+    _write_two_section_line(tmp_path)
     (tmp_path / "sc.toml").write_text(
         '[simulation]\nspeed_kmh = 250.0\nf_cutoff_hz = 30.0\nduration_s = 6.0\n'
         'macro_step_s = 1e-3\nmaster = "gauss-seidel"\n' + tail +
