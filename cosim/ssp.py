@@ -66,6 +66,7 @@ import os
 import shutil
 import sys
 import tempfile
+import tomllib
 import zipfile
 from pathlib import Path
 from typing import Any, Mapping
@@ -73,7 +74,7 @@ from xml.sax.saxutils import quoteattr
 
 from fmu_catenary import contract as cat_c
 
-from fmu_catenary.line import extent
+from fmu_catenary.line import extent, is_line
 
 from . import tempdirs
 from .errors import InputError
@@ -248,7 +249,7 @@ def export_ssp(scenario, out_path: str | os.PathLike,
             for name, path in resources.items():
                 zf.write(path, "resources/" + name, compress_type=zipfile.ZIP_STORED)
         if catenary_copy is not None:
-            shutil.copyfile(scenario.catenary_file, catenary_copy)
+            _write_catenary_copy(Path(scenario.catenary_file), catenary_copy)
         os.chmod(tmp, tempdirs.file_mode())     # mkstemp gives 0600: the user's umask instead
         os.replace(tmp, out)
     except OSError as exc:
@@ -258,6 +259,27 @@ def export_ssp(scenario, out_path: str | os.PathLike,
         if tmp.exists():
             tmp.unlink()
     return out
+
+
+def _write_catenary_copy(src: Path, dst: Path) -> None:
+    """Copy the scenario's catenary file next to the package. A line file is made
+    self-contained: every section's ``file`` (relative to the line file, so no longer found from
+    the copy's directory) becomes its catenary tables inline (``[tension_section.catenary]``)."""
+    text = src.read_text(encoding="utf-8")
+    data = tomllib.loads(text)
+    if not is_line(data):
+        dst.write_text(text, encoding="utf-8")
+        return
+    from .study import toml_dumps
+    for section in data["tension_section"]:
+        f = section.get("file")
+        if isinstance(f, str) and f != "builtin":
+            path = Path(f).expanduser()
+            path = path if path.is_absolute() else src.parent / path
+            section["catenary"] = tomllib.loads(path.read_text(encoding="utf-8"))
+            del section["file"]
+    dst.write_text(f"# {src.name} exported by modalcat export-ssp, section files inline\n"
+                   + toml_dumps(data), encoding="utf-8")
 
 
 def _components(system, catenary_copy: Path | None) -> tuple[dict, dict]:

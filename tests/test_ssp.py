@@ -404,6 +404,35 @@ def test_catenary_side_contact_exports_and_runs_in_fmpy_as_in_modalcat_run(tmp_p
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
+def test_a_line_file_is_exported_self_contained(tmp_path):
+    """A line whose sections name catenary files relative to it: the package's catenary copy
+    holds them inline, so it loads (from its own directory) as the same line."""
+    from fmu_catenary.line import load_description
+    from test_line import line_dict
+    d = line_dict()
+    (tmp_path / "lines").mkdir()
+    write_toml(tmp_path / "lines" / "sec.toml", d["tension_section"][0]["catenary"])
+    (tmp_path / "lines" / "line.toml").write_text(
+        '[[tension_section]]\nname = "A"\nfile = "sec.toml"\nstart_m = 0.0\n'
+        '[[tension_section]]\nname = "B"\nfile = "sec.toml"\nstart_m = 180.0\n'
+        '[[overlap]]\nsections = ["A", "B"]\nspans = 2\nrise_out_mm = [0, 0, 300]\n'
+        'rise_in_mm = [300, 0, 0]\n')
+    scen = tmp_path / "sc.toml"
+    scen.write_text('[simulation]\nspeed_kmh = 250.0\nf_cutoff_hz = 20.0\nduration_s = 1.0\n'
+                    '[catenary]\nfile = "lines/line.toml"\n[[pantograph]]\nx0_m = 20.0\n'
+                    '[analysis]\nstart_m = 30.0\nend_m = 80.0\n')
+    (tmp_path / "out").mkdir()
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["export-ssp", str(scen), str(tmp_path / "out" / "l.ssp")]) == 0
+    copy = tmp_path / "out" / "l_catenary.toml"
+    assert "sec.toml" not in copy.read_text()
+    got, want = load_description(copy), load_description(tmp_path / "lines" / "line.toml")
+    import dataclasses
+    same = [dataclasses.replace(s.catenary, source="") for s in got.sections]   # source: the file
+    assert same == [dataclasses.replace(s.catenary, source="") for s in want.sections]
+    assert got.overlaps == want.overlaps
+
+
 # --------------------------------------------------------------------------- variable tables
 
 def test_vartable_units_and_causalities(fmus):
