@@ -47,12 +47,11 @@ def check_scenario(scenario):
     sim = scenario.simulation
     duration = n_steps_for(scenario, end) * sim.macro_step_s
     sections = [s.catenary for s in cat.sections] if isinstance(cat, Line) else [cat]
-    try:
-        for section in sections:
-            resources.check(section, sim.f_cutoff_hz, len(scenario.pantographs),
-                            sim.macro_step_s, duration,
-                            where=f"{file}: simulation.f_cutoff_hz = {sim.f_cutoff_hz!r}",
-                            where_run=f"{file}: simulation.macro_step_s = {sim.macro_step_s!r}")
+    try:                      # a line's sections are all held at once: their memory summed
+        resources.check(sections, sim.f_cutoff_hz, len(scenario.pantographs),
+                        sim.macro_step_s, duration,
+                        where=f"{file}: simulation.f_cutoff_hz = {sim.f_cutoff_hz!r}",
+                        where_run=f"{file}: simulation.macro_step_s = {sim.macro_step_s!r}")
     except resources.ResourceError as exc:
         raise InputError(str(exc)) from None
     return cat

@@ -42,6 +42,7 @@ import numpy as np
 
 from .description import Catenary, CatenaryInputError, _check_geometry, catenary_from_dict, load_catenary
 from .model import CatenaryModel
+from .resources import check as check_resources
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _SECTION_KEYS = ("name", "file", "catenary", "start_m", "n_spans")
@@ -314,6 +315,8 @@ class LineModel:
     def __init__(self, line: Line, f_cutoff_hz: float = 60.0, n_pantographs: int = 1,
                  k_split: float = 50e3, t_left_s: float = 0.5):
         self.line = line
+        check_resources([s.catenary for s in line.sections], f_cutoff_hz, n_pantographs,
+                        where=f"{line.source}: f_cutoff_hz = {f_cutoff_hz!r}")   # all at once
         self.sections = [CatenaryModel(s.catenary, f_cutoff_hz, n_pantographs) for s in line.sections]
         self.n_pantographs, self.k_split, self.t_left_s = n_pantographs, float(k_split), float(t_left_s)
         self.start = np.array([s.start_m for s in line.sections])

@@ -180,17 +180,26 @@ def check(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
           macro_step_s: float | None = None, duration_s: float | None = None,
           where: str | None = None, where_run: str | None = None) -> Estimate:
     """The estimate, or ResourceError if it exceeds :func:`mode_limit` or :func:`memory_limit`.
-    ``where`` ("FILE: KEY = VALUE") starts the message (default: the catenary file and the
-    cutoff); ``where_run`` instead when the recorded series dominate the memory."""
-    est = estimate(cat, f_cutoff_hz, n_pantographs, macro_step_s, duration_s)
-    where = where or f"{cat.source}: f_cutoff_hz = {f_cutoff_hz!r}"
-    if est.modes_contact < 1 or est.modes_messenger < 1:
-        raise ResourceError(f"{where}: below the first mode of the contact wire or the "
-                            f"messenger ({_modes(est)})")
+    ``cat``: a catenary, or the sections of a line (a list: the mode limit applies to each, the
+    memory to their sum, all held at once). ``where`` ("FILE: KEY = VALUE") starts the message
+    (default: the catenary file and the cutoff); ``where_run`` instead when the recorded series
+    dominate the memory."""
+    cats = list(cat) if isinstance(cat, (list, tuple)) else [cat]
+    ests = [estimate(c, f_cutoff_hz, n_pantographs, macro_step_s, duration_s) for c in cats]
     max_modes, source = mode_limit()
-    if est.n_modes > max_modes:
-        raise ResourceError(f"{where}: {_modes(est)}, more than the limit of {max_modes} "
-                            f"({source})")
+    for c, one in zip(cats, ests):
+        at = where or f"{c.source}: f_cutoff_hz = {f_cutoff_hz!r}"
+        if one.modes_contact < 1 or one.modes_messenger < 1:
+            raise ResourceError(f"{at}: below the first mode of the contact wire or the "
+                                f"messenger ({_modes(one)})")
+        if one.n_modes > max_modes:
+            raise ResourceError(f"{at}: {_modes(one)}, more than the limit of {max_modes} "
+                                f"({source})")
+    est = ests[0] if len(ests) == 1 else Estimate(
+        sum(e.modes_contact for e in ests), sum(e.modes_messenger for e in ests),
+        sum(e.modes_stitch for e in ests), sum(e.model_bytes for e in ests), ests[0].steps,
+        ests[0].recorder_bytes)
+    where = where or f"{cats[0].source}: f_cutoff_hz = {f_cutoff_hz!r}"
     limit, source = memory_limit()
     if est.total_bytes > limit:
         if where_run and est.recorder_bytes > est.model_bytes:

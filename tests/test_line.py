@@ -196,6 +196,30 @@ def test_state_round_trip(line):
 
 # ----------------------------------------------------------------------------- scenarios
 
+def test_a_line_is_refused_when_its_sections_together_exceed_the_memory_limit(monkeypatch):
+    """The sections of a line are held at once: with a memory limit above one section's estimate
+    but below the three sections' sum, one section passes and the line is refused before any
+    allocation, naming the line file and the sum (core, and `modalcat run`'s check)."""
+    from cosim.errors import InputError
+    from cosim.run import check_scenario
+    from cosim.scenario import load_scenario
+    from fmu_catenary import ResourceError, resources
+    from fmu_catenary.line import LineModel, load_description
+    sc = load_scenario(ROOT / "scenarios" / "three_sections_300_two_pantographs.toml")
+    line = load_description(sc.catenary_file)
+    one = resources.estimate(line.sections[0].catenary, 60.0, 2)
+    limit = one.total_bytes + 1.5 * one.model_bytes        # one fits, three do not
+    monkeypatch.setenv("MODALCAT_MEMORY_LIMIT_GB", repr(limit / 1e9))
+    resources.check(line.sections[0].catenary, 60.0, 2)    # one section alone: accepted
+    with pytest.raises(ResourceError, match="three_sections.toml.*memory limit"):
+        LineModel(line, 60.0, 2)
+    with pytest.raises(InputError) as exc:
+        check_scenario(sc)
+    msg = str(exc.value)
+    assert "\n" not in msg and "simulation.f_cutoff_hz = 60.0" in msg and "memory limit" in msg
+    assert f"{3 * (one.modes_contact + one.modes_messenger)} modes" in msg
+
+
 def test_shipped_line_scenario_is_valid():
     from cosim.run import check_scenario, line_windows
     from cosim.scenario import load_scenario
