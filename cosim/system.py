@@ -20,6 +20,11 @@ the FMU has them, uplift_start_m / uplift_end_m = the analysis window) and one i
   and on cat.F_k each macro step.
 * third party, mode "displacement_in": plain connections cat.w_k → displacement input, force
   output → cat.F_k.
+* ``[simulation] contact = "catenary"``: the catenary FMU solves the penalty contact
+  (contact_on_catenary, with Jacobi extrapolate_heads): plain connections head height →
+  cat.y_k (pant.y_head, or a force_in FMU's displacement output) and cat.F_contact_k_next → the
+  pantograph's force input (the built-in pantograph with internal_contact = false, plus
+  cat.w_k → pant.w_wire for its static start); the recorded force is cat.F_contact_k.
 * third party positions: the mapped ``position`` output → cat.x_k, otherwise the master's
   x = x0 + v·t (t = the communication point t_n; t_n+1 in Gauss–Seidel, where the pantographs
   step before the catenary, as the built-in pantograph reports it).  ``mapping.speed`` /
