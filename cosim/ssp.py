@@ -99,7 +99,7 @@ PARAMETER_SET = "initialValues"
 ALGORITHM_ANNOTATION = "org.modalcat.cosimulation"
 _FMU_MIME = "application/x-fmu-sharedlibrary"
 _CAT_GLOBAL_OUTPUTS = (cat_c.UPLIFT_OUTPUT, "n_slack")     # recorded by the tools
-_LP_EXTRA_OUTPUTS = ("y_head", "v_head")
+_LP_EXTRA_OUTPUTS = ("y_head", "v_head", "F_contact")
 
 
 # --------------------------------------------------------------------------- helpers

@@ -428,8 +428,10 @@ def _wire(system: System) -> None:
             law = ContactLaw((pn, p.disp), w_k, k_c=p.k_c, name=f"F_{k}")
             system.computed.append((law, [(pn, p.force), F_k]))
             f_sig, y_sig = law, (pn, p.disp)
-        else:
-            system.connections += [(pn, p.force, *F_k), (*w_k, pn, p.disp)]
+        else:   # Jacobi: the catenary steps from t with the force extrapolated to t + h
+            force = (lp_c.FORCE_NEXT if not gs and p.kind == "internal"
+                     and p.slave.has(lp_c.FORCE_NEXT, "output") else p.force)
+            system.connections += [(pn, force, *F_k), (*w_k, pn, p.disp)]
             f_sig = (pn, p.force)
             y_sig = (pn, "y_head") if p.kind == "internal" else None
         for kind, sig in (("x", x_sig), ("F", f_sig), ("w", w_k), ("y", y_sig)):

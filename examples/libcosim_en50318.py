@@ -4,9 +4,10 @@ This is what a vehicle-tool user does with the two FMUs in a third-party FMI mas
 ``ModalCatenary.fmu`` and ``LumpedPantograph.fmu`` as two slaves, set parameters as initial
 values, make three plain connections and step:
 
-    pantograph.x         -> catenary.x_1      position of the pantograph along the section [m]
-    pantograph.F_contact -> catenary.F_1      contact force on the wire [N]
-    catenary.w_1         -> pantograph.w_wire contact-wire height under the head [m]
+    pantograph.x              -> catenary.x_1      position along the section [m]
+    pantograph.F_contact_next -> catenary.F_1      contact force on the wire, extrapolated to
+                                                   the end of the catenary's step [N]
+    catenary.w_1              -> pantograph.w_wire contact-wire height under the head [m]
 
 with ``internal_contact = true`` on the pantograph (it computes F = k_c·max(0, y_head − w_wire)
 itself, so the master needs no contact law).  libcosim's fixed-step algorithm steps both slaves
@@ -150,7 +151,7 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
         uplift_window = None
 
     # the three plain connections (connect_* return 0 on success)
-    links = ((pan, rp["x"], cat, rc["x_1"]), (pan, rp["F_contact"], cat, rc["F_1"]),
+    links = ((pan, rp["x"], cat, rc["x_1"]), (pan, rp["F_contact_next"], cat, rc["F_1"]),
              (cat, rc["w_1"], pan, rp["w_wire"]))
     if catenary_contact:   # the fourth link only sets the pantograph's static start height
         links = ((pan, rp["x"], cat, rc["x_1"]), (pan, rp["y_head"], cat, rc["y_1"]),

@@ -18,6 +18,9 @@ INPUTS = ("w_wire", "F_contact_in")
 #: Optional parameter (this FMU has it; a contract FMU need not): with internal contact, meet
 #: the wire at its height extrapolated from the last two w_wire inputs (default true).
 EXTRAPOLATE_WIRE = "extrapolate_wire"
+#: Optional output (this FMU has it): F_contact extrapolated to the next communication point,
+#: the catenary's force input in a Jacobi master.
+FORCE_NEXT = "F_contact_next"
 OUTPUTS = ("x", "y_head", "v_head", "F_contact")
 #: Penalty contact stiffness k_c when nothing overrides it [N/m].
 DEFAULT_CONTACT_STIFFNESS = 50e3

@@ -48,6 +48,8 @@ class LumpedPantograph(SlaveSupport):
         self.internal_contact = True      # alone, it rests against a wire at w_wire = 0
         self.extrapolate_wire = True
         self._w_hist = None               # (w_wire, dt) of the last internal-contact step
+        self.F_contact_next = 0.0
+        self._F_before = None             # F_contact at the start of the last step [N]
         self.w_wire = 0.0
         self.F_contact_in = 0.0
         self.x = 0.0
@@ -111,6 +113,12 @@ class LumpedPantograph(SlaveSupport):
                         "step at w_wire + h (w_wire - w_wire_prev) / h_prev, its height "
                         "extrapolated along the head's path from the last two inputs (the "
                         "coupling error is then second order in h); false holds it at w_wire [-]"))
+        self.register_variable(Real(
+            "F_contact_next", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+            getter=self._output_getter("F_contact_next"),
+            description="F_contact extrapolated to the end of the next step, max(0, 2 F(t) - "
+                        "F(t - h)): the catenary's F_k input for a Jacobi master, which steps "
+                        "the catenary from t to t + h with the values of t [N]"))
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -164,7 +172,7 @@ class LumpedPantograph(SlaveSupport):
             return msg
         core = _Core(params)
         core.set_static(w_wire=float(self.w_wire), k_contact=float(kc))
-        self._core, self._w_hist = core, None
+        self._core, self._w_hist, self._F_before = core, None, None
         self._fixed()
         self._outputs()
         return None
@@ -179,13 +187,15 @@ class LumpedPantograph(SlaveSupport):
         core = self._core
         self.y_head = core.y_head
         self.v_head = core.v_head
-        self.F_contact = core.F_contact
+        self.F_contact = F = core.F_contact
+        self.F_contact_next = F if self._F_before is None else max(0.0, 2.0 * F - self._F_before)
         self.x = self._x0 + self._v * (self._time - self._t_start)
 
     def _advance(self, dt: float) -> None:
         if self._seat_pending:
             self._core.set_static(w_wire=float(self.w_wire), k_contact=self._kc)
             self._seat_pending = False
+        self._F_before = self._core.F_contact
         if self._internal:
             w, hist = float(self.w_wire), self._w_hist
             rate = (w - hist[0]) / hist[1] if self._extrapolate and hist is not None else 0.0
@@ -212,12 +222,13 @@ class LumpedPantograph(SlaveSupport):
     def _core_state(self) -> dict:
         return {"core": None if self._core is None else self._core.get_state(),
                 "time": self._time, "t_start": self._t_start, "seat": self._seat_pending,
-                "w_hist": self._w_hist}
+                "w_hist": self._w_hist, "F_before": self._F_before}
 
     def _restore_core(self, extra: dict) -> None:
         self._time, self._t_start = float(extra["time"]), float(extra["t_start"])
         self._seat_pending = bool(extra.get("seat", False))
         hist = extra.get("w_hist")
+        self._F_before = extra.get("F_before")
         self._w_hist = None if hist is None else (float(hist[0]), float(hist[1]))
         if extra["core"] is None:
             self._core = None

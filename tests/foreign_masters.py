@@ -8,7 +8,9 @@ MASTER:
 * ``libcosim``, ``ecospy``, ``fmpy-loop``: only the physical parameters (speed 250 km/h,
   F_static 120 N, x0 0, internal_contact, cutoff, catenary file, uplift window; on the catenary
   the pantograph's start x0_1 = 0 and static force F_static_1 = 120 N, or with
-  ``--static-law`` its exact static law) and the three plain connections pant.x → cat.x_1, pant.F_contact → cat.F_1, cat.w_1 → pant.w_wire.
+  ``--static-law`` its exact static law) and the three plain connections pant.x → cat.x_1,
+  pant.F_contact_next → cat.F_1 (Jacobi: the force extrapolated to the step's end),
+  cat.w_1 → pant.w_wire.
   ``fmpy-loop`` is the plainest master: set parameters, enter and exit initialization mode
   without exchanging values, then get → set → doStep (Jacobi).
 * ``ecospy-ssp``, ``libcosim-ssp``, ``fmpy-ssp``: the package written by ``modalcat export-ssp``
@@ -38,7 +40,7 @@ from cosim.fmu_exit import install_exit_guard  # noqa: E402
 install_exit_guard()
 
 SIGNALS = {"x": ("P1", "x"), "F": ("P1", "F_contact"), "uplift_max": ("catenary", "uplift_max")}
-CONNECTIONS = (("P1", "x", "catenary", "x_1"), ("P1", "F_contact", "catenary", "F_1"),
+CONNECTIONS = (("P1", "x", "catenary", "x_1"), ("P1", "F_contact_next", "catenary", "F_1"),
                ("catenary", "w_1", "P1", "w_wire"))
 
 

@@ -320,6 +320,22 @@ def test_pantograph_meets_a_uniformly_rising_wire_where_it_is_at_the_end_of_the_
     fmu.free()
 
 
+def test_pantograph_force_next_is_the_linear_extrapolation(pan_fmu):
+    """F_contact_next = max(0, 2 F(t) - F(t - h)) after every step (the force extrapolated to
+    the next communication point for a Jacobi master's catenary), F itself at the start; the
+    wire lifted off the head, it stays at 0."""
+    fmu = Slave(pan_fmu, "pan", params={"internal_contact": True}, inputs={"w_wire": _wire(0)}).init()
+    F_prev, next_ = fmu.get("F_contact", "F_contact_next")
+    assert next_ == F_prev > 100
+    for i in range(1, 301):
+        fmu.step(w_wire=_wire(i) if i < 250 else 0.5)     # from step 250 the wire is far above
+        F, next_ = fmu.get("F_contact", "F_contact_next")
+        assert next_ == max(0.0, 2.0 * F - F_prev)
+        F_prev = F
+    assert F == next_ == 0.0
+    fmu.free()
+
+
 def test_pantograph_starts_static_against_the_wire(pan_fmu):
     """No start-up spike: pressed against the wire at w_wire, the head stays put with its
     static force (internal contact, wire held still)."""

@@ -1,7 +1,7 @@
 """The FMUs in a foreign master: libcosim (libcosimpy 0.0.6) runs the EN 50318 250 km/h case.
 
 examples/libcosim_en50318.py loads ModalCatenary.fmu and LumpedPantograph.fmu
-(internal_contact = true) into libcosim, connects pant.x -> cat.x_1, pant.F_contact -> cat.F_1,
+(internal_contact = true) into libcosim, connects pant.x -> cat.x_1, pant.F_contact_next -> cat.F_1,
 cat.w_1 -> pant.w_wire, steps 17280 x 0.5 ms and observes the series with a time-series
 observer; the figures come from cosim.metrics.  Facts checked here:
 
@@ -75,7 +75,7 @@ _EMULATE = textwrap.dedent("""
             cat.set(k, v)
     rec = Recorder([("P1", "F_contact"), ("catenary", "w_1")], ["F", "w"])
     m = Master([cat, pan], 0.5e-3, observers=[rec],
-               connections=[("P1", "x", "catenary", "x_1"), ("P1", "F_contact", "catenary", "F_1"),
+               connections=[("P1", "x", "catenary", "x_1"), ("P1", "F_contact_next", "catenary", "F_1"),
                             ("catenary", "w_1", "P1", "w_wire")])
     m.initialize(planned_steps=n)
     m.run(n)

@@ -2,7 +2,7 @@
 
 A plain fmpy loop that sets only parameters, enters and leaves initialisation mode without
 exchanging any value, then repeats get -> set -> doStep (Jacobi, 1 ms) with the three plain
-connections (pant.x -> cat.x_1, pant.F_contact -> cat.F_1, cat.w_1 -> pant.w_wire) must give what
+connections (pant.x -> cat.x_1, pant.F_contact_next -> cat.F_1, cat.w_1 -> pant.w_wire) must give what
 `modalcat run` gives for the same scenario switched to Jacobi. The mechanism: the catenary takes
 the pantograph's static law (F_static_1, k_static_1: the pantograph FMU's calculated parameters
 F_static_contact and k_static, set once before initialisation) and x0_1 and solves the joint
@@ -45,11 +45,11 @@ F_start = cat.get("F_1")[0]
 n, h = args["n_steps"], args["h"]
 out = np.empty((n + 1, 4))
 for i in range(n + 1):
-    x, F = pan.get("x", "F_contact")
+    x, F, F_next = pan.get("x", "F_contact", "F_contact_next")
     w, up = cat.get("w_1", "uplift_max")
     out[i] = (cat.t, x, F, up)
     if i < n:
-        cat.step(h, x_1=x, F_1=F)
+        cat.step(h, x_1=x, F_1=F_next)
         pan.step(h, w_wire=w)
         cat.t = pan.t = (i + 1) * h
 cat.free(), pan.free()

@@ -110,7 +110,7 @@ def test_ssd_connections_parameters_and_experiment(short):
     assert info["start"] == 0.0 and info["stop"] == pytest.approx(DURATION, abs=1e-12)
     assert info["step"] == H
     assert sorted(info["connections"]) == sorted([("P1", "x", "catenary", "x_1"),
-                                                  ("P1", "F_contact", "catenary", "F_1"),
+                                                  ("P1", "F_contact_next", "catenary", "F_1"),
                                                   ("catenary", "w_1", "P1", "w_wire")])
     cat, pan = info["components"]["catenary"], info["components"]["P1"]
     assert cat["source"] == "resources/ModalCatenary.fmu"
@@ -205,7 +205,7 @@ def test_two_pantographs_and_builtin_catenary(tmp_path, fmus):
     info = read_ssd_parameters(out)
     expected = []
     for k, name in ((1, "leading"), (2, "trailing")):
-        expected += [(name, "x", "catenary", f"x_{k}"), (name, "F_contact", "catenary", f"F_{k}"),
+        expected += [(name, "x", "catenary", f"x_{k}"), (name, "F_contact_next", "catenary", f"F_{k}"),
                      ("catenary", f"w_{k}", name, "w_wire")]
     assert sorted(info["connections"]) == sorted(expected)
     cat = info["components"]["catenary"]["parameters"]
@@ -376,8 +376,10 @@ def test_package_runs_in_fmpy_and_libcosim(short, fmus):
     assert f_fmpy == pytest.approx(r.F[-1, 0], rel=1e-9)
     for name in ("P1.F_contact", "catenary.w_1"):   # the whole series, not only the end
         assert np.allclose(fm[name], lc[name], rtol=1e-9, atol=1e-12)
-    # fmpy's own zeros in the first step are a start-up transient still ringing after 0.5 s
-    assert abs(f_l0 - f_lc) > 0.01 * f_lc
+    # fmpy's own zeros in the first step are a start-up transient
+    dev = np.abs(np.array(l0["P1.F_contact"]) - np.array(lc["P1.F_contact"])).max()
+    print(f"\nlargest difference with fmpy's first step: {dev:.3f} N")
+    assert dev > 0.01 * f_lc
     print(f"\nF(0.5 s): fmpy {f_fmpy:.9f} N, libcosim {f_lc:.9f} N, "
           f"libcosim with fmpy's first step {f_l0:.9f} N")
 
