@@ -176,7 +176,13 @@ def _study(args) -> int:
         bar.close()
     print(format_summary(study, doc))
     print(f"results in {study.out_dir}: study.csv, study.json, study.png")
-    return 0 if doc["summary"]["failed"] == 0 else 1
+    lost = doc["summary"].get("interrupted")
+    if lost:
+        s = doc["summary"]
+        print(f"modalcat study: {lost} with {s['ok'] + s['failed']} of {len(study.variants)} "
+              f"variants finished (kept in {study.out_dir}); run the same command again to "
+              "resume", file=sys.stderr)
+    return 0 if doc["summary"]["failed"] == 0 and not lost else 1
 
 
 def _positive_gb(text):

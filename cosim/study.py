@@ -505,6 +505,20 @@ class StudyProgress:
             self.stream.flush()
 
 
+class _QuietClientLog:
+    """Keeps distributed's client log (its reconnection tracebacks when the scheduler is lost)
+    off the terminal until restore()."""
+
+    def __init__(self):
+        import logging
+        self._log = logging.getLogger("distributed.client")
+        self._level = self._log.level
+        self._log.setLevel(logging.CRITICAL)
+
+    def restore(self):
+        self._log.setLevel(self._level)
+
+
 def _client(scheduler: str | None, n_workers: int | None):
     """(dask client, cluster or None): the given scheduler, or a LocalCluster with one
     single-threaded worker process per core."""
@@ -532,11 +546,12 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
     from distributed import as_completed
     results = _finished(study) if study.out_dir.is_dir() else {}
     todo = [v for v in study.variants if v.id not in results]
-    failed = 0
+    failed, lost = 0, None
     t0 = time.perf_counter()
     if todo:
         own = client is None
         client, cluster = _client(scheduler, n_workers) if own else (client, None)
+        quiet = _QuietClientLog()     # a lost scheduler is reported once, in one line
         study.out_dir.mkdir(parents=True, exist_ok=True)
         _write_variant_files(study)
         try:
@@ -546,6 +561,10 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
                 try:
                     r = fut.result()
                 except Exception as exc:   # noqa: BLE001 - e.g. KilledWorker: the variant failed
+                    if client.status != "running":     # the scheduler is gone, not the variant
+                        lost = (f"lost the connection to the Dask scheduler "
+                                f"{client.scheduler.address if client.scheduler else scheduler}")
+                        break
                     vid = fut.key.removeprefix("modalcat-")
                     r = {"id": vid, "status": "failed", "error": " ".join(f"{type(exc).__name__}: {exc}".split())[:500],
                          "figures": None, "acceptance": None, "run": None, "wall_s": None}
@@ -559,9 +578,12 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
                 client.close()
             if cluster is not None:
                 cluster.close()
+            quiet.restore()
     study.out_dir.mkdir(parents=True, exist_ok=True)
     _write_variant_files(study)
     doc = _document(study, results, wall_s=time.perf_counter() - t0)
+    if lost:      # the variants not finished are "missing": a rerun resumes with them
+        doc["summary"]["interrupted"] = lost
     _write_results(study, doc, plot=plot)
     return doc
 

@@ -1,14 +1,13 @@
 """A study on a user's Dask cluster survives a killed worker and a killed scheduler: the
-command ends (no hang) with the unfinished variants marked failed, keeps every finished
-variant, and a rerun on a new cluster resumes to the study.csv of an uninterrupted study."""
+command ends (no hang, exit 1, one line saying how to resume and no traceback) with the
+unfinished variants "missing" in study.csv, keeps every finished variant, and a rerun on a new
+cluster resumes to the study.csv of an uninterrupted study."""
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
-from conftest import short_catenary_dict, write_toml  # noqa: F401  (used by test_study)
 from cosim.study import load_study, run_study
 from test_study import _csv, _setup, client  # noqa: F401  (client: the module's local cluster)
 
@@ -75,12 +74,12 @@ def test_killed_worker_and_killed_scheduler_then_resume(tmp_path, client):
     finally:
         _stop(procs)
     assert study.returncode == 1, stderr[-2000:]
-    # assert "Traceback" not in stderr
+    assert "Traceback" not in stderr and "run the same command again to resume" in stderr
     kept = {r: r.read_text() for r in _results(out)}
-    kept = {r: t for r, t in kept.items() if json.loads(t)["status"] == "ok"}   # finished
     assert 4 <= len(kept) < 11
-    rows = _csv(out / "study.csv")                        # complete: the others say why
-    assert len(rows) == 11 and sum(r["status"] == "failed" for r in rows) == 11 - len(kept)
+    assert all(json.loads(t)["status"] == "ok" for t in kept.values())  # only finished ones
+    rows = _csv(out / "study.csv")                        # complete: the others not run yet
+    assert len(rows) == 11 and sum(r["status"] == "missing" for r in rows) == 11 - len(kept)
 
     address, procs = _cluster(tmp_path, "second")
     try:
