@@ -256,7 +256,9 @@ def run_parameters(scenario, result) -> dict:
             "catenary": Path(scenario.catenary_file).name if scenario.catenary_file
             else "built-in EN 50318:2002 reference",
             "pantograph": pants,
-            "step": f"{sim.macro_step_s * 1e3:g} ms ({result.run.get('master')})",
+            "step": f"{sim.macro_step_s * 1e3:g} ms ({result.run.get('master')}"
+                    + ("; contact solved in the catenary" if result.run.get("contact") == "catenary"
+                       else "") + ")",
             "cut-off": f"modes to {sim.f_cutoff_hz:g} Hz",
             "filter": f"low-pass {a.lowpass_hz:g} Hz; window {a.start_m:g}-{a.end_m:g} m",
             "ModalCat": version}
