@@ -252,14 +252,21 @@ class _Reader:
             raise self.error(prefix + key, value, f"must be a table {header}")
         return value
 
+    def _lookup(self, table: dict, key: str, prefix: str, default: Any) -> tuple[bool, Any]:
+        """(True, the value) if ``key`` is in ``table``, else (False, default); an InputError
+        for a missing required key."""
+        if key in table:
+            return True, table[key]
+        if default is _REQUIRED:
+            raise self.error(prefix + key, reason="missing (required)")
+        return False, default
+
     def number(self, table: dict, key: str, prefix: str, default: Any = _REQUIRED, *,
                positive: bool = False, nonnegative: bool = False) -> Any:
         name = prefix + key
-        if key not in table:
-            if default is _REQUIRED:
-                raise self.error(name, reason="missing (required)")
-            return default
-        value = table[key]
+        found, value = self._lookup(table, key, prefix, default)
+        if not found:
+            return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(name, value, "must be a number")
         try:
@@ -277,11 +284,9 @@ class _Reader:
     def string(self, table: dict, key: str, prefix: str, default: Any = _REQUIRED, *,
                choices: tuple[str, ...] | None = None) -> Any:
         name = prefix + key
-        if key not in table:
-            if default is _REQUIRED:
-                raise self.error(name, reason="missing (required)")
-            return default
-        value = table[key]
+        found, value = self._lookup(table, key, prefix, default)
+        if not found:
+            return value
         if not isinstance(value, str):
             raise self.error(name, value, "must be a string")
         if choices is not None and value not in choices:
