@@ -26,7 +26,6 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy import signal
 
 __all__ = [
     "ACCEPTANCE",
@@ -159,6 +158,8 @@ def lowpass_filter(t, F, lowpass_hz: float = 20.0) -> np.ndarray:
             f"lowpass_hz = {fc:g} Hz must be below the Nyquist frequency {nyquist:g} Hz "
             f"of the sampling interval {dt:g} s"
         )
+    from scipy import signal      # here: importing scipy.signal takes ~0.6 s, and a study's
+                                  # client (cosim.study) needs this module but not the filter
     sos = signal.butter(_BUTTER_ORDER, fc, btype="low", fs=fs, output="sos")
     padlen = 3 * (2 * len(sos) + 1)
     if F.size <= padlen:

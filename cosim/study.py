@@ -53,8 +53,10 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import time
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -132,6 +134,7 @@ class Variant:
     scenario_toml: str
     catenary_toml: str | None
     monolithic: bool
+    steps: int = 0        # macro steps it runs (what it costs, to schedule the longest first)
 
     def spec(self) -> dict:
         return {"id": self.id, "scenario_toml": self.scenario_toml,
@@ -270,6 +273,8 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
     import numpy as np
     from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
     from fmu_pantograph import PantographInputError
+    from fmu_catenary.line import extent
+    from .results import n_steps_for
     from .run import check_scenario
     from .scenario import load_scenario
 
@@ -378,14 +383,15 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
             if cat_text:
                 (vdir / "catenary.toml").write_text(cat_text)
             try:
-                check_scenario(load_scenario(vdir / "scenario.toml"))
+                scenario = load_scenario(vdir / "scenario.toml")
+                steps = n_steps_for(scenario, extent(check_scenario(scenario))[1])
             except (InputError, CatenaryInputError, PantographInputError) as exc:
                 msg = str(exc).replace(str(vdir) + os.sep, "")
                 raise InputError(f"{file}: variant {point or 'base'}"
                                  f"{'' if sample is None else f' sample {sample}'}: {msg}") from None
             variants.append(Variant(index=len(variants), id=vid, values=point, sample=sample,
                                     seed=mc.get("seed") if mc else None, scenario_toml=scen_text,
-                                    catenary_toml=cat_text, monolithic=mono))
+                                    catenary_toml=cat_text, monolithic=mono, steps=steps))
     acc = base.get("acceptance") or {}
     return Study(path=path, name=str(st.get("name", path.stem)), scenario=base_path, mode=mode,
                  keys=[a[0] for a in axes], monte_carlo=mc, standard=acc.get("standard"),
@@ -395,13 +401,17 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
 # --------------------------------------------------------------------------- worker side
 
 _WORKER_DIR: list = []
+WORKER_TABLES_MB = 256      # shape-table blocks a worker keeps for the next variants [MB]
 
 
-def _pin_blas() -> None:
-    """One BLAS/OpenMP thread in this process (several workers share the cores)."""
+def _init_worker() -> None:
+    """Once per worker process: one BLAS/OpenMP thread (several workers share the cores), and
+    the catenary's shape-table blocks shared by the variants of one catenary."""
     if not _WORKER_DIR:
         from threadpoolctl import threadpool_limits
+        from fmu_catenary import setup_cache
         threadpool_limits(1)
+        setup_cache.share_tables(WORKER_TABLES_MB)
         _WORKER_DIR.append(Path(tempfile.mkdtemp(prefix="modalcat_worker_")))
 
 
@@ -410,11 +420,12 @@ def run_variant(spec: dict) -> dict:
     ``--monolithic``): scenario file -> run -> cosim.run.evaluate.  The worker process lives for
     the whole study and imports ``fmu_catenary`` before it loads the FMUs, so the FMUs' slaves
     use that same package (one ``sys.modules``) and whatever catenary set-up it keeps in memory
-    serves every variant with the same catenary.  Returns a JSON-able dict
-    {"id", "status": "ok"|"failed", "error", "figures", "acceptance", "run", "wall_s"}; never
+    serves every variant with the same catenary, and so do the shape-table blocks the variants
+    build while stepping (``setup_cache.share_tables``; the same blocks, bit for bit).  Returns
+    a JSON-able dict {"id", "status": "ok"|"failed", "error", "figures", "acceptance", "run", "wall_s"}; never
     raises for a failing variant (its error is one line)."""
     t0 = time.perf_counter()
-    _pin_blas()
+    _init_worker()
     try:
         from .run import check_scenario, evaluate
         from .scenario import load_scenario
@@ -535,29 +546,49 @@ def _client(scheduler: str | None, n_workers: int | None):
     return Client(cluster), cluster
 
 
+def _close(client, cluster, quiet) -> None:
+    """Close our client and cluster (None: not ours), then let the client log out again."""
+    try:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    finally:
+        quiet.restore()
+
+
+def _import_plotting() -> None:
+    """Import matplotlib (~0.3 s) in a background thread, while the last variant runs."""
+    threading.Thread(target=__import__, args=("cosim.study_plot",), daemon=True).start()
+
+
 def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | None = None,
               client=None, progress=None, plot: bool = True) -> dict:
     """Run the variants not finished yet on Dask and write study.csv / study.json / study.png.
 
     ``scheduler``: address of a running Dask scheduler (tcp://HOST:PORT); None starts a
     LocalCluster with ``n_workers`` (default: one per core) single-threaded worker processes,
-    stopped at the end.  ``client``: a ``distributed.Client`` to use instead (left open).
-    ``progress(done, failed)`` is called as variants finish.  Returns the study.json document."""
+    stopped at the end (while the results are written).  ``client``: a ``distributed.Client``
+    to use instead (left open).  The variants are submitted the longest first (most macro
+    steps), so that the workers finish together.  ``progress(done, failed)`` is called as
+    variants finish.  Returns the study.json document."""
     from distributed import as_completed
     results = _finished(study) if study.out_dir.is_dir() else {}
     todo = [v for v in study.variants if v.id not in results]
     failed, lost = 0, None
     t0 = time.perf_counter()
+    closed = None                               # the stopping of the cluster, in a thread
     if todo:
         own = client is None
         client, cluster = _client(scheduler, n_workers) if own else (client, None)
+        mine = (client if own else None, cluster)
         quiet = _QuietClientLog()     # a lost scheduler is reported once, in one line
         study.out_dir.mkdir(parents=True, exist_ok=True)
         _write_variant_files(study)
         try:
-            futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False)
-                       for v in todo]
-            for fut in as_completed(futures):
+            futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
+                                     priority=v.steps) for v in todo]
+            for n, fut in enumerate(as_completed(futures), start=1):
                 try:
                     r = fut.result()
                 except Exception as exc:   # noqa: BLE001 - e.g. KilledWorker: the variant failed
@@ -573,18 +604,26 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
                 failed += r["status"] != "ok"
                 if progress:
                     progress(sum(x["status"] == "ok" for x in results.values()), failed)
-        finally:
-            if own:
-                client.close()
-            if cluster is not None:
-                cluster.close()
-            quiet.restore()
-    study.out_dir.mkdir(parents=True, exist_ok=True)
-    _write_variant_files(study)
-    doc = _document(study, results, wall_s=time.perf_counter() - t0)
-    if lost:      # the variants not finished are "missing": a rerun resumes with them
-        doc["summary"]["interrupted"] = lost
-    _write_results(study, doc, plot=plot)
+                if plot and n == len(futures) - 1:      # one left: a core is free
+                    _import_plotting()
+        except BaseException:
+            _close(*mine, quiet)
+            raise
+        # stop the cluster while the results are written
+        closer = ThreadPoolExecutor(1, thread_name_prefix="modalcat-close")
+        closed = closer.submit(_close, *mine, quiet)
+        closer.shutdown(wait=False)
+    try:
+        study.out_dir.mkdir(parents=True, exist_ok=True)
+        _write_variant_files(study)
+        doc = _document(study, results, wall_s=time.perf_counter() - t0)
+        if lost:      # the variants not finished are "missing": a rerun resumes with them
+            doc["summary"]["interrupted"] = lost
+        _write_results(study, doc, plot=plot)
+    finally:
+        error = closed.exception() if closed is not None else None     # waits for it
+    if error is not None:
+        raise error
     return doc
 
 

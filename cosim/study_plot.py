@@ -7,6 +7,8 @@ import io
 import json
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from .report import _atomic_write_bytes
 
@@ -127,8 +129,6 @@ def _parameters(fig, study, doc):
 
 def write_study_png(path, study, doc, dpi: int = 100) -> None:
     """Write study.png for ``doc`` (the study.json document)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
     kind = study.kind
     n = len(study.keys) if kind == "parameters" else 3
     fig = Figure(figsize=(10.0, max(7.0, 2.6 * n)), dpi=dpi)

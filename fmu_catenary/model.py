@@ -453,7 +453,8 @@ class CatenaryModel:
         def build():
             with threads.limited(setup_threads):
                 return _Setup(cat, self.f_cutoff_hz, SetupProgress(progress)).arrays()
-        arrays, self.setup_source = setup_cache.load_or_build(setup_cache.setup_key(cat, self.f_cutoff_hz), build)
+        self._setup_key = setup_cache.setup_key(cat, self.f_cutoff_hz)
+        arrays, self.setup_source = setup_cache.load_or_build(self._setup_key, build)
         self.contact = BeamModes.restore(cat.section_length_m + 2 * self.offset, cw.tension_N, cw.EI_Nm2,
                                          cw.mass_kg_per_m, arrays["contact_a"], arrays["contact_coef"])
         self.messenger = BeamModes.restore(cat.section_length_m, mw.tension_N, mw.EI_Nm2,
@@ -476,10 +477,12 @@ class CatenaryModel:
     # ------------------------------------------------------------------ shape tables
     def _init_tables(self):
         """Grid of the contact-wire shape tables, cut into blocks of about one span each
-        (``table_grid``); blocks are built when first needed, the least recent dropped."""
+        (``table_grid``); blocks are built when first needed, the least recent dropped (or taken
+        from, and offered to, the other models of this set-up: ``setup_cache.share_tables``)."""
         self._grid_n, self.grid_dx, self._block_rows = table_grid(self.contact.l, self.cat.section.span_length_m)
         self._n_blocks = -(-(self._grid_n - 1) // self._block_rows)
         self._blocks = OrderedDict()            # block index -> (rows, 2, n + 1), least recent first
+        self._shared_blocks = setup_cache.shared_tables(self._setup_key)
         self._max_blocks = 2 * self.n_pantographs + 2
         self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
         self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
@@ -487,6 +490,17 @@ class CatenaryModel:
     def _table_block(self, b):
         """Rows b*B ... b*B + B of the tables (B rows a block; the last row is the next block's
         first): eigenmode shapes and slopes*dx along the contact wire, then the static profile."""
+        blk = None if self._shared_blocks is None else self._shared_blocks.get(b)
+        if blk is None:
+            blk = self._build_block(b)
+            if self._shared_blocks is not None:
+                setup_cache.share_table(self._setup_key, b, blk)
+        self._blocks[b] = blk
+        if len(self._blocks) > self._max_blocks:
+            self._blocks.popitem(last=False)
+        return blk
+
+    def _build_block(self, b):
         lo, cw, dx = b * self._block_rows, self.contact, self.grid_dx
         rows = min(self._block_rows, self._grid_n - 1 - lo) + 1
         blk = np.empty((rows, 2, self.n + 1))
@@ -505,9 +519,6 @@ class CatenaryModel:
             r = self._V.shape[1]
             blk[:, 0] = self._V @ G[:r]
             blk[:, 1] = (self._V @ G[r:]) * dx
-        self._blocks[b] = blk
-        if len(self._blocks) > self._max_blocks:
-            self._blocks.popitem(last=False)
         return blk
 
     def _hermite(self, xw):

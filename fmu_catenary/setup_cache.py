@@ -18,6 +18,11 @@ file per key.
   the run goes on. ``MODALCAT_SETUP_CACHE=off`` disables the disk cache.
 - After a write, the least recently used entries beyond ``MODALCAT_SETUP_CACHE_MB``
   (default 2048 MB) are removed.
+
+Shape-table blocks (``CatenaryModel._table_block``, built while stepping) are kept per model by
+default. ``share_tables(mb)`` lets the models of one set-up in this process share the blocks
+they build, up to ``mb`` MB in all (read-only arrays): a process that runs many variants of one
+catenary one after another (a study worker) then builds each block once. Memory only.
 """
 from __future__ import annotations
 
@@ -44,6 +49,8 @@ _memory: OrderedDict = OrderedDict()
 _lock = threading.Lock()
 _key_locks: dict = {}
 _code_version = None
+_tables: dict = {}          # set-up key -> {block index: read-only block}, see share_tables
+_tables_budget = [0, 0]     # [bytes allowed, bytes held]
 
 
 def cache_dir() -> Path:
@@ -204,11 +211,41 @@ def load_or_build(key: str, build) -> tuple[dict, str]:
         with _lock:
             _memory[key] = arrays
             while len(_memory) > MEMORY_ENTRIES:
-                _memory.popitem(last=False)
+                _drop_tables(_memory.popitem(last=False)[0])
         return arrays, where
 
 
+def share_tables(max_mb: float) -> None:
+    """Let the models of one set-up in this process share their shape-table blocks, up to
+    ``max_mb`` [MB] in all; 0 (the default) keeps them per model. Blocks held stay."""
+    with _lock:
+        _tables_budget[0] = int(max_mb * 2 ** 20)
+
+
+def shared_tables(key: str) -> dict | None:
+    """{block index: block} shared by the models of set-up ``key``, or None when not sharing."""
+    with _lock:
+        return _tables.setdefault(key, {}) if _tables_budget[0] > 0 else None
+
+
+def share_table(key: str, index: int, block: np.ndarray) -> None:
+    """Offer a block just built to the other models of set-up ``key`` (kept, read-only, while
+    the budget allows)."""
+    with _lock:
+        store = _tables.get(key)
+        if store is not None and index not in store and _tables_budget[1] + block.nbytes <= _tables_budget[0]:
+            block.setflags(write=False)
+            store[index] = block
+            _tables_budget[1] += block.nbytes
+
+
+def _drop_tables(key: str) -> None:
+    _tables_budget[1] -= sum(b.nbytes for b in _tables.pop(key, {}).values())
+
+
 def clear_memory() -> None:
-    """Forget the set-ups held in this process (the disk cache stays)."""
+    """Forget the set-ups and shared tables held in this process (the disk cache stays)."""
     with _lock:
         _memory.clear()
+        for key in list(_tables):
+            _drop_tables(key)
