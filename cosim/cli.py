@@ -164,7 +164,11 @@ def _export_ssp(args) -> int:
 
 
 def _study(args) -> int:
-    from .study import StudyProgress, format_summary, load_study, run_study
+    from . import tempdirs
+    from .study import StudyProgress, format_summary, load_study, run_study, start_fork_server
+    if not args.scheduler:
+        start_fork_server()         # the local workers' imports, while the study is read
+    tempdirs.clean_temp_leftovers()
     study = load_study(args.study, monolithic=True if args.monolithic else None, out_dir=args.out)
     if study.out_dir.exists() and not study.out_dir.is_dir():
         raise InputError.at(str(args.out or study.path), "--out" if args.out else "output.dir",

@@ -64,7 +64,7 @@ from .errors import InputError
 from .metrics import FIGURES
 
 __all__ = ["Study", "Variant", "load_study", "run_study", "run_variant", "toml_dumps",
-           "format_summary"]
+           "format_summary", "start_fork_server"]
 
 _STUDY_TABLES = ("study", "acceptance", "vary", "monte_carlo", "output")
 _STUDY_KEYS = ("scenario", "mode", "monolithic", "name")
@@ -402,17 +402,34 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
 
 _WORKER_DIR: list = []
 WORKER_TABLES_MB = 256      # shape-table blocks a worker keeps for the next variants [MB]
+WORKER_PREFIX = "modalcat-worker-"      # its directory in $TMPDIR (cosim.tempdirs.TEMP_PREFIXES)
+# what a variant imports, imported once by the fork server the local workers are forked from
+WORKER_IMPORTS = ("distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study",
+                  "cosim.run", "cosim.master", "cosim.monolithic")
 
 
 def _init_worker() -> None:
-    """Once per worker process: one BLAS/OpenMP thread (several workers share the cores), and
-    the catenary's shape-table blocks shared by the variants of one catenary."""
+    """Once per worker process: one BLAS/OpenMP thread (several workers share the cores), the
+    catenary's shape-table blocks shared by the variants of one catenary, and a directory of
+    its own, removed at exit (or at the teardown of a forked worker: _worker_cleanup_plugin)."""
     if not _WORKER_DIR:
+        import atexit
         from threadpoolctl import threadpool_limits
         from fmu_catenary import setup_cache
+        from . import tempdirs
         threadpool_limits(1)
         setup_cache.share_tables(WORKER_TABLES_MB)
-        _WORKER_DIR.append(Path(tempfile.mkdtemp(prefix="modalcat_worker_")))
+        _WORKER_DIR.append(tempdirs.make_dir(tempfile.gettempdir(), WORKER_PREFIX))
+        atexit.register(_cleanup_worker)
+
+
+def _cleanup_worker() -> None:
+    """Remove what a worker process wrote in $TMPDIR (its directory, the FMUs it unpacked)."""
+    import shutil
+    from .fmu import cleanup_extracted
+    cleanup_extracted()
+    while _WORKER_DIR:
+        shutil.rmtree(_WORKER_DIR.pop(), ignore_errors=True)
 
 
 def run_variant(spec: dict) -> dict:
@@ -530,9 +547,35 @@ class _QuietClientLog:
         self._log.setLevel(self._level)
 
 
+def start_fork_server() -> None:
+    """Start this process's multiprocessing fork server with WORKER_IMPORTS imported, unless it
+    runs already: the local workers are forked from it, ready to run a variant (spawned, each
+    would import all that itself: ~1.5 s of CPU a worker, the two at once on shared cores).
+    It imports in the background: call it early (``modalcat study`` does, before reading the
+    study); the LocalCluster of run_study calls it anyway."""
+    import multiprocessing
+    from multiprocessing import forkserver
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
+    forkserver.ensure_running()
+
+
+def _worker_cleanup_plugin():
+    """A Dask WorkerPlugin whose teardown is _cleanup_worker: a forked worker process ends with
+    os._exit, which runs no atexit handler."""
+    from distributed import WorkerPlugin
+
+    class Cleanup(WorkerPlugin):
+        name = "modalcat-cleanup"
+
+        def teardown(self, worker):
+            _cleanup_worker()
+    return Cleanup()
+
+
 def _client(scheduler: str | None, n_workers: int | None):
     """(dask client, cluster or None): the given scheduler, or a LocalCluster with one
-    single-threaded worker process per core."""
+    single-threaded worker process per core, forked from the fork server (start_fork_server)."""
+    import dask
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -541,9 +584,13 @@ def _client(scheduler: str | None, n_workers: int | None):
             raise InputError.at("modalcat study", "--scheduler", scheduler,
                                 f"cannot connect: {' '.join(str(exc).split())}") from None
     n = n_workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,  # dashboard: any free port
-                           dashboard_address=":0", silence_logs=40)
-    return Client(cluster), cluster
+    start_fork_server()
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,  # dashboard: any free port
+                               dashboard_address=":0", silence_logs=40)
+    client = Client(cluster)
+    client.register_plugin(_worker_cleanup_plugin())
+    return client, cluster
 
 
 def _close(client, cluster, quiet) -> None:
