@@ -559,6 +559,17 @@ def start_fork_server() -> None:
     forkserver.ensure_running()
 
 
+# the local cluster: forked workers; a few long tasks ordered by priority, so no work stealing;
+# the statistical profiler and the health checks of every process far less often than their
+# defaults (10 ms, 20 ms, 100 ms, 500 ms), which take the GIL from the stepping
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.multiprocessing-method": "forkserver",
+                        "distributed.scheduler.work-stealing": False,
+                        "distributed.worker.profile.enabled": False,
+                        "distributed.admin.tick.interval": "1s",
+                        "distributed.worker.memory.monitor-interval": "1s",
+                        "distributed.admin.system-monitor.interval": "5s"}
+
+
 def _worker_cleanup_plugin():
     """A Dask WorkerPlugin whose teardown is _cleanup_worker: a forked worker process ends with
     os._exit, which runs no atexit handler."""
@@ -585,10 +596,10 @@ def _client(scheduler: str | None, n_workers: int | None):
                                 f"cannot connect: {' '.join(str(exc).split())}") from None
     n = n_workers or os.cpu_count() or 1
     start_fork_server()
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,  # dashboard: any free port
                                dashboard_address=":0", silence_logs=40)
-    client = Client(cluster)
+        client = Client(cluster)
     client.register_plugin(_worker_cleanup_plugin())
     return client, cluster
 
