@@ -191,6 +191,31 @@ def test_the_shape_tables_equal_the_modes_evaluated_directly(cache):
     assert len(m._blocks) <= m._max_blocks
 
 
+def test_models_of_one_set_up_share_their_table_blocks_bit_for_bit(cache):
+    """setup_cache.share_tables (a study worker): a second model of the same set-up takes the
+    blocks the first built (the same read-only arrays, not rebuilt) and steps bit for bit like
+    a model that builds its own; a budget too small for a block shares nothing; off by default."""
+    cat = short()
+    own = trace(CatenaryModel(cat), steps=1500)
+    assert CatenaryModel(cat)._shared_blocks is None                 # off by default
+    try:
+        setup_cache.share_tables(64)
+        first = CatenaryModel(cat)
+        assert np.array_equal(trace(first, steps=1500), own)
+        built = dict(first._shared_blocks)
+        assert len(built) >= 2 and not any(b.flags.writeable for b in built.values())
+        second = CatenaryModel(cat)
+        assert np.array_equal(trace(second, steps=1500), own)
+        assert all(second._shared_blocks[b] is blk for b, blk in built.items())  # none rebuilt
+        setup_cache.clear_memory()
+        setup_cache.share_tables(1e-3)                                # 1 kB: less than a block
+        tiny = CatenaryModel(cat)
+        assert np.array_equal(trace(tiny, steps=1500), own) and tiny._shared_blocks == {}
+    finally:
+        setup_cache.share_tables(0)
+        setup_cache.clear_memory()
+
+
 ASYMMETRIC = {("droppers", "positions_m"): [4.0, 10.5, 17.0, 23.5, 30.0, 36.5, 43.0, 49.5, 55.0]}
 
 
