@@ -547,23 +547,26 @@ class _QuietClientLog:
         self._log.setLevel(self._level)
 
 
-def start_fork_server() -> None:
+def start_fork_server() -> bool:
     """Start this process's multiprocessing fork server with WORKER_IMPORTS imported, unless it
     runs already: the local workers are forked from it, ready to run a variant (spawned, each
     would import all that itself: ~1.5 s of CPU a worker, the two at once on shared cores).
     It imports in the background: call it early (``modalcat study`` does, before reading the
-    study); the LocalCluster of run_study calls it anyway."""
+    study); the LocalCluster of run_study calls it anyway.  False where the platform has no
+    fork server (the workers are then spawned)."""
     import multiprocessing
     from multiprocessing import forkserver
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return False
     multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
     forkserver.ensure_running()
+    return True
 
 
-# the local cluster: forked workers; a few long tasks ordered by priority, so no work stealing;
-# the statistical profiler and the health checks of every process far less often than their
-# defaults (10 ms, 20 ms, 100 ms, 500 ms), which take the GIL from the stepping
-LOCAL_CLUSTER_CONFIG = {"distributed.worker.multiprocessing-method": "forkserver",
-                        "distributed.scheduler.work-stealing": False,
+# the local cluster: a few long tasks ordered by priority, so no work stealing; the statistical
+# profiler and the health checks of every process far less often than their defaults (10 ms,
+# 20 ms, 100 ms, 500 ms), which take the GIL from the stepping
+LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.work-stealing": False,
                         "distributed.worker.profile.enabled": False,
                         "distributed.admin.tick.interval": "1s",
                         "distributed.worker.memory.monitor-interval": "1s",
@@ -595,8 +598,10 @@ def _client(scheduler: str | None, n_workers: int | None):
             raise InputError.at("modalcat study", "--scheduler", scheduler,
                                 f"cannot connect: {' '.join(str(exc).split())}") from None
     n = n_workers or os.cpu_count() or 1
-    start_fork_server()
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+    config = dict(LOCAL_CLUSTER_CONFIG)
+    if start_fork_server():
+        config["distributed.worker.multiprocessing-method"] = "forkserver"
+    with dask.config.set(config):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,  # dashboard: any free port
                                dashboard_address=":0", silence_logs=40)
         client = Client(cluster)
