@@ -620,9 +620,12 @@ def _close(client, cluster, quiet) -> None:
         quiet.restore()
 
 
-def _import_plotting() -> None:
-    """Import matplotlib (~0.3 s) in a background thread, while the last variant runs."""
-    threading.Thread(target=__import__, args=("cosim.study_plot",), daemon=True).start()
+def _import_plotting() -> threading.Thread:
+    """Import matplotlib (~0.3 s) in a background thread, while the last variant runs (join it
+    before importing anything else: no two imports at once)."""
+    thread = threading.Thread(target=__import__, args=("cosim.study_plot",), daemon=True)
+    thread.start()
+    return thread
 
 
 def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | None = None,
@@ -641,6 +644,7 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
     failed, lost = 0, None
     t0 = time.perf_counter()
     closed = None                               # the stopping of the cluster, in a thread
+    importing = None                            # the import of matplotlib, in a thread
     if todo:
         own = client is None
         client, cluster = _client(scheduler, n_workers) if own else (client, None)
@@ -668,10 +672,12 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
                 if progress:
                     progress(sum(x["status"] == "ok" for x in results.values()), failed)
                 if plot and n == len(futures) - 1:      # one left: a core is free
-                    _import_plotting()
+                    importing = _import_plotting()
         except BaseException:
             _close(*mine, quiet)
             raise
+        if importing is not None:
+            importing.join()
         # stop the cluster while the results are written
         closer = ThreadPoolExecutor(1, thread_name_prefix="modalcat-close")
         closed = closer.submit(_close, *mine, quiet)
