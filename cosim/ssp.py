@@ -270,7 +270,7 @@ def _write_catenary_copy(src: Path, dst: Path) -> None:
     if not is_line(data):
         dst.write_text(text, encoding="utf-8")
         return
-    from .study import toml_dumps
+    from .tomlwrite import toml_dumps
     for section in data["tension_section"]:
         f = section.get("file")
         if isinstance(f, str) and f != "builtin":

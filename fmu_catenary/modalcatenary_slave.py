@@ -361,7 +361,7 @@ class ModalCatenary(SlaveSupport):
             n, hist = len(self._y), self._y_hist
             if not self.extrapolate_heads:
                 heads = [a + b * dt for a, b in zip(self._y, self._vy)]
-            elif hist is None or len(hist[0]) != n:
+            elif hist is None:                     # the first step: no history yet
                 heads = list(self._y)
             else:
                 heads = [a + (a - b) * dt / hist[1] for a, b in zip(self._y, hist[0])]
