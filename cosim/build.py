@@ -42,7 +42,7 @@ from . import tempdirs
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
 
 #: FMU name -> (core package shipped inside, slave module file inside that package)
-SUPPORT = "fmi_support.py"  # shared slave plumbing, in fmu_catenary; copied into every FMU's package
+SUPPORT = "fmi_support.py"  # shared slave plumbing, in fmi_slave; copied into every FMU's package
 FMUS: dict[str, tuple[str, str]] = {
     "ModalCatenary": ("fmu_catenary", "modalcatenary_slave.py"),
     "LumpedPantograph": ("fmu_pantograph", "lumpedpantograph_slave.py"),
@@ -94,10 +94,11 @@ def _pythonfmu_version() -> str:
 
 def source_hash() -> str:
     """Hex digest over everything that determines the FMUs: the shipped files of both packages,
-    this build script and the pythonfmu version."""
+    the FMI support module they carry, this build script and the pythonfmu version."""
     h = hashlib.sha256()
     h.update(f"pythonfmu {_pythonfmu_version()}\n".encode())
     h.update(Path(__file__).read_bytes())
+    h.update((_package_dir("fmi_slave") / SUPPORT).read_bytes())
     for name, (package, _slave) in sorted(FMUS.items()):
         root = _package_dir(package)
         for rel in _shipped_files(package):
@@ -126,9 +127,9 @@ def _stage(name: str, package: str, slave: str, stage: Path) -> tuple[Path, Path
     for rel in _shipped_files(package):
         (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src / rel, pkg / rel)
-    # the FMI support module lives once, in fmu_catenary; each FMU gets its own copy under its
+    # the FMI support module lives once, in fmi_slave; each FMU gets its own copy under its
     # own package name, so two FMUs in one interpreter share no module (docs/architecture.md §4)
-    shutil.copy2(_package_dir("fmu_catenary") / SUPPORT, pkg / SUPPORT)
+    shutil.copy2(_package_dir("fmi_slave") / SUPPORT, pkg / SUPPORT)
     script = stage / slave
     script.write_text(_ENTRY.format(name=name, package=package, module=Path(slave).stem))
     return script, pkg

@@ -12,7 +12,7 @@ STB_GNU_UNIQUE symbols, so glibc makes it NODELETE.
 
 The fix is to reset ``pyState`` while it is still alive, by calling the binary's exported
 ``finalizePythonInterpreter()`` before the static destructors run.  Our own FMUs do this
-themselves, for any host (fmu_catenary/fmi_support.py: the slave modules register that function
+themselves, for any host (fmi_slave/fmi_support.py: the slave modules register that function
 with __cxa_atexit when instantiated; the FMU cannot import this module).  In a Python process,
 :func:`install_exit_guard` covers every other pythonfmu FMU, however it was loaded (FmuSlave,
 which installs it, plain fmpy, libcosimpy): at interpreter exit it calls

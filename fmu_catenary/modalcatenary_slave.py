@@ -10,7 +10,7 @@ do_step(t, h) takes the current inputs x_k, F_k as their values at the END of th
 ``catenary_file`` may also be a line file of several tension sections (fmu_catenary.line), and
 ``contact_on_catenary`` = true replaces the force inputs F_k by the head heights y_k: the penalty
 contact (``contact_stiffness`` per wire) is then solved with the catenary step (docs/lines.md).
-Error reporting and the pythonfmu 0.7.0 work-arounds: fmu_catenary/fmi_support.py.
+Error reporting and the pythonfmu 0.7.0 work-arounds: fmi_slave/fmi_support.py.
 """
 from __future__ import annotations
 

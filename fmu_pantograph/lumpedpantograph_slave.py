@@ -3,7 +3,7 @@
 Thin adapter: registers the fmu_pantograph/contract.py variables, copies inputs in, steps the core, copies
 outputs out.  The core is built in exit_initialization_mode, after the master set the parameters.
 Error reporting and the pythonfmu 0.7.0 work-arounds: fmu_pantograph/fmi_support.py, a copy of
-fmu_catenary/fmi_support.py that `modalcat build` ships in this FMU (the two FMUs share no module).
+fmi_slave/fmi_support.py that `modalcat build` ships in this FMU (the two FMUs share no module).
 """
 from __future__ import annotations
 
