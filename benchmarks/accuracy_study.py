@@ -15,10 +15,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.master import run_scenario_cosim  # noqa: E402
-from cosim.monolithic import run_monolithic  # noqa: E402
-from cosim.run import evaluate  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.monolithic import run_monolithic
+from cosim.assess.evaluate import evaluate
+from cosim.inputs.scenario import load_scenario
 
 KEYS = ("mean_N", "std_N", "max_N", "min_N", "uplift_max_mm")
 

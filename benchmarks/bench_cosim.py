@@ -31,10 +31,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.build import cached_fmus  # noqa: E402
-from cosim.master import run_scenario_cosim  # noqa: E402
-from cosim.monolithic import run_monolithic  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.fmus.build import cached_fmus
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.monolithic import run_monolithic
+from cosim.inputs.scenario import load_scenario
 
 SCENARIO = ROOT / "scenarios" / "en50318_2002_250.toml"
 
@@ -89,8 +89,9 @@ def command(repeat, extra):
 
 def fmi_floor(repeat, steps=20000):
     """Best time [s] of one master macro step over two do-nothing pythonfmu slaves."""
-    from cosim.fmu import FmuSlave
-    from cosim.master import Master, Recorder
+    from cosim.engine.fmu_slave import FmuSlave
+    from cosim.engine.master import Master
+    from cosim.engine.observers import Recorder
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
                         str(ROOT / "benchmarks" / "null_slave.py"), "-d", tmp],

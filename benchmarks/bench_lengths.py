@@ -25,8 +25,8 @@ CASE = r"""
 import dataclasses, json, resource, sys, time
 root, n_spans, duration = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 sys.path.insert(0, root)
-import cosim.monolithic as mono
-from cosim.scenario import load_scenario
+import cosim.run.monolithic as mono
+from cosim.inputs.scenario import load_scenario
 from fmu_catenary import load_catenary
 cat = load_catenary(None)
 cat = dataclasses.replace(cat, section=dataclasses.replace(cat.section, n_spans=n_spans))

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_line.py [--speed 300] [--step 0.5e-3] [--f-cutoff 60]
 
-One built-in pantograph runs the monolithic coupling (cosim.monolithic) over
+One built-in pantograph runs the monolithic coupling (cosim.run.monolithic) over
   * one section: the EN 50318:2002 catenary with 20 spans (1.2 km), from its first support to
     its last;
   * the line scenarios/lines/three_sections.toml (3 such sections, two 3-span overlaps), from
@@ -22,8 +22,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.monolithic import run_monolithic  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.run.monolithic import run_monolithic
+from cosim.inputs.scenario import load_scenario
 from fmu_catenary import BUILTIN_CATENARY  # noqa: E402
 
 LINE = ROOT / "scenarios" / "lines" / "three_sections.toml"

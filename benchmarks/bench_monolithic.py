@@ -17,9 +17,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.monolithic import run_monolithic  # noqa: E402
-from cosim.run import evaluate  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.run.monolithic import run_monolithic
+from cosim.assess.evaluate import evaluate
+from cosim.inputs.scenario import load_scenario
 
 
 def main():

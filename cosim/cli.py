@@ -11,16 +11,16 @@ from fmu_catenary import CatenaryInputError
 from fmu_catenary.resources import MEMORY_LIMIT_ENV
 from fmu_pantograph import PantographInputError
 
-from .build import BuildError
-from .errors import InputError
+from cosim.fmus.build import BuildError
+from cosim.errors import InputError
 
 BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 
 def _run(args) -> int:
-    from . import tempdirs
-    from .run import check_output, check_scenario
-    from .scenario import load_scenario
+    from cosim.process import tempdirs
+    from cosim.run.checks import check_output, check_scenario
+    from cosim.inputs.scenario import load_scenario
 
     if args.memory_limit_gb is not None:     # read by every model set-up of this process
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
@@ -28,7 +28,7 @@ def _run(args) -> int:
     scenario = load_scenario(args.scenario)
     cat = check_scenario(scenario)
     if args.monolithic or args.compare_monolithic:
-        from .monolithic import check_monolithic
+        from cosim.run.monolithic import check_monolithic
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
     key, file = ("--out", "<command line>") if args.out else ("output.dir", str(scenario.path))
     value = args.out or scenario.output.dir
@@ -50,7 +50,7 @@ def _matplotlib_config_dir() -> None:
     import shutil
     import tempfile
 
-    from . import tempdirs
+    from cosim.process import tempdirs
     if os.environ.get("MPLCONFIGDIR"):
         return
     home = Path.home()
@@ -87,18 +87,21 @@ def _catenary_input_error(exc, scenario):
 
 
 def _run_checked(args, scenario, cat, out) -> int:
-    from . import metrics
-    from .fmu import FmuError
-    from .run import Progress, compare, evaluate, format_comparison, window_figures, write_outputs
+    from cosim.assess.tables import format_table
+    from cosim.engine.fmu_slave import FmuError
+    from cosim.output.progress import Progress
+    from cosim.assess.evaluate import compare, evaluate, window_figures
+    from cosim.assess.tables import format_comparison
+    from cosim.output.results_dir import write_outputs
 
     results = {}
     if args.monolithic or args.compare_monolithic:
-        from .monolithic import run_monolithic
+        from cosim.run.monolithic import run_monolithic
         bar = Progress("monolithic")
         results["monolithic"] = run_monolithic(scenario, progress=bar)
         bar.done()
     if not args.monolithic:
-        from .master import run_scenario_cosim
+        from cosim.run.cosimulation import run_scenario_cosim
         bar = Progress("co-simulation")
         try:
             results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
@@ -121,12 +124,12 @@ def _run_checked(args, scenario, cat, out) -> int:
     write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat,
                   windows=windows)
     if args.animate:
-        from .animate import write_animation
+        from cosim.output.animation import write_animation
         write_animation(out / "animation.gif", scenario)
-    print(metrics.format_table(figures, acceptance))
+    print(format_table(figures, acceptance))
     for w in windows or ():
         print(f"\n{w['name']}: {w['start_m']:g} - {w['end_m']:g} m")
-        print(metrics.format_table(w["pantographs"]))
+        print(format_table(w["pantographs"]))
     if args.compare_monolithic:
         print(format_comparison(main.run["compare_monolithic"]))
     r = main.run
@@ -137,7 +140,7 @@ def _run_checked(args, scenario, cat, out) -> int:
 
 
 def _build(args) -> int:
-    from .build import build_fmus
+    from cosim.fmus.build import build_fmus
     try:
         paths = build_fmus(Path(args.out))
     except OSError as exc:
@@ -149,8 +152,8 @@ def _build(args) -> int:
 
 
 def _export_ssp(args) -> int:
-    from .scenario import load_scenario
-    from .ssp import export_ssp, jacobi_step
+    from cosim.inputs.scenario import load_scenario
+    from cosim.ssp.export import export_ssp, jacobi_step
     scenario = load_scenario(args.scenario)
     path = export_ssp(scenario, args.out)
     _step, warning = jacobi_step(scenario)
@@ -164,8 +167,9 @@ def _export_ssp(args) -> int:
 
 
 def _study(args) -> int:
-    from . import tempdirs
-    from .study import StudyProgress, format_summary, load_study, run_study, start_fork_server
+    from cosim.process import tempdirs
+    from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
+    from cosim.study.variants import load_study
     if not args.scheduler:
         start_fork_server()         # the local workers' imports, while the study is read
     tempdirs.clean_temp_leftovers()
@@ -238,8 +242,8 @@ def main(argv=None) -> int:
     e.add_argument("out", help="the .ssp file to write")
     e.set_defaults(func=_export_ssp)
     args = parser.parse_args(argv)
-    from .fmu import cleanup_extracted
-    from .run import handle_signals, received_signal
+    from cosim.engine.fmu_slave import cleanup_extracted
+    from cosim.process.signals import handle_signals, received_signal
     owns_process = argv is None     # the program itself, not a call from Python code
     previous = handle_signals()
     try:
@@ -263,8 +267,8 @@ def main(argv=None) -> int:
 
 def _failure(exc) -> int:
     """One line on stderr and the exit status for an exception that ends a command."""
-    from .fmu import FmuError
-    from .run import received_signal
+    from cosim.engine.fmu_slave import FmuError
+    from cosim.process.signals import received_signal
     signum = received_signal()
     if signum is not None:    # whatever it became on its way (an FMU reports a failed call)
         print(f"modalcat: interrupted by {signal.Signals(signum).name}; no results written, "

@@ -15,7 +15,7 @@ in parallel from the values of the previous communication point (Jacobi), at 0.5
 ``modalcat run`` with ``master = "jacobi"``.
 
 libcosim observes the contact force, the position and the wire height with a time-series
-observer; the EN 50318 figures are then computed from those series by ``cosim.metrics`` (the
+observer; the EN 50318 figures are then computed from those series by ``cosim.assess.figures`` (the
 code ``modalcat run`` uses).  ``--compare`` also runs ``modalcat run
 scenarios/en50318_2002_250.toml`` (in its own process) and prints the relative differences.
 
@@ -50,7 +50,7 @@ from the pantograph's ``F_static_contact``, ``k_static``), both FMUs start in th
 equilibrium with no transient (docs/use_in_your_tool.md, "The start").
 
 Exit: the process loads pythonfmu FMU binaries, whose exit handling reads freed memory
-(docs/fmu_host.md); ``cosim.fmu_exit.install_exit_guard()`` is called first, so the process
+(docs/fmu_host.md); ``cosim.process.exit_guard.install_exit_guard()`` is called first, so the process
 ends with status 0.
 """
 from __future__ import annotations
@@ -68,7 +68,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without `pip install -e .`
     sys.path.insert(0, str(ROOT))
 
-from cosim.fmu_exit import install_exit_guard  # noqa: E402
+from cosim.process.exit_guard import install_exit_guard
 
 install_exit_guard()
 
@@ -84,7 +84,7 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
                  catenary_reals: dict | None = None) -> dict:
     """Co-simulate catenary + pantograph in libcosim; return the observed series.
 
-    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (cosim.build.cached_fmus()).
+    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (cosim.fmus.build.cached_fmus()).
     Returns {"t", "x", "F", "w", "y_head", "uplift_max"} (numpy arrays, one sample per
     communication point t_i = i·step_s, i = 0..n, row 0 after initialisation) plus
     "init_s" (loading + initialisation + first step), "wall_s" (the remaining steps) and
@@ -200,14 +200,14 @@ def run_libcosim(fmus: dict, *, speed_kmh: float = 250.0, F_static: float = 120.
 
 def figures_of(series: dict, start_m: float = 240.0, end_m: float = 360.0,
                lowpass_hz: float = 20.0) -> dict:
-    """EN 50318 figures from observed series, with cosim.metrics as `modalcat run` does
-    (cosim.run.evaluate for one pantograph).
+    """EN 50318 figures from observed series, with cosim.assess.figures as `modalcat run` does
+    (cosim.assess.evaluate.evaluate for one pantograph).
 
     Uplift at the support: the catenary FMU's uplift_max output, maximum over the run; when the
     FMU has no uplift window parameters (older builds: all arms of the section), only over the
     samples with the pantograph in the window, so that the start-up transient at x = 0 is left
     out."""
-    from cosim import metrics
+    from cosim.assess import figures as metrics
     fig = metrics.contact_figures(series["t"], series["x"], series["F"], start_m=start_m,
                                   end_m=end_m, lowpass_hz=lowpass_hz)
     inside = None
@@ -258,14 +258,14 @@ def main(argv=None) -> int:
     parser.add_argument("--catenary-contact", action="store_true",
                         help="pantograph in force-input mode, contact law in the catenary FMU")
     parser.add_argument("--fmu-dir", help="folder with ModalCatenary.fmu and "
-                        "LumpedPantograph.fmu (default: cosim.build.cached_fmus())")
+                        "LumpedPantograph.fmu (default: cosim.fmus.build.cached_fmus())")
     args = parser.parse_args(argv)
 
     if args.fmu_dir:
         fmus = {name: Path(args.fmu_dir) / f"{name}.fmu"
                 for name in ("ModalCatenary", "LumpedPantograph")}
     else:
-        from cosim.build import cached_fmus
+        from cosim.fmus.build import cached_fmus
         fmus = cached_fmus()
 
     series = run_libcosim(fmus, duration_s=args.duration, step_s=args.step,
@@ -279,7 +279,7 @@ def main(argv=None) -> int:
               f"{series['F'][-1]:.6g} N; initialisation {series['init_s']:.1f} s, "
               f"stepping {series['wall_s']:.1f} s")
         return 0
-    from cosim import metrics
+    from cosim.assess import figures as metrics, standards, tables
     lib = figures_of(series)
     report = {"libcosim": lib,
               "run": {"init_s": series["init_s"], "wall_s": series["wall_s"],
@@ -294,7 +294,7 @@ def main(argv=None) -> int:
         report["relative"] = {k: (lib[k] - ours[k]) / abs(ours[k]) if ours[k] else None
                               for k in metrics.FIGURES}
         columns.append(dict(ours, name="modalcat run"))
-    print(metrics.format_table(columns, metrics.acceptance_rows(lib, "EN 50318:2002", 250)))
+    print(tables.format_table(columns, standards.acceptance_rows(lib, "EN 50318:2002", 250)))
     if args.compare:
         print("libcosim relative to modalcat run: " + ", ".join(
             f"{k} {100 * v:+.2f} %" for k, v in report["relative"].items() if v is not None))

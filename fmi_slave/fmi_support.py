@@ -29,7 +29,7 @@ pythonfmu 0.7.0 binary (pythonfmu-export, PySlaveInstance.cpp and fmi2.cpp):
 - fmi2Instantiate decodes only ``%20`` of the resource URI, so an FMU unpacked under a path with
   other percent-encoded characters (non-ASCII, ``%``, ``#``) cannot find its own files and the
   binary crashes before any Python code of the FMU runs: nothing here can help; unpack such FMUs
-  under a plain path (``cosim.fmu`` does).
+  under a plain path (``cosim.engine.fmu_slave`` does).
 
 The FMI 2.0 state machine is enforced here: fmi2SetupExperiment and
 fmi2EnterInitializationMode only once, before initialisation; after

@@ -64,15 +64,15 @@ def short_catenary_file(tmp_path):
 
 
 def en_scenario(speed):
-    from cosim.scenario import load_scenario
+    from cosim.inputs.scenario import load_scenario
     return load_scenario(ROOT / "scenarios" / f"en50318_2002_{speed}.toml")
 
 
 @pytest.fixture(scope="session")
 def en_monolithic():
     """{speed: (figures, acceptance)} of the monolithic reference for the shipped EN scenarios."""
-    from cosim.monolithic import run_monolithic
-    from cosim.run import evaluate
+    from cosim.run.monolithic import run_monolithic
+    from cosim.assess.evaluate import evaluate
     return {speed: evaluate(run_monolithic(en_scenario(speed)), en_scenario(speed))
             for speed in (250, 300)}
 
@@ -81,9 +81,9 @@ def en_monolithic():
 def en_cosim_250():
     """(figures, acceptance) of ``modalcat run`` (through the FMUs, the scenario's own master) on
     the shipped EN 50318:2002 scenario at 250 km/h."""
-    from cosim.build import cached_fmus
-    from cosim.master import run_scenario_cosim
-    from cosim.run import evaluate
+    from cosim.fmus.build import cached_fmus
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.assess.evaluate import evaluate
     return evaluate(run_scenario_cosim(en_scenario(250), cached_fmus()), en_scenario(250))
 
 

@@ -15,7 +15,7 @@ MASTER:
   without exchanging values, then get → set → doStep (Jacobi).
 * ``ecospy-ssp``, ``libcosim-ssp``, ``fmpy-ssp``: the package written by ``modalcat export-ssp``
   (``--ssp``), run by Ecos (parameter set ``initialValues``), libcosim and fmpy's simulate_ssp
-  (cosim.ssp.run_with_fmpy).
+  (cosim.ssp.runners.run_with_fmpy).
 
 OUT.npz holds ``t`` [s], ``x`` [m], ``F`` [N], ``uplift_max`` [m] after every step (t = h..n·h).
 One master per process: libcosimpy and ecospy loaded into one process crash, and pythonfmu
@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from cosim.fmu_exit import install_exit_guard  # noqa: E402
+from cosim.process.exit_guard import install_exit_guard
 
 install_exit_guard()
 
@@ -93,7 +93,7 @@ def _ecospy(args, fmus, n, ssp=None):
             _parameters(args).items()})
         sim, name = EcosSimulation(step_size=args.step, structure=structure), "physical"
     else:
-        from cosim.ssp import PARAMETER_SET
+        from cosim.ssp.export import PARAMETER_SET
         sim, name = EcosSimulation(step_size=args.step, ssp_path=str(ssp)), PARAMETER_SET
     sim.init(parameter_set=name)
     out = {key: np.zeros(n) for key in ("t", *SIGNALS)}
@@ -110,7 +110,7 @@ def _ecospy(args, fmus, n, ssp=None):
 
 
 def _fmpy_loop(args, fmus, n):
-    from cosim.fmu import FmuSlave
+    from cosim.engine.fmu_slave import FmuSlave
     slaves = {"catenary": FmuSlave(fmus["ModalCatenary"], "catenary"),
               "P1": FmuSlave(fmus["LumpedPantograph"], "P1")}
     for (c, v), value in _parameters(args).items():
@@ -137,7 +137,7 @@ def _fmpy_loop(args, fmus, n):
 
 def _ssp_runner(tool):
     def run(args, fmus, n):
-        from cosim import ssp
+        from cosim.ssp import runners as ssp
         series = (ssp.run_with_fmpy(args.ssp, n) if tool == "fmpy"
                   else ssp.run_with_libcosim(args.ssp, n))
         return {"t": np.array(series["t"]),

@@ -3,9 +3,9 @@ import numpy as np
 from PIL import Image
 
 from conftest import short_catenary_dict, write_toml
-from cosim.animate import record_frames
+from cosim.output.animation import record_frames
 from cosim.cli import main
-from cosim.scenario import load_scenario
+from cosim.inputs.scenario import load_scenario
 
 SCEN = """[simulation]
 speed_kmh = 250.0

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from cosim.build import build_fmus
+from cosim.fmus.build import build_fmus
 from fmu_catenary import CatenaryModel, load_catenary
 
 HOST_C = r"""

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from conftest import en50318_dict, scenario_toml, short_catenary_dict, write_toml
-from cosim import tempdirs
+from cosim.process import tempdirs
 from fmu_catenary import CatenaryModel, ResourceError, catenary_from_dict
 from fmu_catenary import resources, setup_cache
 from fmu_catenary.modes import BeamModes
@@ -154,8 +154,8 @@ def test_catenary_fmu_refuses_a_huge_cutoff(tmp_path):
     with the estimate in the log, no crash of the host."""
     code = f"""
 import sys
-from cosim.build import cached_fmus
-from cosim.fmu import FmuSlave, FmuError
+from cosim.fmus.build import cached_fmus
+from cosim.engine.fmu_slave import FmuSlave, FmuError
 s = FmuSlave(cached_fmus()["ModalCatenary"], "catenary")
 s.set("f_cutoff_hz", 1e4)
 s.setup_experiment(0.0)
@@ -327,7 +327,7 @@ def test_leftovers_of_killed_runs_are_cleaned_by_the_next_run(case):
     proc.communicate(timeout=60)
     assert fmus_extracted(case)                               # what a kill leaves
     dead, host = _dead_pid(), tempdirs.owner_tag(0).split(".", 1)[1]
-    from cosim.build import default_cache_dir
+    from cosim.fmus.build import default_cache_dir
     cache = default_cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
     planted = [case / f".out.tmp-{dead}.{host}-0a", case / f".out.old-{dead}.{host}-0b",

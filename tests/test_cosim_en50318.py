@@ -5,8 +5,9 @@ import sys
 
 import pytest
 
-from cosim.master import run_scenario_cosim
-from cosim.run import check_scenario, evaluate
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.checks import check_scenario
+from cosim.assess.evaluate import evaluate
 
 from conftest import en_scenario
 
@@ -39,7 +40,7 @@ def test_cosim_acceptance(cosim_results):
 def test_cli_bad_mapping_exits_2_without_output(tmp_path):
     """A third-party FMU mapped to a variable it does not have: one line, exit 2, no output."""
     sc = tmp_path / "s.toml"
-    from cosim.build import cached_fmus
+    from cosim.fmus.build import cached_fmus
     fmu = cached_fmus()["LumpedPantograph"]
     sc.write_text(f"""[simulation]
 speed_kmh = 250.0

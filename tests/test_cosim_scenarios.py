@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 from cosim.errors import InputError
-from cosim.master import run_scenario_cosim
-from cosim.metrics import contact_figures
-from cosim.scenario import load_scenario
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.assess.figures import contact_figures
+from cosim.inputs.scenario import load_scenario
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -38,7 +38,7 @@ max_substep_s = 1.25e-4
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    from cosim.build import build_fmus
+    from cosim.fmus.build import build_fmus
     d = tmp_path_factory.mktemp("cosim_scen")
     fmus = build_fmus(d / "fmus")
     proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
@@ -140,7 +140,7 @@ def test_builtin_run_info(builtin_run):
 def test_static_start_equals_the_monolithic_one(builtin_run):
     """The FMUs' start (probes + fixed point through the FMI) is the monolithic reference's
     joint static equilibrium of the cores (fixed point on the cores directly)."""
-    from cosim.monolithic import run_monolithic
+    from cosim.run.monolithic import run_monolithic
     sc, r = builtin_run
     short = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
                                                                    duration_s=10 * H))

@@ -7,8 +7,8 @@ import dataclasses
 
 import pytest
 
-from cosim.run import evaluate
-from cosim.scenario import load_scenario
+from cosim.assess.evaluate import evaluate
+from cosim.inputs.scenario import load_scenario
 from fmu_catenary import catenary_from_dict
 
 from conftest import ROOT, en50318_dict
@@ -44,7 +44,7 @@ def test_mean_force_is_the_static_uplift_minus_the_frame_spring(en_results):
 
 def run_with(speed, overrides, **sim):
     """Monolithic run of the EN case with catenary overrides {(table, key): value}."""
-    import cosim.monolithic as mono
+    import cosim.run.monolithic as mono
     d = en50318_dict()
     for (table, key), value in overrides.items():
         if value is None:

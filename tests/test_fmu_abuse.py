@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from conftest import short_catenary_dict, write_toml
-from cosim.build import cached_fmus
+from cosim.fmus.build import cached_fmus
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,16 +78,16 @@ def run_child(code: str, fmus: dict, env: dict | None = None, timeout: float = 3
 # --------------------------------------------------------------------------- row 1: unpack path
 
 def test_unpack_path_with_non_ascii_percent_and_hash(tmp_path, fmus):
-    """TMPDIR under 'ñandú %20 #x': cosim.fmu unpacks under a plain path instead (pythonfmu 0.7's
+    """TMPDIR under 'ñandú %20 #x': cosim.engine.fmu_slave unpacks under a plain path instead (pythonfmu 0.7's
     binary decodes only %20 of the resource URI and crashed at fmi2Instantiate before); both
     FMUs instantiate, initialise and step in the child."""
-    from cosim.fmu import uri_safe
+    from cosim.engine.fmu_slave import uri_safe
     bad = tmp_path / "ñandú %20 #x"
     bad.mkdir()
     assert not uri_safe(bad) and uri_safe(tmp_path)
     code = """
         import tempfile
-        from cosim.fmu import FmuSlave, uri_safe
+        from cosim.engine.fmu_slave import FmuSlave, uri_safe
         OUT["tmp"] = tempfile.gettempdir()
         for name in ("ModalCatenary", "LumpedPantograph"):
             s = FmuSlave(ARGS["fmus"][name], name)

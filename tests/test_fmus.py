@@ -1,6 +1,6 @@
 """ModalCatenary.fmu and LumpedPantograph.fmu driven through fmpy (FMI 2.0 co-simulation).
 
-The FMUs are built once per module (cosim.build.build_fmus) and driven with
+The FMUs are built once per module (cosim.fmus.build.build_fmus) and driven with
 fmpy.fmi2.FMU2Slave directly, with a logger callback that keeps the slave's messages.  Where the
 catenary is not the point, a short 3-span catenary with modes to 20 Hz keeps the tests fast.
 """
@@ -25,7 +25,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu
 
-from cosim.build import FMUS, build_fmus, cached_fmus, source_hash
+from cosim.fmus.build import FMUS, build_fmus, cached_fmus, source_hash
 from fmu_catenary import BUILTIN_CATENARY, CatenaryModel, load_catenary
 from fmu_pantograph import LumpedPantograph as PantographCore
 from fmu_pantograph import load_pantograph
@@ -747,7 +747,7 @@ def test_cached_fmus_builds_once_and_is_race_safe(tmp_path):
 def test_cache_keeps_the_most_recently_used_builds(tmp_path):
     """Old builds are removed after a new one (KEEP_BUILDS kept, by last use); anything that
     is not a build of ours stays."""
-    from cosim.build import KEEP_BUILDS, _prune
+    from cosim.fmus.build import KEEP_BUILDS, _prune
     builds = []
     for i in range(KEEP_BUILDS + 2):
         d = tmp_path / f"{i:020x}"
@@ -832,7 +832,7 @@ import sys
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 if sys.argv[1] == "guard":
-    from cosim.fmu_exit import install_exit_guard
+    from cosim.process.exit_guard import install_exit_guard
     install_exit_guard()
 for i, d in enumerate(sys.argv[2:]):
     md = read_model_description(d)
@@ -847,7 +847,7 @@ for i, d in enumerate(sys.argv[2:]):
     s.terminate()
     s.freeInstance()
 if sys.argv[1] == "count":
-    from cosim.fmu_exit import reset_pythonfmu_binaries
+    from cosim.process.exit_guard import reset_pythonfmu_binaries
     print("reset", reset_pythonfmu_binaries())
 print("done", flush=True)
 """
@@ -875,7 +875,7 @@ def test_exit_reads_no_freed_memory_under_valgrind(pan_fmu, tmp_path, how):
     if how == "fmu_hook":        # two copies of the FMU as built: two binaries in the process
         shutil.copytree(pan_fmu.dir, tmp_path / "copy")
         dirs, mode = [pan_fmu.dir, str(tmp_path / "copy")], "plain"
-    else:                        # two copies without the in-FMU hook, cosim.fmu_exit instead
+    else:                        # two copies without the in-FMU hook, cosim.process.exit_guard instead
         dirs = [str(_without_exit_hook(pan_fmu, tmp_path / n)) for n in ("a", "b")]
         mode = "guard"
     env = dict(os.environ, PYTHONMALLOC="malloc",

@@ -5,7 +5,7 @@ Masters (tests/foreign_masters.py, each in its own process):
 * given only the physical parameters and the three plain connections: libcosim, ecospy (Ecos),
   and the plainest fmpy loop, which exchanges nothing during initialization mode;
 * given the package of `modalcat export-ssp`: ecospy (parameter set ``initialValues``),
-  libcosim and fmpy's simulate_ssp (cosim.ssp.run_with_fmpy).
+  libcosim and fmpy's simulate_ssp (cosim.ssp.runners.run_with_fmpy).
 
 The reference is `modalcat run` of the same scenario switched to Jacobi at the same step.
 
@@ -93,7 +93,7 @@ def _run_master(master, case, out):
 
 def _case(tmp, scenario_text, *, step, duration, f_cutoff, catenary_file, static_law=None):
     """Scenario (Jacobi at *step*), its SSP, `modalcat run` of it (CLI) and its series."""
-    from cosim.build import cached_fmus
+    from cosim.fmus.build import cached_fmus
     from cosim.cli import main
     fmus = cached_fmus()
     scenario = tmp / "scenario.toml"
@@ -158,7 +158,7 @@ def en50318_case(tmp_path_factory):
 def test_en50318_figures_as_modalcat_run(en50318_case, master, tmp_path):
     """EN 50318:2002, 250 km/h, Jacobi 1 ms, only physical parameters: all 8 figures within 1 %
     of `modalcat run`'s and the same loss of contact."""
-    from cosim import metrics
+    from cosim.assess import figures as metrics
     s = _run_master(master, en50318_case, tmp_path / "s.npz")
     fig = metrics.contact_figures(s["t"], s["x"], s["F"], start_m=240.0, end_m=360.0,
                                   lowpass_hz=20.0)

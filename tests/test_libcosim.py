@@ -3,7 +3,7 @@
 examples/libcosim_en50318.py loads ModalCatenary.fmu and LumpedPantograph.fmu
 (internal_contact = true) into libcosim, connects pant.x -> cat.x_1, pant.F_contact_next -> cat.F_1,
 cat.w_1 -> pant.w_wire, steps 17280 x 0.5 ms and observes the series with a time-series
-observer; the figures come from cosim.metrics.  Facts checked here:
+observer; the figures come from cosim.assess.figures.  Facts checked here:
 
 * the process exits with status 0 and no glibc heap abort (docs/fmu_host.md), also over repeated runs;
 * mean and σ agree with `modalcat run scenarios/en50318_2002_250.toml` within 2 % (measured,
@@ -60,8 +60,8 @@ _EMULATE = textwrap.dedent("""
     # our Master (fmpy) with the same plain connections: its initialisation, then Jacobi steps.
     import sys
     import numpy as np
-    from cosim.fmu import FmuSlave
-    from cosim.master import Master, Recorder
+    from cosim.engine.fmu_slave import FmuSlave
+    from cosim.run.cosimulation import Master, Recorder
     n, fmu_dir = int(sys.argv[1]), sys.argv[3]
     fm = {name: f"{fmu_dir}/{name}.fmu" for name in ("ModalCatenary", "LumpedPantograph")}
     cat = FmuSlave(fm["ModalCatenary"], "catenary")
@@ -87,9 +87,9 @@ _EMULATE = textwrap.dedent("""
 _MODALCAT_RUN = textwrap.dedent("""
     # what `modalcat run SCENARIO` computes (cosim.cli._run), with the given FMU files
     import json, sys
-    from cosim.master import run_scenario_cosim
-    from cosim.run import evaluate
-    from cosim.scenario import load_scenario
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.assess.evaluate import evaluate
+    from cosim.inputs.scenario import load_scenario
     scenario = load_scenario(sys.argv[1])
     fmus = {name: f"{sys.argv[2]}/{name}.fmu" for name in ("ModalCatenary", "LumpedPantograph")}
     figures, _ = evaluate(run_scenario_cosim(scenario, fmus), scenario)
@@ -101,7 +101,7 @@ _MODALCAT_RUN = textwrap.dedent("""
 def fmu_dir():
     """One build of the FMUs for every process of this module (the cache key follows the
     sources, which may change while the tests run)."""
-    from cosim.build import cached_fmus
+    from cosim.fmus.build import cached_fmus
     fmus = cached_fmus()
     return fmus["ModalCatenary"].parent
 

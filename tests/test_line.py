@@ -100,7 +100,7 @@ def test_solve_contacts_one_head_on_two_wires():
 # ----------------------------------------------------------------------------- the model
 
 def _monolithic(model, x0, v, n, h=5e-4):
-    """The monolithic coupling of cosim.monolithic (built-in pantograph, implicit penalty)."""
+    """The monolithic coupling of cosim.run.monolithic (built-in pantograph, implicit penalty)."""
     pant = LumpedPantograph(load_pantograph(None).replace(speed_kmh=v * 3.6))
     F = 0.0
     for _ in range(20):
@@ -201,8 +201,8 @@ def test_a_line_is_refused_when_its_sections_together_exceed_the_memory_limit(mo
     but below the three sections' sum, one section passes and the line is refused before any
     allocation, naming the line file and the sum (core, and `modalcat run`'s check)."""
     from cosim.errors import InputError
-    from cosim.run import check_scenario
-    from cosim.scenario import load_scenario
+    from cosim.run.checks import check_scenario
+    from cosim.inputs.scenario import load_scenario
     from fmu_catenary import ResourceError, resources
     from fmu_catenary.line import LineModel, load_description
     sc = load_scenario(ROOT / "scenarios" / "three_sections_300_two_pantographs.toml")
@@ -221,8 +221,9 @@ def test_a_line_is_refused_when_its_sections_together_exceed_the_memory_limit(mo
 
 
 def test_shipped_line_scenario_is_valid():
-    from cosim.run import check_scenario, line_windows
-    from cosim.scenario import load_scenario
+    from cosim.run.checks import check_scenario
+    from cosim.assess.evaluate import line_windows
+    from cosim.inputs.scenario import load_scenario
     sc = load_scenario(ROOT / "scenarios" / "three_sections_300_two_pantographs.toml")
     line = check_scenario(sc)
     assert [s.end_m - s.start_m for s in line.sections] == [1200.0] * 3
@@ -245,12 +246,12 @@ def _write_two_section_line(tmp_path):
 
 def test_modalcat_run_of_a_line_writes_window_figures(tmp_path):
     """A 2-section line through `modalcat run --monolithic`: metrics.json has one entry per
-    window (section A, the overlap, section B), each the figures of cosim.metrics over that
+    window (section A, the overlap, section B), each the figures of cosim.assess.figures over that
     window recomputed here from timeseries.csv."""
     import csv
     import json
 
-    from cosim import metrics
+    from cosim.assess import figures as metrics
     from cosim.cli import main
     _write_two_section_line(tmp_path)
     (tmp_path / "sc.toml").write_text(

@@ -14,11 +14,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim import metrics
-from cosim.build import cached_fmus
-from cosim.fmu import FmuSlave
-from cosim.master import Master, Recorder, run_scenario_cosim
-from cosim.run import evaluate
+from cosim.assess import figures as metrics
+from cosim.fmus.build import cached_fmus
+from cosim.engine.fmu_slave import FmuSlave
+from cosim.engine.master import Master
+from cosim.engine.observers import Recorder
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.assess.evaluate import evaluate
 from fmu_catenary.line import LineModel, PenaltyHeads, line_from_dict
 
 from conftest import en_scenario, write_toml
@@ -159,7 +161,7 @@ def test_catenary_side_contact_gives_the_en50318_figures_within_1_percent(fmus, 
     ("catenary_file", "BAD", "overlap[0].spans"),
 ])
 def test_bad_parameters_are_named_at_initialisation(tmp_path, fmus, name, value, needle):
-    from cosim.fmu import FmuError
+    from cosim.engine.fmu_slave import FmuError
     bad = tmp_path / "bad_line.toml"
     bad.write_text(_line_file(tmp_path).read_text().replace("start_m = 180.0", "start_m = 170.0"))
     cat = FmuSlave(fmus["ModalCatenary"], "catenary")

@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmu import FmuError
-from cosim.master import (ContactLaw, Function, Master, Position, Recorder, contact_force)
+from cosim.engine.fmu_slave import FmuError
+from cosim.engine.computed import ContactLaw, Function, Position, contact_force
+from cosim.engine.master import Master
+from cosim.engine.observers import Recorder
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -427,7 +429,7 @@ def third_party_fmu(tmp_path_factory):
 
 
 def test_fmu_slave_reads_third_party_names(third_party_fmu):
-    from cosim.fmu import FmuSlave
+    from cosim.engine.fmu_slave import FmuSlave
     with FmuSlave(third_party_fmu, "vendor_panto") as s:
         assert s.name == "vendor_panto" and s.model_identifier == "ThreeStagePanto"
         var = s.variables
@@ -453,7 +455,7 @@ def test_fmu_slave_reads_third_party_names(third_party_fmu):
 
 
 def test_fmu_slave_runs_and_maps_step_error(third_party_fmu):
-    from cosim.fmu import FmuSlave
+    from cosim.engine.fmu_slave import FmuSlave
     h = 5e-4
     s = FmuSlave(third_party_fmu, "vendor_panto")
     try:
@@ -492,7 +494,7 @@ def test_fmu_slave_runs_and_maps_step_error(third_party_fmu):
 def test_fmu_slave_messages_go_to_their_own_instance(third_party_fmu):
     """fmpy's logger proxy has one target per process: the slave's own message must still reach
     the instance that failed, not the one instantiated last."""
-    from cosim.fmu import FmuSlave
+    from cosim.engine.fmu_slave import FmuSlave
     first = FmuSlave(third_party_fmu, "first")
     second = FmuSlave(third_party_fmu, "second")
     try:
@@ -511,7 +513,7 @@ def test_fmu_slave_messages_go_to_their_own_instance(third_party_fmu):
 
 
 def test_fmu_slave_bad_files(tmp_path):
-    from cosim.fmu import FmuSlave
+    from cosim.engine.fmu_slave import FmuSlave
     with pytest.raises(FmuError, match="FMU file not found"):
         FmuSlave(tmp_path / "missing.fmu")
     bad = tmp_path / "bad.fmu"
@@ -539,8 +541,8 @@ class _StaticCatenary:
 
 @pytest.mark.parametrize("slope", [-50.0, -2000.0])   # the second: plain iteration diverges
 def test_static_start_solves_the_joint_equilibrium(slope):
-    from cosim.static import equilibrium as _equilibrium
-    from cosim.system import PantographLink as _Pant
+    from cosim.system.static import equilibrium as _equilibrium
+    from cosim.system.wiring import PantographLink as _Pant
     cat = _StaticCatenary([0.01, -0.02], [[2e-3, 1e-4], [1e-4, 1e-3]])   # soft: 2 and 1 mm/N
     pants = [_Pant(name=f"P{k}", k=k, key="", slave=None, kind="internal", parameters={},
                    x0=10.0 * k, F_static=120.0, slope=slope, static_init="probe")

@@ -9,17 +9,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cosim.metrics import (
-    ACCEPTANCE,
-    FIGURES,
-    acceptance_rows,
-    contact_figures,
-    evaluate_acceptance,
-    format_table,
-    lowpass_filter,
-    uplift_max_mm,
-)
-from cosim.report import write_metrics_json, write_report_png, write_timeseries_csv
+from cosim.assess.standards import ACCEPTANCE, acceptance_rows, evaluate_acceptance
+from cosim.assess.figures import FIGURES, contact_figures, lowpass_filter, uplift_max_mm
+from cosim.assess.tables import format_table
+from cosim.output.files import write_metrics_json, write_timeseries_csv
+from cosim.output.report import write_report_png
 
 FS = 1000.0                      # 1 kHz sampling
 V = 250 / 3.6                    # m/s

@@ -8,8 +8,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import InputError
-from cosim.scenario import (Acceptance, Analysis, Output, Pantograph, Scenario, Simulation,
-                            check_against_catenary, load_scenario)
+from cosim.inputs.scenario import Acceptance, Analysis, Output, Pantograph, Scenario, Simulation, check_against_catenary, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

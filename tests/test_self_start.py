@@ -23,10 +23,11 @@ import numpy as np
 import pytest
 
 from conftest import en_scenario, pantograph_static_law
-from cosim import metrics
-from cosim.build import cached_fmus
-from cosim.master import run_scenario_cosim
-from cosim.run import check_scenario, evaluate
+from cosim.assess import figures as metrics
+from cosim.fmus.build import cached_fmus
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.checks import check_scenario
+from cosim.assess.evaluate import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-3

@@ -272,7 +272,7 @@ os._exit(0)
 def test_the_catenary_fmu_stores_and_finds_the_same_set_up(cache, tmp_path):
     """The FMU (its own copy of the core, in a fresh process) writes the entry the core's key
     names, and a second FMU run finds it: FMU and Python runs share one cache."""
-    from cosim.build import cached_fmus
+    from cosim.fmus.build import cached_fmus
     fmu = cached_fmus(tmp_path / "fmus")["ModalCatenary"]
     from conftest import write_toml
     cat_file = write_toml(tmp_path / "short.toml", short_catenary_dict(3))

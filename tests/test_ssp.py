@@ -1,8 +1,8 @@
 """SSP export (`modalcat export-ssp`), the package run by fmpy and by libcosim, and the variable
-tables of docs/use_in_your_tool.md (generated from the FMUs by cosim.vartable).
+tables of docs/use_in_your_tool.md (generated from the FMUs by cosim.fmus.vartable).
 
 The short scenario: a 3-span catenary file, modes to 20 Hz, 0.5 s at 250 km/h from x0 = 60 m.
-Measured: fmpy (through cosim.ssp.run_with_fmpy, inputs starting at the SSD's static start),
+Measured: fmpy (through cosim.ssp.runners.run_with_fmpy, inputs starting at the SSD's static start),
 libcosim and `modalcat run` of the same scenario (Jacobi, same step) all end at
 F = 103.5687078 N (static force 120 N), fmpy and libcosim within 3e-11 of each other; feeding
 the first step with fmpy's own zeros instead changes the final force by 3.6 %.  Each tool runs
@@ -27,8 +27,9 @@ import pytest
 from conftest import short_catenary_dict, write_toml
 from cosim import cli
 from cosim.errors import InputError
-from cosim.ssp import export_ssp, read_ssd_parameters
-from cosim.vartable import doc_tables, markdown_table, variable_rows
+from cosim.ssp.export import export_ssp
+from cosim.ssp.runners import read_ssd_parameters
+from cosim.fmus.vartable import doc_tables, markdown_table, variable_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "use_in_your_tool.md"
@@ -62,7 +63,7 @@ end_m = 90.0
 
 @pytest.fixture(scope="module")
 def fmus():
-    from cosim.build import cached_fmus
+    from cosim.fmus.build import cached_fmus
     return cached_fmus()
 
 
@@ -133,8 +134,8 @@ def test_ssd_connections_parameters_and_experiment(short):
 def test_start_values_are_the_static_start_of_modalcat_run(short, fmus):
     """The coupling inputs start at the static point that `modalcat run` starts from (its row
     t = 0): x_1 = x0, F_1 = the equilibrium force, w_wire = the wire's static height there."""
-    from cosim.master import run_scenario_cosim
-    from cosim.scenario import load_scenario
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.inputs.scenario import load_scenario
     sc = load_scenario(short["scenario"])
     r = run_scenario_cosim(sc, fmus)
     info = read_ssd_parameters(short["ssp"])
@@ -149,7 +150,7 @@ def test_parameter_sets_share_one_name_and_the_algorithm_is_stated(short):
     """Ecos applies one parameter set by name (merging components' sets of that name): every
     component's set is named PARAMETER_SET.  The step and the algorithm are recorded."""
     import xml.etree.ElementTree as ET
-    from cosim.ssp import PARAMETER_SET, SSD_NAMESPACES
+    from cosim.ssp.export import PARAMETER_SET, SSD_NAMESPACES
     with zipfile.ZipFile(short["ssp"]) as zf:
         root = ET.fromstring(zf.read("SystemStructure.ssd"))
     sets = root.findall(".//ssv:ParameterSet", SSD_NAMESPACES)
@@ -182,8 +183,8 @@ def test_gauss_seidel_scenario_exports_jacobi_at_half_the_step(short, tmp_path, 
 def test_package_is_the_system_modalcat_run_builds(tmp_path, fmus):
     """export-ssp serialises cosim.system's description, the one run_scenario_cosim steps: the
     same components, FMU files, connections and parameters (plus the start values)."""
-    from cosim.scenario import load_scenario
-    from cosim.system import open_system
+    from cosim.inputs.scenario import load_scenario
+    from cosim.system.wiring import open_system
     sc = load_scenario(ROOT / "scenarios" / "two_pantographs_250.toml")
     system = open_system(sc, fmus)
     try:
@@ -294,8 +295,8 @@ def vendor_fmu(tmp_path_factory):
 def test_displacement_in_third_party_with_position_exports(short, fmus, vendor_fmu, tmp_path):
     """A displacement_in FMU with a position output exports with plain connections, its mapped
     speed and start position, and the static start `modalcat run` computes for it."""
-    from cosim.master import run_scenario_cosim
-    from cosim.scenario import load_scenario
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.inputs.scenario import load_scenario
     text = SHORT.replace('name = "P1"', f'name = "vendor"\nfmu = "{vendor_fmu}"').replace(
         "[pantograph.params]", """[pantograph.mapping]
 mode = "displacement_in"
@@ -369,8 +370,8 @@ def test_package_runs_in_fmpy_and_libcosim(short, fmus):
         assert len(s["t"]) == n and s["t"][-1] == pytest.approx(DURATION, abs=1e-12)
         assert s["P1.x"][-1] == pytest.approx(X0 + 250.0 / 3.6 * DURATION, rel=1e-12)
     f_fmpy, f_lc, f_l0 = (s["P1.F_contact"][-1] for s in (fm, lc, l0))
-    from cosim.master import run_scenario_cosim
-    from cosim.scenario import load_scenario
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.inputs.scenario import load_scenario
     r = run_scenario_cosim(load_scenario(short["scenario"]), fmus)   # Jacobi, same step
     assert f_lc == pytest.approx(r.F[-1, 0], rel=1e-9)
     assert f_fmpy == pytest.approx(r.F[-1, 0], rel=1e-9)
@@ -388,9 +389,9 @@ def test_catenary_side_contact_exports_and_runs_in_fmpy_as_in_modalcat_run(tmp_p
     """[simulation] contact = "catenary": the package holds the plain connections y_head -> y_1,
     F_contact_1_next -> F_contact_in and the catenary's contact parameters, and fmpy running it
     gives the contact force series of `modalcat run` (Jacobi, same step) to 1e-9."""
-    from cosim.master import run_scenario_cosim
-    from cosim.scenario import load_scenario
-    from cosim.ssp import run_with_fmpy
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.inputs.scenario import load_scenario
+    from cosim.ssp.runners import run_with_fmpy
     write_toml(tmp_path / "cat3.toml", short_catenary_dict(3))
     scen = tmp_path / "cc.toml"
     scen.write_text(SHORT.replace("[catenary]", 'contact = "catenary"\n\n[catenary]'))
@@ -450,7 +451,7 @@ def test_vartable_units_and_causalities(fmus):
 
 
 def test_vartable_cli_prints_the_table(fmus):
-    proc = subprocess.run([sys.executable, "-m", "cosim.vartable", str(fmus["ModalCatenary"])],
+    proc = subprocess.run([sys.executable, "-m", "cosim.fmus.vartable", str(fmus["ModalCatenary"])],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == markdown_table(fmus["ModalCatenary"])
@@ -458,10 +459,10 @@ def test_vartable_cli_prints_the_table(fmus):
 
 def test_doc_tables_are_the_generated_ones(fmus):
     """docs/use_in_your_tool.md holds the generator's tables of the FMUs as built now
-    (regenerate: python -m cosim.vartable --update-doc docs/use_in_your_tool.md)."""
+    (regenerate: python -m cosim.fmus.vartable --update-doc docs/use_in_your_tool.md)."""
     tables = doc_tables(DOC)
     assert set(tables) == {"ModalCatenary.fmu", "LumpedPantograph.fmu"}
     for name, text in tables.items():
         assert text == markdown_table(fmus[name.removesuffix(".fmu")]), (
             f"{DOC.name}: the {name} table differs from the FMU's modelDescription; run "
-            "python -m cosim.vartable --update-doc docs/use_in_your_tool.md")
+            "python -m cosim.fmus.vartable --update-doc docs/use_in_your_tool.md")

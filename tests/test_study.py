@@ -17,9 +17,11 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from conftest import ROOT, short_catenary_dict, write_toml
-from cosim import criteria
+from cosim.assess import criteria
 from cosim.cli import main
-from cosim.study import load_study, run_study, toml_dumps
+from cosim.study.variants import load_study
+from cosim.study.runner import run_study
+from cosim.inputs.tomlwrite import toml_dumps
 
 BASE = """[simulation]
 speed_kmh = 250.0
@@ -158,8 +160,8 @@ def test_fmu_build_cache_found_again_after_the_fmus_are_loaded():
     through sys.modules, so a second run in a process that had not imported them itself saw
     other sources, a new hash, and failed to rebuild (BuildError)."""
     code = ("import sys\n"
-            "from cosim.build import cached_fmus, source_hash\n"
-            "from cosim.fmu import FmuSlave\n"
+            "from cosim.fmus.build import cached_fmus, source_hash\n"
+            "from cosim.engine.fmu_slave import FmuSlave\n"
             "assert 'fmu_catenary' not in sys.modules\n"
             "h1, fmus = source_hash(), cached_fmus()\n"
             "for name, path in fmus.items():\n"
@@ -176,8 +178,8 @@ def test_fmu_build_cache_found_again_after_the_fmus_are_loaded():
 
 
 def test_run_scenario_cosim_any_number_of_times_in_one_process(tmp_path):
-    from cosim.master import run_scenario_cosim
-    from cosim.scenario import load_scenario
+    from cosim.run.cosimulation import run_scenario_cosim
+    from cosim.inputs.scenario import load_scenario
     write_toml(tmp_path / "cat.toml", short_catenary_dict())
     (tmp_path / "s.toml").write_text(BASE.replace("1.8", "1.3").replace("end_m = 100.0", "end_m = 80.0"))
     s = load_scenario(tmp_path / "s.toml")
@@ -240,9 +242,9 @@ def test_monte_carlo_same_seed_same_study_and_zero_sigma_is_nominal(tmp_path, cl
     fa = [r["figures"] for r in a["variants"]]
     assert fa == [r["figures"] for r in b["variants"]] and fa[0] != fa[1]
     # the nominal geometry, run directly, and sigma = 0: identical figures
-    from cosim.monolithic import run_monolithic
-    from cosim.run import evaluate
-    from cosim.scenario import load_scenario
+    from cosim.run.monolithic import run_monolithic
+    from cosim.assess.evaluate import evaluate
+    from cosim.inputs.scenario import load_scenario
     base = load_scenario(tmp_path / "base.toml")
     with threadpool_limits(1):
         nominal, _ = evaluate(run_monolithic(base), base)

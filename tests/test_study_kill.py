@@ -8,7 +8,8 @@ import subprocess
 import sys
 import time
 
-from cosim.study import load_study, run_study
+from cosim.study.variants import load_study
+from cosim.study.runner import run_study
 from test_study import _csv, _setup, client  # noqa: F401  (client: the module's local cluster)
 
 DASK = [sys.executable, "-m", "dask"]

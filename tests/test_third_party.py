@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from cosim import cli
-from cosim.master import run_scenario_cosim
-from cosim.scenario import load_scenario
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.inputs.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "third_party_pantograph"

@@ -37,7 +37,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from . import tempdirs
+from cosim.process import tempdirs
 
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
 
@@ -71,7 +71,7 @@ def _package_dir(package: str) -> Path:
     Looked up beside ``cosim`` first, then on ``sys.path`` -- never through ``sys.modules``: once
     an FMU has been loaded, ``sys.modules[package]`` is the copy embedded in the FMU (extracted
     to a temporary folder, without its slave module), and building from it would fail."""
-    here = Path(__file__).resolve().parents[1] / package
+    here = Path(__file__).resolve().parents[2] / package
     if (here / "__init__.py").is_file():
         return here
     spec = importlib.machinery.PathFinder.find_spec(package)
@@ -242,7 +242,7 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
 def _uncached_fmus(base: Path, exc: OSError) -> dict[str, Path]:
     """Both FMUs built into a temporary directory of this process (removed at exit), when the
     cache cannot be written; one note on stderr.  Raises InputError if $TMPDIR fails too."""
-    from .errors import InputError
+    from cosim.errors import InputError
     print(f"modalcat: note: FMU cache {base} not writable ({exc.strerror or exc}); building "
           "into a temporary directory (set XDG_CACHE_HOME to a writable directory to keep "
           "the build)", file=sys.stderr)
@@ -256,6 +256,6 @@ def _uncached_fmus(base: Path, exc: OSError) -> dict[str, Path]:
     return build_fmus(tmp / source_hash())
 
 
-if __name__ == "__main__":  # python -m cosim.build [OUT_DIR]
+if __name__ == "__main__":  # python -m cosim.fmus.build [OUT_DIR]
     for _name, _path in build_fmus(sys.argv[1] if len(sys.argv) > 1 else ".").items():
         print(_path)

@@ -12,8 +12,8 @@ from fmu_catenary.line import LineModel, PenaltyHeads, build_model, load_descrip
 from fmu_pantograph import LumpedPantograph, load_pantograph
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 
-from .errors import InputError
-from .results import RunResult, n_steps_for
+from cosim.errors import InputError
+from cosim.run.results import RunResult, n_steps_for
 
 
 def builtin_pantograph(params: dict, speed_kmh: float):

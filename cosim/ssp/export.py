@@ -1,7 +1,7 @@
 """Export a scenario as an SSP 1.0 package (System Structure and Parameterization) and run one.
 
 ``export_ssp(scenario, "OUT.ssp", fmus)`` (CLI: ``modalcat export-ssp SCENARIO.toml OUT.ssp``)
-serialises the system that ``modalcat run`` executes (:func:`cosim.system.open_system`: the same
+serialises the system that ``modalcat run`` executes (:func:`cosim.system.wiring.open_system`: the same
 components, parameters, connections and static start).  The zip holds
 
 * ``SystemStructure.ssd``: one system with a component ``catenary`` (``ModalCatenary.fmu``)
@@ -61,10 +61,7 @@ prints the final values of every output connector.
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
-import shutil
-import sys
 import tempfile
 import tomllib
 import zipfile
@@ -76,9 +73,9 @@ from fmu_catenary import contract as cat_c
 
 from fmu_catenary.line import extent, is_line
 
-from . import tempdirs
-from .errors import InputError
-from .system import CATENARY_COMPONENT
+from cosim.process import tempdirs
+from cosim.errors import InputError
+from cosim.system.wiring import CATENARY_COMPONENT
 
 __all__ = ["export_ssp", "jacobi_step", "read_ssd_parameters", "fmpy_parameter_set", "run_with_fmpy",
            "run_with_libcosim", "CATENARY_COMPONENT", "SSD_NAMESPACES"]
@@ -167,7 +164,7 @@ def _resource_name(path: Path, taken: dict[str, Path]) -> str:
 
 
 def _load(scenario) -> Any:
-    from .scenario import Scenario, load_scenario
+    from cosim.inputs.scenario import Scenario, load_scenario
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
@@ -194,8 +191,8 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     """Write the scenario's system (cosim.system, as ``modalcat run`` builds it) as an SSP 1.0
     package at ``out_path`` (must end in ``.ssp``).
 
-    ``scenario``: a :class:`cosim.scenario.Scenario` or the path of a scenario file.
-    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path}; None = cosim.build.cached_fmus().
+    ``scenario``: a :class:`cosim.inputs.scenario.Scenario` or the path of a scenario file.
+    ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path}; None = cosim.fmus.build.cached_fmus().
     Returns the absolute path of the package.  With a ``[catenary] file`` the catenary is copied
     to ``<OUT stem>_catenary.toml`` beside the package (see the module docstring).  The step is
     :func:`jacobi_step`'s (the caller shows its warning).
@@ -203,9 +200,9 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     Raises InputError (one line naming file, key, value) for a bad scenario, an output path that
     is not a writable ``.ssp`` file, and a pantograph that cannot be exported.
     """
-    from .results import n_steps_for
-    from .run import check_scenario
-    from .system import computed_by_master, open_system
+    from cosim.run.results import n_steps_for
+    from cosim.run.checks import check_scenario
+    from cosim.system.wiring import computed_by_master, open_system
 
     scenario = _load(scenario)
     out = Path(out_path).expanduser().absolute()
@@ -270,7 +267,7 @@ def _write_catenary_copy(src: Path, dst: Path) -> None:
     if not is_line(data):
         dst.write_text(text, encoding="utf-8")
         return
-    from .tomlwrite import toml_dumps
+    from cosim.inputs.tomlwrite import toml_dumps
     for section in data["tension_section"]:
         f = section.get("file")
         if isinstance(f, str) and f != "builtin":
@@ -361,202 +358,3 @@ def _ssd_text(scenario, components, connections, stop: float, h: float) -> str:
               "</ssd:SystemStructureDescription>", ""]
     return "\n".join(lines)
 
-
-# --------------------------------------------------------------------------- reading back
-
-def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
-    """The package's experiment and parameter values, read back from its SystemStructure.ssd::
-
-        {"start", "stop", "step", "components": {name: {"source", "parameters":
-            {variable: typed value}, "connectors": {name: (kind, type)}}},
-         "connections": [(start element, start connector, end element, end connector)]}
-    """
-    import xml.etree.ElementTree as ET
-    with zipfile.ZipFile(ssp_path) as zf:
-        root = ET.fromstring(zf.read("SystemStructure.ssd"))
-    q = SSD_NAMESPACES
-    out: dict[str, Any] = {"components": {}, "connections": []}
-    exp = root.find("ssd:DefaultExperiment", q)
-    out["start"] = float(exp.get("startTime", 0.0)) if exp is not None else 0.0
-    out["stop"] = float(exp.get("stopTime")) if exp is not None and exp.get("stopTime") else None
-    algo = root.find(".//osp:FixedStepAlgorithm", q)
-    out["step"] = float(algo.get("baseStepSize")) if algo is not None else None
-    cs = root.find(".//mc:CoSimulation", q)
-    out["algorithm"] = dict(cs.attrib) if cs is not None else None
-    for c in root.findall("ssd:System/ssd:Elements/ssd:Component", q):
-        params = {}
-        for p in c.findall(".//ssv:Parameter", q):
-            for vtype, conv in (("Real", float), ("Integer", int),
-                                ("Boolean", lambda s: s.strip().lower() in ("true", "1")),
-                                ("String", str)):
-                e = p.find(f"ssv:{vtype}", q)
-                if e is not None:
-                    params[p.get("name")] = conv(e.get("value"))
-        connectors = {}
-        for e in c.findall("ssd:Connectors/ssd:Connector", q):
-            vtype = next((t for t in ("Real", "Integer", "Boolean", "String")
-                          if e.find(f"ssc:{t}", q) is not None), None)
-            connectors[e.get("name")] = (e.get("kind"), vtype)
-        out["components"][c.get("name")] = {"source": c.get("source"), "parameters": params,
-                                            "connectors": connectors}
-    for e in root.findall("ssd:System/ssd:Connections/ssd:Connection", q):
-        out["connections"].append((e.get("startElement"), e.get("startConnector"),
-                                   e.get("endElement"), e.get("endConnector")))
-    return out
-
-
-def fmpy_parameter_set(ssp_path: str | os.PathLike):
-    """The SSD's component parameter bindings as one ``fmpy.ssp.ssd.ParameterSet`` with
-    hierarchical names ``component.variable`` and typed values: what
-    ``fmpy.ssp.simulation.simulate_ssp(..., parameter_set=...)`` needs, because fmpy 0.3.32 does
-    not apply the bindings itself (and would read "false" as true)."""
-    from fmpy.ssp.ssd import Parameter, ParameterSet
-    info = read_ssd_parameters(ssp_path)
-    ps = ParameterSet(name="modalcat")
-    for comp, c in info["components"].items():
-        for name, value in c["parameters"].items():
-            ps.parameters.append(Parameter(name=f"{comp}.{name}", value=value,
-                                           type=type(value).__name__))
-    return ps
-
-
-# --------------------------------------------------------------------------- runners
-
-def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
-                  zero_start: bool = False) -> dict:
-    """Run the package with ``fmpy.ssp.simulation.simulate_ssp``; return
-    {"t": list, "<component>.<connector>": list, ...} (one row per step, after the step).
-
-    ``n_steps`` default: stop / step of the SSD.  See the module docstring for what this wrapper
-    adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
-    connectors unless ``zero_start``, an exact step count)."""
-    import fmpy.ssp.simulation as fsim
-    info = read_ssd_parameters(ssp_path)
-    starts = {(comp, name): value for comp, c in info["components"].items()
-              for name, value in c["parameters"].items()
-              if c["connectors"].get(name, ("",))[0] == "input"}
-    h = info["step"]
-    if n_steps is None:
-        n_steps = int(round((info["stop"] - info["start"]) / h))
-    stop = info["start"] + (n_steps - 0.5) * h     # fmpy steps while time < stop_time
-    original = fsim.set_value
-
-    def set_value(component, name, value):
-        variable = component.variables[name]
-        if variable.type == "String":
-            component.fmu.setString([variable.valueReference], [str(value)])
-        else:
-            original(component, name, value)
-
-    instantiate = fsim.instantiate_fmu
-
-    def instantiate_fmu(component, *args, **kwargs):
-        instantiate(component, *args, **kwargs)
-        for connector in component.connectors:   # fmpy set them all to 0.0 before
-            if not zero_start and (component.name, connector.name) in starts:
-                connector.value = starts[(component.name, connector.name)]
-
-    fsim.set_value, fsim.instantiate_fmu = set_value, instantiate_fmu
-    try:
-        result = fsim.simulate_ssp(str(ssp_path), start_time=info["start"], stop_time=stop,
-                                   step_size=h, parameter_set=fmpy_parameter_set(ssp_path))
-    finally:
-        fsim.set_value, fsim.instantiate_fmu = original, instantiate
-    if len(result) != n_steps:
-        raise RuntimeError(f"fmpy ran {len(result)} steps, expected {n_steps}")
-    out = {"t": [float(t) + h for t in result["time"]]}   # fmpy records t_n, values at t_n+1
-    for name in result.dtype.names[1:]:
-        out[name] = [float(v) for v in result[name]]
-    return out
-
-
-def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
-                      fmpy_start: bool = False) -> dict:
-    """Run the package with libcosimpy (``CosimExecution.from_ssp_file``; step and parameters
-    from the SSD); return {"t": list, "<component>.<connector>": list, ...} for every output
-    connector, one row per step (after the step).
-
-    ``fmpy_start=True``: feed the first step with zeros on every connected input, as fmpy's
-    simulate_ssp does (an override manipulator during step 1), so the two tools can be
-    compared sample by sample."""
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimManipulator import CosimManipulator
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy._internal import get_last_error_message
-
-    log_output_level(CosimLogLevel.WARNING)
-    info = read_ssd_parameters(ssp_path)
-    h = info["step"]
-    if n_steps is None:
-        n_steps = int(round((info["stop"] - info["start"]) / h))
-    execution = CosimExecution.from_ssp_file(str(ssp_path))
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    refs = {name: {v.name.decode(): (v.reference, v.type) for v in execution.slave_variables(i)}
-            for name, i in index.items()}
-    observer = CosimObserver.create_last_value()
-    execution.add_observer(observer)
-    manipulator = None
-    if fmpy_start:
-        manipulator = CosimManipulator.create_override()
-        execution.add_manipulator(manipulator)
-        for _src, _svar, dst, dvar in info["connections"]:
-            manipulator.slave_real_values(index[dst], [refs[dst][dvar][0]], [0.0])
-    outputs = [(comp, name) for comp, c in info["components"].items()
-               for name, (kind, _t) in c["connectors"].items() if kind == "output"]
-    out: dict[str, list] = {"t": []}
-    for comp, name in outputs:
-        out[f"{comp}.{name}"] = []
-    real, integer = CosimVariableType.REAL.value, CosimVariableType.INTEGER.value
-    for n in range(1, n_steps + 1):
-        if not execution.step(1):
-            raise RuntimeError(f"libcosim step {n} failed: {get_last_error_message()}")
-        if manipulator is not None and n == 1:
-            for _src, _svar, dst, dvar in info["connections"]:
-                manipulator.reset_variables(index[dst], CosimVariableType.REAL,
-                                            [refs[dst][dvar][0]])
-        out["t"].append(execution.status().current_time * 1e-9)
-        for comp, name in outputs:
-            vr, vtype = refs[comp][name]
-            if vtype == real:
-                value = observer.last_real_values(index[comp], [vr])[0]
-            elif vtype == integer:
-                value = observer.last_integer_values(index[comp], [vr])[0]
-            else:
-                raise RuntimeError(f"{comp}.{name}: only Real and Integer outputs are recorded")
-            out[f"{comp}.{name}"].append(float(value))
-    del observer, manipulator, execution
-    return out
-
-
-def _main(argv=None) -> int:
-    import argparse
-    parser = argparse.ArgumentParser(prog="python -m cosim.ssp",
-                                     description="run an SSP package exported by modalcat")
-    parser.add_argument("tool", choices=("libcosim", "fmpy"))
-    parser.add_argument("ssp")
-    parser.add_argument("--steps", type=int, help="number of steps (default: stop/step of the SSD)")
-    parser.add_argument("--fmpy-start", action="store_true",
-                        help="libcosim only: zeros on the inputs in step 1, as fmpy does")
-    parser.add_argument("--zero-start", action="store_true",
-                        help="fmpy only: keep fmpy's zeros on the inputs in step 1")
-    parser.add_argument("--json", help="write the series to this JSON file")
-    args = parser.parse_args(argv)
-    from .fmu_exit import install_exit_guard
-    install_exit_guard()
-    if args.tool == "fmpy":
-        series = run_with_fmpy(args.ssp, args.steps, zero_start=args.zero_start)
-    else:
-        series = run_with_libcosim(args.ssp, args.steps, fmpy_start=args.fmpy_start)
-    if args.json:
-        Path(args.json).write_text(json.dumps(series))
-    print(f"{args.tool}: {len(series['t'])} steps to t = {series['t'][-1]:.6g} s")
-    for name, values in series.items():
-        if name != "t":
-            print(f"  {name} = {values[-1]:.12g}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(_main())

@@ -1,8 +1,8 @@
-"""The scenario runner: ``modalcat run``'s co-simulation of a :class:`cosim.scenario.Scenario`.
+"""The scenario runner: ``modalcat run``'s co-simulation of a :class:`cosim.inputs.scenario.Scenario`.
 
-Short by design: :func:`cosim.system.open_system` describes the system (components, parameters,
-connections, computed inputs, static start), :class:`cosim.engine.Master` steps it, a
-:class:`cosim.engine.Recorder` records it, and this module turns the records into a
+Short by design: :func:`cosim.system.wiring.open_system` describes the system (components, parameters,
+connections, computed inputs, static start), :class:`cosim.engine.master.Master` steps it, a
+:class:`cosim.engine.observers.Recorder` records it, and this module turns the records into a
 :class:`CosimResult`.  The engine's names are re-exported here for existing callers.
 """
 from __future__ import annotations
@@ -17,11 +17,12 @@ import numpy as np
 from fmu_catenary import contract as cat_c
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 
-from .engine import (ORDERINGS, ContactLaw, Expr, Function, Master, Observer, Position, Recorder,
-                     SlaveLike, contact_force)
-from .errors import InputError
-from .results import RunResult, n_steps_for
-from .system import PositionCheck, open_system
+from cosim.engine.master import ORDERINGS, Master, SlaveLike
+from cosim.engine.computed import ContactLaw, Expr, Function, Position, contact_force
+from cosim.engine.observers import Observer, Recorder
+from cosim.errors import InputError
+from cosim.run.results import RunResult, n_steps_for
+from cosim.system.wiring import PositionCheck, open_system
 
 __all__ = [
     "SlaveLike", "Observer", "Expr", "Function", "ContactLaw", "Position", "contact_force",
@@ -33,7 +34,7 @@ DEFAULT_SECTION_END_M = cat_c.DEFAULT_SECTION_END_M
 
 
 class CosimResult(RunResult):
-    """Time series of a co-simulated scenario: a :class:`cosim.results.RunResult` (the type the
+    """Time series of a co-simulated scenario: a :class:`cosim.run.results.RunResult` (the type the
     monolithic reference returns, so the CLI treats both alike), samples at t_i = i·h.
 
     ``names`` (pantographs, scenario order); ``t`` (n,) [s]; ``x``, ``F``, ``w``, ``y_head``
@@ -77,10 +78,10 @@ def _check_coverage(system, planned: int) -> None:
 def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress=None, *,
                        ordering: str | None = None, support_x=None,
                        dropper_x=None) -> CosimResult:
-    """Co-simulate a :class:`cosim.scenario.Scenario` through its FMUs and return the series.
+    """Co-simulate a :class:`cosim.inputs.scenario.Scenario` through its FMUs and return the series.
 
     ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} ("catenary"/"pantograph" are
-    accepted as keys too); None = cosim.build.cached_fmus() (built on first use).
+    accepted as keys too); None = cosim.fmus.build.cached_fmus() (built on first use).
     ``progress(fraction)`` is called every ~1 % of the macro steps.  ``ordering`` overrides
     ``scenario.simulation.master``.  ``support_x`` / ``dropper_x`` [m] (from the catenary
     description, if the caller has it) are only passed through to the result for the report.
@@ -88,11 +89,11 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
 
     Duration: ``simulation.duration_s``, else until the leading pantograph (largest x0) reaches
     the end of the section: the catenary FMU's output ``section_end`` [m] if it has one, else
-    DEFAULT_SECTION_END_M = 600 m.  Steps: cosim.results.n_steps_for (floor(duration /
+    DEFAULT_SECTION_END_M = 600 m.  Steps: cosim.run.results.n_steps_for (floor(duration /
     macro_step_s), as the monolithic reference).  A pantograph that would not cross the whole
     analysis window is refused before stepping.  If the catenary FMU has outputs
     ``section_start``, ``section_end`` and ``wave_speed`` [m/s],
-    cosim.scenario.check_against_catenary is applied.
+    cosim.inputs.scenario.check_against_catenary is applied.
 
     ``run`` (alias ``info``): wall_s (the stepping loop), init_s (loading + initialisation),
     simulated_s, real_time_factor (simulated_s / wall_s: > 1 is faster than real time),
@@ -126,7 +127,7 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
         if "section_end" in extra:
             section_end, source = float(extra["section_end"]), "fmu"
         if {"section_start", "section_end", "wave_speed"} <= set(extra):
-            from .scenario import check_against_catenary
+            from cosim.inputs.scenario import check_against_catenary
             check_against_catenary(scenario, wave_speed_mps=float(extra["wave_speed"]),
                                    section_start_m=float(extra["section_start"]),
                                    section_end_m=float(extra["section_end"]))

@@ -2,7 +2,7 @@
 
 A set has a ``name`` (what ``[acceptance] standard`` names; ``aliases`` too), ``[parameters]``
 (line data such as the steady-arm free space, overridable from the scenario's ``[acceptance]``
-table) and ``[[criterion]]`` tables, each limiting one figure of :data:`cosim.metrics.FIGURES`
+table) and ``[[criterion]]`` tables, each limiting one figure of :data:`cosim.assess.figures.FIGURES`
 by a ``low`` and/or ``high`` bound that may depend on the speed (``poly``), on another figure
 (``figure`` × ``factor``) or on a parameter.  The file format is described in
 ``tsi_ene_ac.toml``.  Unlike the EN 50318 validation ranges, criteria apply at any speed (each
@@ -17,7 +17,7 @@ from pathlib import Path
 
 __all__ = ["CriteriaSet", "criteria_sets", "find_set", "evaluate_criteria", "bound_value", "format_criteria"]
 
-DIRECTORY = Path(__file__).parent
+DIRECTORY = Path(__file__).parent / "data"   # the shipped criteria sets
 _BOUND_KEYS = {"poly", "figure", "parameter", "factor", "value", "strict"}
 
 
@@ -35,7 +35,7 @@ class CriteriaSet:
 def _load(path: Path) -> CriteriaSet:
     """Read and check one criteria file (a broken shipped file is a programming error)."""
     data = tomllib.loads(path.read_text(encoding="utf-8"))
-    from ..metrics import FIGURES
+    from cosim.assess.figures import FIGURES
     crit = []
     for c in data["criterion"]:
         if c["figure"] not in FIGURES:

@@ -1,7 +1,7 @@
 """Variable table of an FMU, generated from its own modelDescription.xml (Markdown).
 
-    python -m cosim.vartable ModalCatenary.fmu            # print the table
-    python -m cosim.vartable --update-doc docs/use_in_your_tool.md [FMU ...]
+    python -m cosim.fmus.vartable ModalCatenary.fmu            # print the table
+    python -m cosim.fmus.vartable --update-doc docs/use_in_your_tool.md [FMU ...]
 
 One row per model variable, in modelDescription order: name, causality, variability, type,
 unit, start value, description.  The unit is the variable's ``unit`` (or its declared type's
@@ -14,7 +14,7 @@ unit) when the FMU declares one; our FMUs carry it at the end of the description
     ...
     <!-- /vartable -->
 
-with the table of that FMU (from the FMU paths given, default ``cosim.build.cached_fmus()``),
+with the table of that FMU (from the FMU paths given, default ``cosim.fmus.build.cached_fmus()``),
 so that the documentation cannot drift from the FMUs; tests/test_ssp.py checks it.
 """
 from __future__ import annotations
@@ -107,7 +107,7 @@ def update_doc(doc_path: str | os.PathLike, fmus: dict[str, str | os.PathLike]) 
 
 def main(argv=None) -> int:
     import argparse
-    parser = argparse.ArgumentParser(prog="python -m cosim.vartable",
+    parser = argparse.ArgumentParser(prog="python -m cosim.fmus.vartable",
                                      description="Markdown variable table of an FMU")
     parser.add_argument("fmu", nargs="*", help="FMU file(s); with --update-doc default: "
                         "the cached ModalCatenary.fmu and LumpedPantograph.fmu")
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
         if args.fmu:
             fmus = {Path(f).name: f for f in args.fmu}
         else:
-            from .build import cached_fmus
+            from cosim.fmus.build import cached_fmus
             fmus = {p.name: p for p in cached_fmus().values()}
         names = update_doc(args.update_doc, fmus)
         print(f"{args.update_doc}: updated {', '.join(names) or 'nothing'}")
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
         parser.error("give an FMU file (or --update-doc)")
     for i, f in enumerate(args.fmu):
         if not Path(f).is_file():
-            print(f"python -m cosim.vartable: error: {f}: no such FMU file", file=sys.stderr)
+            print(f"python -m cosim.fmus.vartable: error: {f}: no such FMU file", file=sys.stderr)
             return 2
         if len(args.fmu) > 1:
             print(("\n" if i else "") + f"### {Path(f).name}\n")

@@ -11,7 +11,7 @@ parameter (or 0 N) is used.
 
 :func:`equilibrium` then solves the joint equilibrium against the catenary in initialization
 mode (its outputs are then the static state for the inputs set so far, linear in the forces).
-The pantograph records (:class:`cosim.system.PantographLink`) carry the results.
+The pantograph records (:class:`cosim.system.wiring.PantographLink`) carry the results.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ PROBE_HEIGHT_M = 0.05
 
 def _probe(p, inp: str, value: float, out: str) -> float:
     """Static output *out* of a fresh instance of p's FMU initialised with input *inp* = value."""
-    from .fmu import FmuSlave
+    from cosim.engine.fmu_slave import FmuSlave
     s = FmuSlave(p.slave.path, f"{p.name}~static-probe")
     try:
         for var, val in p.parameters.items():

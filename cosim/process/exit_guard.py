@@ -67,7 +67,7 @@ def reset_pythonfmu_binaries() -> int:
 def install_exit_guard() -> None:
     """Make this process's exit safe with pythonfmu 0.7 FMU binaries (idempotent; Linux only).
 
-    Call it once in any program that loads pythonfmu FMUs by other means than cosim.fmu (the
+    Call it once in any program that loads pythonfmu FMUs by other means than cosim.engine.fmu_slave (the
     ``modalcat`` CLI may call it too; it costs nothing)."""
     global _installed
     if _installed or not sys.platform.startswith("linux"):

@@ -47,320 +47,35 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import itertools
 import json
-import math
 import os
 import sys
 import tempfile
 import threading
 import time
-import tomllib
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
-from pathlib import Path
 
-from .errors import InputError
-from .metrics import FIGURES
-from .tomlwrite import toml_dumps
+from cosim.errors import InputError
+from cosim.assess.figures import FIGURES
+from cosim.inputs.tomlwrite import toml_dumps
+from cosim.study.variants import Study
+from cosim.process.files import atomic_write_text
 
 __all__ = ["Study", "Variant", "load_study", "run_study", "run_variant", "toml_dumps",
            "format_summary", "start_fork_server"]
 
-_STUDY_TABLES = ("study", "acceptance", "vary", "monte_carlo", "output")
-_STUDY_KEYS = ("scenario", "mode", "monolithic", "name")
-_VARY_KEYS = ("key", "values", "start", "stop", "step")
-_MC_KEYS = ("samples", "seed", "height_sigma_mm", "height_profile_csv")
-MODES = ("grid", "one-at-a-time")
-MAX_VARIANTS = 100_000
-
 
 # --------------------------------------------------------------------------- study files
-
-@dataclass(frozen=True)
-class Variant:
-    """One case of a study. ``values``: varied key -> value; ``sample``/``seed``: Monte Carlo
-    sample index and study seed (None without Monte Carlo); the TOML texts are what runs."""
-    index: int
-    id: str
-    values: dict
-    sample: int | None
-    seed: int | None
-    scenario_toml: str
-    catenary_toml: str | None
-    monolithic: bool
-    steps: int = 0        # macro steps it runs (what it costs, to schedule the longest first)
-
-    def spec(self) -> dict:
-        return {"id": self.id, "scenario_toml": self.scenario_toml,
-                "catenary_toml": self.catenary_toml, "monolithic": self.monolithic}
-
-
-@dataclass(frozen=True)
-class Study:
-    path: Path
-    name: str
-    scenario: Path
-    mode: str
-    keys: list            # column names of the varied keys (linked keys joined by " + ")
-    monte_carlo: dict | None
-    standard: str | None
-    out_dir: Path
-    variants: list = field(default_factory=list)
-
-    @property
-    def kind(self) -> str:
-        """"speed_sweep" (only the speed varies), "monte_carlo" or "parameters"."""
-        if self.monte_carlo:
-            return "monte_carlo"
-        if self.keys == ["simulation.speed_kmh"]:
-            return "speed_sweep"
-        return "parameters"
-
-
-def _read_toml(path: Path, what: str) -> dict:
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError.at(str(path), reason=f"{what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError.at(str(path), reason=f"cannot read {what}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError.at(str(path), reason=f"TOML syntax error: {exc}") from None
-
-
-def _number(file, key, value, *, integer=False, positive=False, nonnegative=False):
-    ok = isinstance(value, int if integer else (int, float)) and not isinstance(value, bool)
-    if not ok or not math.isfinite(value):
-        raise InputError.at(file, key, value, "must be " + ("an integer" if integer else "a finite number"))
-    if positive and value <= 0:
-        raise InputError.at(file, key, value, "must be > 0")
-    if nonnegative and value < 0:
-        raise InputError.at(file, key, value, "must be >= 0")
-    return value
-
-
-def _values(file: str, where: str, t: dict) -> list:
-    """The values of one [[vary]]: ``values`` or start/stop/step (stop included)."""
-    if "values" in t:
-        if set(t) & {"start", "stop", "step"}:
-            raise InputError.at(file, where + ".values", t["values"], "give values or start/stop/step, not both")
-        vals = t["values"]
-        if not isinstance(vals, list) or not vals:
-            raise InputError.at(file, where + ".values", vals, "must be a non-empty list")
-        return vals
-    for k in ("start", "stop", "step"):
-        if k not in t:
-            raise InputError.at(file, where + "." + k, reason="missing (give values or start, stop, step)")
-    start, stop = (_number(file, f"{where}.{k}", t[k]) for k in ("start", "stop"))
-    step = _number(file, where + ".step", t["step"], positive=True)
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    if n < 1 or n > MAX_VARIANTS:
-        raise InputError.at(file, where + ".stop", stop, f"gives {n} values")
-    integer = all(isinstance(t[k], int) for k in ("start", "stop", "step"))
-    return [start + i * step if integer else float(start + i * step) for i in range(n)]
-
-
-def _set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> bool:
-    """Apply one dotted key to the raw scenario / catenary dicts; True if it is a catenary key."""
-    parts = key.split(".")
-    if parts[0] == "catenary":
-        if len(parts) != 3:
-            raise InputError.at(file, where, key, "catenary keys are catenary.TABLE.KEY")
-        table = cat.setdefault(parts[1], {})
-        if not isinstance(table, dict):
-            raise InputError.at(file, where, key, f"catenary table {parts[1]!r} is not a table")
-        table[parts[2]] = value
-        return True
-    if parts[0] == "pantograph":
-        pants = scen.get("pantograph", [])
-        rest = parts[1:]
-        if rest and rest[0].isdigit():
-            n = int(rest[0])
-            if not 1 <= n <= len(pants):
-                raise InputError.at(file, where, key, f"the base scenario has {len(pants)} pantograph(s)")
-            pants, rest = [pants[n - 1]], rest[1:]
-        if not rest or len(rest) > 2:
-            raise InputError.at(file, where, key, "pantograph keys are pantograph[.N].KEY or pantograph[.N].params.KEY")
-        for p in pants:
-            (p.setdefault("params", {}) if len(rest) == 2 else p)[rest[-1]] = value
-        return False
-    if len(parts) != 2:
-        raise InputError.at(file, where, key, "must be TABLE.KEY (simulation.speed_kmh, ...)")
-    scen.setdefault(parts[0], {})[parts[1]] = value
-    return False
-
-
-def _profile_offsets(file: str, csv_path: Path, dropper_x) -> list:
-    """Measured height profile (CSV: x [m], height [mm]; an optional header line, # comments)
-    interpolated at the droppers -> offsets [m]."""
-    import numpy as np
-    key = "monte_carlo.height_profile_csv"
-    try:
-        lines = [ln for ln in csv_path.read_text(encoding="utf-8").splitlines()
-                 if ln.strip() and not ln.lstrip().startswith("#")]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError.at(file, key, str(csv_path), f"cannot read: {exc}") from None
-    rows = []
-    for n, ln in enumerate(lines):
-        try:
-            rows.append([float(c) for c in ln.split(",")])
-        except ValueError:
-            if n == 0:
-                continue                      # header
-            raise InputError.at(file, key, str(csv_path), f"line {ln!r} is not two numbers") from None
-    data = np.array(rows, dtype=float) if rows else np.zeros((0, 2))
-    if data.ndim != 2 or data.shape[1] != 2 or len(data) < 2 or not np.all(np.isfinite(data)):
-        raise InputError.at(file, key, str(csv_path),
-                            "needs two finite columns x [m], height [mm] and at least 2 rows")
-    x, h = data[:, 0], data[:, 1]
-    if np.any(np.diff(x) <= 0):
-        raise InputError.at(file, key, str(csv_path), "x must increase")
-    dx = np.asarray(dropper_x, dtype=float)
-    if dx.min() < x[0] or dx.max() > x[-1]:
-        raise InputError.at(file, key, str(csv_path),
-                            f"covers x = {x[0]:g}..{x[-1]:g} m, the droppers {dx.min():g}..{dx.max():g} m")
-    return [float(v) for v in np.interp(dx, x, h) / 1000.0]
-
-
-def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
-    """Read a study file and build (and check) every variant; raise InputError on bad input."""
-    import numpy as np
-    from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
-    from fmu_pantograph import PantographInputError
-    from fmu_catenary.line import extent
-    from .results import n_steps_for
-    from .run import check_scenario
-    from .scenario import load_scenario
-
-    path = Path(path).expanduser().resolve()
-    file = str(path)
-    data = _read_toml(path, "study file")
-    for k, v in data.items():
-        if k not in _STUDY_TABLES:
-            raise InputError.at(file, k, v, "unknown table (allowed: " + ", ".join(_STUDY_TABLES) + ")")
-    st = data.get("study")
-    if not isinstance(st, dict) or "scenario" not in st:
-        raise InputError.at(file, "study.scenario", reason="missing (the base scenario file)")
-    for k, v in st.items():
-        if k not in _STUDY_KEYS:
-            raise InputError.at(file, "study." + k, v, "unknown key (allowed: " + ", ".join(_STUDY_KEYS) + ")")
-    mode = st.get("mode", "grid")
-    if mode not in MODES:
-        raise InputError.at(file, "study.mode", mode, "must be one of " + ", ".join(MODES))
-    mono = bool(st.get("monolithic", False)) if monolithic is None else monolithic
-    base_path = (path.parent / st["scenario"]).resolve()
-    load_scenario(base_path)                    # the base itself must be valid
-    base = _read_toml(base_path, "scenario file")
-    # make the base's paths absolute: variants are written elsewhere
-    cat_file = (base.get("catenary") or {}).get("file")
-    cat_path = None if cat_file in (None, "builtin") else (base_path.parent / cat_file).resolve()
-    base.pop("catenary", None)
-    for p in base.get("pantograph", []):
-        if p.get("fmu", "builtin") != "builtin":
-            p["fmu"] = str((base_path.parent / p["fmu"]).resolve())
-    base_cat = tomllib.loads((cat_path or Path(BUILTIN_CATENARY)).read_text(encoding="utf-8"))
-    if "acceptance" in data:
-        base["acceptance"] = data["acceptance"]
-
-    vary = data.get("vary", [])
-    if not isinstance(vary, list) or not all(isinstance(t, dict) for t in vary):
-        raise InputError.at(file, "vary", vary, "must be an array of tables [[vary]]")
-    axes = []
-    for i, t in enumerate(vary):
-        where = f"vary[{i + 1}]"
-        for k, v in t.items():
-            if k not in _VARY_KEYS:
-                raise InputError.at(file, f"{where}.{k}", v, "unknown key (allowed: " + ", ".join(_VARY_KEYS) + ")")
-        keys = t.get("key")
-        keys = [keys] if isinstance(keys, str) else keys
-        if not keys or not all(isinstance(k, str) and k for k in keys):
-            raise InputError.at(file, where + ".key", t.get("key"), "must be a dotted key or a list of them")
-        axes.append((" + ".join(keys), keys, _values(file, where, t), where))
-
-    mc = data.get("monte_carlo")
-    if mc is not None:
-        for k, v in mc.items():
-            if k not in _MC_KEYS:
-                raise InputError.at(file, "monte_carlo." + k, v, "unknown key (allowed: " + ", ".join(_MC_KEYS) + ")")
-        if ("height_sigma_mm" in mc) == ("height_profile_csv" in mc):
-            raise InputError.at(file, "monte_carlo", mc, "give height_sigma_mm or height_profile_csv")
-        if "height_sigma_mm" in mc:
-            mc = {"samples": _number(file, "monte_carlo.samples", mc.get("samples", 1), integer=True, positive=True),
-                  "seed": _number(file, "monte_carlo.seed", mc.get("seed", 0), integer=True, nonnegative=True),
-                  "height_sigma_mm": _number(file, "monte_carlo.height_sigma_mm", mc["height_sigma_mm"], nonnegative=True)}
-        else:
-            csv_path = (path.parent / str(mc["height_profile_csv"])).resolve()
-            mc = {"samples": 1, "seed": None, "height_profile_csv": str(csv_path)}
-
-    # the cases: (values per axis, sample)
-    if mode == "grid":
-        points = [dict(zip([a[0] for a in axes], combo)) for combo in itertools.product(*[a[2] for a in axes])]
-    else:
-        points = [{}] + [{a[0]: v} for a in axes for v in a[2]]
-    samples = range(mc["samples"]) if mc else [None]
-    if len(points) * len(samples) > MAX_VARIANTS:
-        raise InputError.at(file, "vary", len(points) * len(samples), f"more than {MAX_VARIANTS} variants")
-
-    out = Path(out_dir) if out_dir else Path((data.get("output") or {}).get("dir", f"results/{path.stem}"))
-    variants = []
-    with tempfile.TemporaryDirectory(prefix="modalcat_study_check_") as tmp:
-        for point, sample in itertools.product(points, samples):
-            scen, cat = json.loads(json.dumps(base)), json.loads(json.dumps(base_cat))
-            custom_cat = cat_path is not None
-            axis_of = {a[0]: a for a in axes}
-            for col, value in point.items():
-                _, keys, _, where = axis_of[col]
-                for key in keys:
-                    custom_cat |= _set_path(file, where + ".key", scen, cat, key, value)
-            if mc:
-                dropper_x = [i * cat["section"]["span_length_m"] + x for i in range(cat["section"]["n_spans"])
-                             for x in cat["droppers"]["positions_m"]]
-                if "height_profile_csv" in mc:
-                    offsets = _profile_offsets(file, Path(mc["height_profile_csv"]), dropper_x)
-                else:
-                    rng = np.random.default_rng([mc["seed"], sample])
-                    offsets = [float(v) for v in rng.normal(0.0, mc["height_sigma_mm"] * 1e-3, len(dropper_x))]
-                cat["droppers"]["height_offsets_m"] = offsets
-                custom_cat = True
-            if custom_cat:
-                scen["catenary"] = {"file": "catenary.toml"}
-            cat_text = toml_dumps(cat) if custom_cat else None
-            scen.pop("output", None)
-            h = hashlib.sha256((toml_dumps(scen) + (cat_text or "") + str(mono)).encode()).hexdigest()[:10]
-            vid = f"{len(variants):04d}-{h}"
-            # `modalcat run` on the variant's file writes beside it
-            scen["output"] = {"dir": str(out.resolve() / "variants" / vid / "run")}
-            scen_text = toml_dumps(scen)
-            vdir = Path(tmp) / vid
-            vdir.mkdir()
-            (vdir / "scenario.toml").write_text(scen_text)
-            if cat_text:
-                (vdir / "catenary.toml").write_text(cat_text)
-            try:
-                scenario = load_scenario(vdir / "scenario.toml")
-                steps = n_steps_for(scenario, extent(check_scenario(scenario))[1])
-            except (InputError, CatenaryInputError, PantographInputError) as exc:
-                msg = str(exc).replace(str(vdir) + os.sep, "")
-                raise InputError(f"{file}: variant {point or 'base'}"
-                                 f"{'' if sample is None else f' sample {sample}'}: {msg}") from None
-            variants.append(Variant(index=len(variants), id=vid, values=point, sample=sample,
-                                    seed=mc.get("seed") if mc else None, scenario_toml=scen_text,
-                                    catenary_toml=cat_text, monolithic=mono, steps=steps))
-    acc = base.get("acceptance") or {}
-    return Study(path=path, name=str(st.get("name", path.stem)), scenario=base_path, mode=mode,
-                 keys=[a[0] for a in axes], monte_carlo=mc, standard=acc.get("standard"),
-                 out_dir=out, variants=variants)
 
 
 # --------------------------------------------------------------------------- worker side
 
 _WORKER_DIR: list = []
 WORKER_TABLES_MB = 256      # shape-table blocks a worker keeps for the next variants [MB]
-WORKER_PREFIX = "modalcat-worker-"      # its directory in $TMPDIR (cosim.tempdirs.TEMP_PREFIXES)
+WORKER_PREFIX = "modalcat-worker-"      # its directory in $TMPDIR (cosim.process.tempdirs.TEMP_PREFIXES)
 # what a variant imports, imported once by the fork server the local workers are forked from
-WORKER_IMPORTS = ("distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study",
-                  "cosim.run", "cosim.master", "cosim.monolithic")
+WORKER_IMPORTS = ("distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study.runner",
+                  "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic")
 
 
 def _init_worker() -> None:
@@ -371,7 +86,7 @@ def _init_worker() -> None:
         import atexit
         from threadpoolctl import threadpool_limits
         from fmu_catenary import setup_cache
-        from . import tempdirs
+        from cosim.process import tempdirs
         threadpool_limits(1)
         setup_cache.share_tables(WORKER_TABLES_MB)
         _WORKER_DIR.append(tempdirs.make_dir(tempfile.gettempdir(), WORKER_PREFIX))
@@ -381,7 +96,7 @@ def _init_worker() -> None:
 def _cleanup_worker() -> None:
     """Remove what a worker process wrote in $TMPDIR (its directory, the FMUs it unpacked)."""
     import shutil
-    from .fmu import cleanup_extracted
+    from cosim.engine.fmu_slave import cleanup_extracted
     cleanup_extracted()
     while _WORKER_DIR:
         shutil.rmtree(_WORKER_DIR.pop(), ignore_errors=True)
@@ -389,7 +104,7 @@ def _cleanup_worker() -> None:
 
 def run_variant(spec: dict) -> dict:
     """Run one variant (in a worker process): the same path as ``modalcat run`` (or
-    ``--monolithic``): scenario file -> run -> cosim.run.evaluate.  The worker process lives for
+    ``--monolithic``): scenario file -> run -> cosim.assess.evaluate.evaluate.  The worker process lives for
     the whole study and imports ``fmu_catenary`` before it loads the FMUs, so the FMUs' slaves
     use that same package (one ``sys.modules``) and whatever catenary set-up it keeps in memory
     serves every variant with the same catenary, and so do the shape-table blocks the variants
@@ -399,23 +114,24 @@ def run_variant(spec: dict) -> dict:
     t0 = time.perf_counter()
     _init_worker()
     try:
-        from .run import check_scenario, evaluate
-        from .scenario import load_scenario
+        from cosim.run.checks import check_scenario
+        from cosim.assess.evaluate import evaluate
+        from cosim.inputs.scenario import load_scenario
         # variants with the same catenary share one catenary file in this process, so a
         # catenary set-up cache keyed on the file finds it again
         cat_text = spec["catenary_toml"]
         d = _WORKER_DIR[0] / ("cat-" + hashlib.sha256((cat_text or "builtin").encode()).hexdigest()[:16])
         d.mkdir(exist_ok=True)
         if cat_text is not None and not (d / "catenary.toml").is_file():
-            _atomic_write(d / "catenary.toml", cat_text)
-        _atomic_write(d / f"{spec['id']}.toml", spec["scenario_toml"])
+            atomic_write_text(d / "catenary.toml", cat_text)
+        atomic_write_text(d / f"{spec['id']}.toml", spec["scenario_toml"])
         scenario = load_scenario(d / f"{spec['id']}.toml")
         check_scenario(scenario)
         if spec["monolithic"]:
-            from .monolithic import run_monolithic
+            from cosim.run.monolithic import run_monolithic
             result = run_monolithic(scenario)
         else:
-            from .master import run_scenario_cosim
+            from cosim.run.cosimulation import run_scenario_cosim
             result = run_scenario_cosim(scenario)
         figures, acceptance = evaluate(result, scenario)
         run = {k: v for k, v in result.run.items() if isinstance(v, (int, float, str))}
@@ -431,18 +147,14 @@ def run_variant(spec: dict) -> dict:
 
 # --------------------------------------------------------------------------- client side
 
-def _atomic_write(path: Path, text: str) -> None:
-    from .report import _atomic_write_bytes
-    _atomic_write_bytes(path, text.encode("utf-8"))
-
 
 def _write_variant_files(study: Study) -> None:
     for v in study.variants:
         d = study.out_dir / "variants" / v.id
         if not (d / "scenario.toml").is_file():
             if v.catenary_toml is not None:
-                _atomic_write(d / "catenary.toml", v.catenary_toml)
-            _atomic_write(d / "scenario.toml", v.scenario_toml)
+                atomic_write_text(d / "catenary.toml", v.catenary_toml)
+            atomic_write_text(d / "scenario.toml", v.scenario_toml)
 
 
 def _finished(study: Study) -> dict:
@@ -463,7 +175,7 @@ def _finished(study: Study) -> dict:
         if r is not None:
             done[v.id] = dict(r, id=v.id)
             if r["id"] != v.id:
-                _atomic_write(study.out_dir / "variants" / v.id / "result.json", json.dumps(done[v.id], indent=1))
+                atomic_write_text(study.out_dir / "variants" / v.id / "result.json", json.dumps(done[v.id], indent=1))
     return done
 
 
@@ -578,7 +290,7 @@ def _close(client, cluster, quiet) -> None:
 def _import_plotting() -> threading.Thread:
     """Import matplotlib (~0.3 s) in a background thread, while the last variant runs (join it
     before importing anything else: no two imports at once)."""
-    thread = threading.Thread(target=__import__, args=("cosim.study_plot",), daemon=True)
+    thread = threading.Thread(target=__import__, args=("cosim.output.study_plot",), daemon=True)
     thread.start()
     return thread
 
@@ -622,7 +334,7 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
                     r = {"id": vid, "status": "failed", "error": " ".join(f"{type(exc).__name__}: {exc}".split())[:500],
                          "figures": None, "acceptance": None, "run": None, "wall_s": None}
                 results[r["id"]] = r
-                _atomic_write(study.out_dir / "variants" / r["id"] / "result.json", json.dumps(r, indent=1))
+                atomic_write_text(study.out_dir / "variants" / r["id"] / "result.json", json.dumps(r, indent=1))
                 failed += r["status"] != "ok"
                 if progress:
                     progress(sum(x["status"] == "ok" for x in results.values()), failed)
@@ -737,10 +449,10 @@ def _write_results(study: Study, doc: dict, plot: bool = True) -> None:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     w.writerows(rows)
-    _atomic_write(study.out_dir / "study.csv", buf.getvalue())
-    _atomic_write(study.out_dir / "study.json", json.dumps(doc, indent=1) + "\n")
+    atomic_write_text(study.out_dir / "study.csv", buf.getvalue())
+    atomic_write_text(study.out_dir / "study.json", json.dumps(doc, indent=1) + "\n")
     if plot:
-        from .study_plot import write_study_png
+        from cosim.output.study_plot import write_study_png
         write_study_png(study.out_dir / "study.png", study, doc)
 
 

@@ -1,7 +1,7 @@
 """The generic co-simulation step engine: fixed-step coupling algorithm, computed inputs,
 observers.  It knows nothing of catenaries or pantographs (cosim/system.py describes those).
 
-libcosim-like split: the *slaves* (:class:`cosim.fmu.FmuSlave`, or any object with the same small
+libcosim-like split: the *slaves* (:class:`cosim.engine.fmu_slave.FmuSlave`, or any object with the same small
 interface, see :class:`SlaveLike`) know nothing of each other; the *algorithm* (:class:`Master`)
 moves values between them once per macro step; *observers* (:class:`Observer`, e.g.
 :class:`Recorder`) look at the values after every step.
@@ -40,7 +40,7 @@ Initialisation (:meth:`Master.initialize`)
 
 Errors
     Any exception of a slave during a step (or initialisation) surfaces as
-    :class:`cosim.fmu.FmuError` ``"NAME at t=T s: MESSAGE"`` with the slave's name and the
+    :class:`cosim.engine.fmu_slave.FmuError` ``"NAME at t=T s: MESSAGE"`` with the slave's name and the
     communication point; an FmuError raised by the slave itself (or an InputError of an
     observer) passes unchanged.  After an error the master refuses to step further.
 """
@@ -55,10 +55,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, penalty_force
 
-from .errors import InputError
-from .fmu import FmuError
+from cosim.errors import InputError
+from cosim.engine.fmu_slave import FmuError
+from cosim.engine.computed import Expr
 
 __all__ = ["SlaveLike", "Observer", "Expr", "Function", "ContactLaw", "Position", "contact_force",
            "Recorder", "Master", "ORDERINGS"]
@@ -91,172 +91,8 @@ class SlaveLike(Protocol):
 
 # --------------------------------------------------------------------------- computed inputs
 
-class Expr:
-    """A value computed by the master from slave outputs and the time.
-
-    ``sources``: tuple of (slave name, variable) read before the evaluation;
-    ``__call__(t, *values)`` returns the value (float).  ``name`` labels it in a Recorder.
-    """
-    sources: tuple[tuple[str, str], ...] = ()
-    name: str = "expr"
-
-    def __call__(self, t: float, *values: float) -> float:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-
-class Function(Expr):
-    """``Function(fn, sources, name)``: value = fn(t, *source values)."""
-
-    def __init__(self, fn: Callable[..., float], sources: Iterable[tuple[str, str]] = (),
-                 name: str = "function"):
-        self.fn = fn
-        self.sources = tuple(tuple(s) for s in sources)
-        self.name = name
-
-    def __call__(self, t, *values):
-        return self.fn(t, *values)
-
-
-#: The penalty contact law F = k_c·max(0, y_head − w_wire) [N] (fmu_pantograph.contract).
-contact_force = penalty_force
-
-
-class ContactLaw(Expr):
-    """The master's contact element for force-input pantographs:
-    ``F = k_c·max(0, y_head − w_wire)`` from the pantograph's head height output ``head`` and the
-    catenary's wire height output ``wire`` (each a (slave, variable) pair)."""
-
-    def __init__(self, head: tuple[str, str], wire: tuple[str, str],
-                 k_c: float = DEFAULT_CONTACT_STIFFNESS, name: str = "contact_force"):
-        if not (math.isfinite(k_c) and k_c > 0):
-            raise ValueError(f"k_c = {k_c!r}: contact stiffness must be finite and > 0 N/m")
-        self.head, self.wire, self.k_c = tuple(head), tuple(wire), float(k_c)
-        self.sources = (self.head, self.wire)
-        self.name = name
-
-    def __call__(self, t, y_head, w_wire):
-        return penalty_force(y_head, w_wire, self.k_c)
-
-
-class Position(Expr):
-    """Prescribed position ``x = x0 + v·(t + lead)`` [m] (no sources).
-
-    ``lead = 0``: the position at the communication point t_n; ``lead = h``: at the end of the
-    step (what a pantograph stepped before the catenary in Gauss–Seidel order reports)."""
-
-    def __init__(self, x0: float, v: float, name: str = "x", lead: float = 0.0):
-        self.x0, self.v, self.name, self.lead = float(x0), float(v), name, float(lead)
-        self.sources = ()
-
-    def __call__(self, t):
-        return self.x0 + self.v * (t + self.lead)
-
 
 # --------------------------------------------------------------------------- observers
-
-class Observer(Protocol):
-    """What the master calls on an observer: ``signals`` ((slave, variable) pairs or Exprs the
-    master must keep up to date), ``attach(master)`` once at construction, ``start(planned
-    steps or None)`` after initialisation, then ``observe(n, t_n, values)`` for row 0 and after
-    every macro step (``values``: the master's value vector; raise to stop the run)."""
-    signals: Sequence
-
-    def attach(self, master: "Master") -> None: ...
-    def start(self, planned_steps: int | None) -> None: ...
-    def observe(self, n: int, t: float, values: np.ndarray) -> None: ...
-
-
-class Recorder:
-    """Records chosen values after initialisation (row 0, t = 0) and after every macro step.
-
-    ``signals``: (slave, variable) pairs (any variable the slave can read: outputs, inputs,
-    parameters) or :class:`Expr` instances (evaluated from the current values).  ``names``
-    defaults to ``"slave.variable"`` / ``expr.name``.  Storage is a preallocated float array of
-    ``capacity`` rows (default: the number of steps the master plans, see Master.initialize);
-    it grows by doubling if the run goes further.
-
-    After the run: ``rec.t`` (n_rows,) [s], ``rec.data`` (n_rows × n_signals), ``rec[name]``
-    (one column), ``rec.as_dict()``.
-    """
-
-    def __init__(self, signals: Sequence, names: Sequence[str] | None = None,
-                 capacity: int | None = None):
-        self.signals = list(signals)
-        if names is None:
-            names = [s.name if isinstance(s, Expr) else f"{s[0]}.{s[1]}" for s in self.signals]
-        if len(names) != len(self.signals):
-            raise ValueError(f"names: {len(names)} given for {len(self.signals)} signals")
-        self.names = list(names)
-        self._col = {n: i for i, n in enumerate(self.names)}
-        self._capacity = capacity
-        self._rows = 0
-        self._buf = np.zeros((0, len(self.signals)))
-        self._tbuf = np.zeros(0)
-        self._var_cols = np.zeros(0, dtype=np.intp)
-        self._var_idx = np.zeros(0, dtype=np.intp)
-        self._exprs: list = []
-
-    # protocol used by Master
-    def attach(self, master: "Master") -> None:
-        var_cols, var_idx, exprs = [], [], []
-        for col, s in enumerate(self.signals):
-            if isinstance(s, Expr):
-                exprs.append((col, s, np.array([master._index_of(*src) for src in s.sources],
-                                               dtype=np.intp)))
-            else:
-                var_cols.append(col)
-                var_idx.append(master._index_of(*s))
-        self._var_cols = np.array(var_cols, dtype=np.intp)
-        self._var_idx = np.array(var_idx, dtype=np.intp)
-        self._contiguous = bool(len(var_cols) == len(self.signals))
-        self._exprs = exprs
-
-    def start(self, planned_steps: int | None) -> None:
-        cap = self._capacity if self._capacity is not None else (planned_steps or 1023) + 1
-        self._buf = np.zeros((max(int(cap), 1), len(self.signals)))
-        self._tbuf = np.zeros(max(int(cap), 1))
-        self._rows = 0
-
-    def reserve(self, rows: int) -> None:
-        """Make room for at least *rows* rows in total (avoids growing during the run)."""
-        if rows > self._tbuf.shape[0]:
-            buf = np.zeros((int(rows), self._buf.shape[1]))
-            buf[: self._rows] = self._buf[: self._rows]
-            tbuf = np.zeros(int(rows))
-            tbuf[: self._rows] = self._tbuf[: self._rows]
-            self._buf, self._tbuf = buf, tbuf
-
-    def observe(self, n: int, t: float, values: np.ndarray) -> None:
-        k = self._rows
-        if k >= self._tbuf.shape[0]:
-            self._grow()
-        self._tbuf[k] = t
-        row = self._buf[k]
-        if self._contiguous:
-            values.take(self._var_idx, out=row)
-        else:
-            row[self._var_cols] = values[self._var_idx]
-            for col, expr, idx in self._exprs:
-                row[col] = expr(t, *values[idx])
-        self._rows = k + 1
-
-    def _grow(self) -> None:
-        self.reserve(max(2 * self._tbuf.shape[0], 16))
-
-    # results
-    @property
-    def t(self) -> np.ndarray:
-        return self._tbuf[: self._rows]
-
-    @property
-    def data(self) -> np.ndarray:
-        return self._buf[: self._rows]
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self._buf[: self._rows, self._col[name]]
-
-    def as_dict(self) -> dict[str, np.ndarray]:
-        return {n: self[n] for n in self.names}
 
 
 # --------------------------------------------------------------------------- algorithm

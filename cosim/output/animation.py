@@ -24,8 +24,8 @@ def record_frames(scenario, n_frames: int = 60, grid_dx_m: float = 1.0):
     the nominal height, static sag included, pantograph positions [m] (n_frames, n_pant)) and the
     run result.  Frames are evenly spaced over the run."""
     from fmu_catenary import load_catenary
-    from .monolithic import run_monolithic
-    from .results import n_steps_for
+    from cosim.run.monolithic import run_monolithic
+    from cosim.run.results import n_steps_for
     cat = load_catenary(scenario.catenary_file)
     n_steps = n_steps_for(scenario, cat.section_length_m)
     every = max(1, n_steps // n_frames)

@@ -74,7 +74,7 @@ Choices made here (documented defaults):
   the shipped ``scenarios/*.toml`` write into the git-ignored ``results/`` of the checkout.
 - ``[acceptance] standard = "EN 50318:2002"`` requires one pantograph and a speed of 250 or 300 km/h:
   the standard's reference ranges exist only for that case.  A criteria set of
-  :mod:`cosim.criteria` (EN 50367 / TSI ENE: ``"TSI ENE AC"``, ``"TSI ENE DC 3kV"``) applies at
+  :mod:`cosim.assess.criteria` (EN 50367 / TSI ENE: ``"TSI ENE AC"``, ``"TSI ENE DC 3kV"``) applies at
   any speed and to every pantograph; the other keys of ``[acceptance]`` override the set's
   ``[parameters]`` (numbers).
 - Every pantograph must start at or before ``analysis.start_m`` (otherwise its statistics would
@@ -97,7 +97,7 @@ from typing import Any
 from fmu_catenary.contract import N_MAX
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, OVERRIDABLE
 
-from .errors import InputError
+from cosim.errors import InputError
 
 __all__ = [
     "Simulation", "Pantograph", "Analysis", "Acceptance", "Output", "Scenario",
@@ -193,7 +193,7 @@ class Analysis:
 @dataclass(frozen=True)
 class Acceptance:
     """``[acceptance]``: ``standard`` is None (no acceptance check), a key of KNOWN_STANDARDS or
-    the name of a criteria set (cosim.criteria); ``parameters`` override the set's parameters."""
+    the name of a criteria set (cosim.assess.criteria); ``parameters`` override the set's parameters."""
     standard: str | None = None
     parameters: dict[str, float] = field(default_factory=dict)
 
@@ -520,7 +520,7 @@ def _acceptance(r: _Reader, data: dict, sim: Simulation,
     if t is None:
         return Acceptance(None)
     p = "acceptance."
-    from .criteria import criteria_sets
+    from cosim.assess.criteria import criteria_sets
     standard = r.string(t, "standard", p, None)
     cset = criteria_sets().get(standard) if standard else None
     r.keys(t, _ACCEPTANCE_KEYS + (tuple(cset.parameters) if cset else ()), p)

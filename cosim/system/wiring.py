@@ -2,8 +2,8 @@
 exports it: ``modalcat run`` executes it (cosim/master.py), ``modalcat export-ssp`` serialises it
 (cosim/ssp.py), so the two cannot diverge.
 
-:func:`open_system` turns a :class:`cosim.scenario.Scenario` plus its FMUs into a
-:class:`System`: the components (one open :class:`cosim.fmu.FmuSlave` each, with the parameters
+:func:`open_system` turns a :class:`cosim.inputs.scenario.Scenario` plus its FMUs into a
+:class:`System`: the components (one open :class:`cosim.engine.fmu_slave.FmuSlave` each, with the parameters
 set on it), the connections, the computed inputs (the master's contact law and position, for
 third-party pantographs that need them), the signals to record, the position checks and the
 static start.
@@ -52,10 +52,11 @@ import numpy as np
 from fmu_catenary import contract as cat_c
 from fmu_pantograph import contract as lp_c
 
-from .engine import ORDERINGS, ContactLaw, Position
-from .errors import InputError
-from .fmu import FmuError, FmuSlave
-from .static import equilibrium, force_in_static, static_state
+from cosim.engine.master import ORDERINGS
+from cosim.engine.computed import ContactLaw, Position
+from cosim.errors import InputError
+from cosim.engine.fmu_slave import FmuError, FmuSlave
+from cosim.system.static import equilibrium, force_in_static, static_state
 
 __all__ = ["System", "PantographLink", "PositionCheck", "open_system", "fmu_path",
            "computed_by_master", "CATENARY_COMPONENT", "POSITION_TOLERANCE_M"]
@@ -240,7 +241,7 @@ def fmu_path(fmus: Mapping, name: str) -> str:
         if key in fmus and fmus[key]:
             return str(fmus[key])
     raise ValueError(f"fmus: no {name!r} entry (give the path of {name}.fmu, e.g. from "
-                     "cosim.build.cached_fmus())")
+                     "cosim.fmus.build.cached_fmus())")
 
 
 def _open(path: str, name: str, file: str, key: str, value: Any) -> FmuSlave:
@@ -344,11 +345,11 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
                 ordering: str | None = None) -> System:
     """Open every FMU of the scenario, set its parameters, and wire the system (see the module
     docstring).  ``fmus``: {"ModalCatenary": path, "LumpedPantograph": path} (or "catenary" /
-    "pantograph"); None = cosim.build.cached_fmus().  ``ordering`` overrides
+    "pantograph"); None = cosim.fmus.build.cached_fmus().  ``ordering`` overrides
     ``scenario.simulation.master``.  Raises InputError for a problem with a user-given FMU or
     mapping; every instance is closed then."""
     if fmus is None:
-        from .build import cached_fmus
+        from cosim.fmus.build import cached_fmus
         fmus = cached_fmus()
     sim = scenario.simulation
     ordering = ordering or sim.master

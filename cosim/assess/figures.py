@@ -23,7 +23,6 @@ Definitions used here (and relied on by ``metrics.json``, see docs/architecture.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -75,32 +74,6 @@ FIGURE_UNITS: dict[str, str] = {
     "loss_of_contact_pct": "%",
 }
 
-#: Acceptance ranges ``(low, high)`` per standard, speed [km/h] and figure (inclusive bounds).
-#: EN 50318:2002 reference-model ranges as printed in the seed's Table 3.
-ACCEPTANCE: dict[str, dict[int, dict[str, tuple[float, float]]]] = {
-    "EN 50318:2002": {
-        250: {
-            "mean_N": (110.0, 120.0),
-            "std_N": (26.0, 31.0),
-            "stat_max_N": (190.0, 210.0),
-            "stat_min_N": (20.0, 40.0),
-            "max_N": (175.0, 210.0),
-            "min_N": (50.0, 70.0),
-            "uplift_max_mm": (40.0, 55.0),
-            "loss_of_contact_pct": (0.0, 0.0),
-        },
-        300: {
-            "mean_N": (110.0, 120.0),
-            "std_N": (32.0, 40.0),
-            "stat_max_N": (210.0, 230.0),
-            "stat_min_N": (-5.0, 20.0),
-            "max_N": (190.0, 225.0),
-            "min_N": (30.0, 55.0),
-            "uplift_max_mm": (55.0, 65.0),
-            "loss_of_contact_pct": (0.0, 0.0),
-        },
-    },
-}
 
 _BUTTER_ORDER = 4
 _GRID_RTOL = 1e-6  # allowed relative spread of the time steps for a "uniform" grid
@@ -267,125 +240,3 @@ def in_range(value, low: float, high: float) -> bool:
     return math.isfinite(v) and low <= v <= high
 
 
-def _ranges(standard: str, speed_kmh) -> tuple[int, dict[str, tuple[float, float]]]:
-    if standard not in ACCEPTANCE:
-        raise ValueError(
-            f"unknown acceptance standard {standard!r}; known: {', '.join(map(repr, ACCEPTANCE))}"
-        )
-    table = ACCEPTANCE[standard]
-    for speed, ranges in table.items():
-        try:
-            if float(speed_kmh) == float(speed):
-                return speed, ranges
-        except (TypeError, ValueError):
-            break
-    raise ValueError(
-        f"standard {standard!r} has no acceptance ranges for speed_kmh = {speed_kmh!r}; "
-        f"available: {', '.join(str(s) for s in table)} km/h"
-    )
-
-
-def acceptance_rows(figures: Mapping, standard: str, speed_kmh) -> list[dict]:
-    """Compare the eight figures with the ranges of ``standard`` at ``speed_kmh``.
-
-    Returns one ``{"figure", "value", "low", "high", "passed"}`` dict per figure, in
-    :data:`FIGURES` order. The whole passes when every row passes (see
-    :func:`evaluate_acceptance`). Raises ValueError naming an unknown standard, a speed
-    without ranges, or a missing figure.
-    """
-    _, ranges = _ranges(standard, speed_kmh)
-    rows = []
-    for key in FIGURES:
-        if key not in ranges:
-            continue
-        if key not in figures:
-            raise ValueError(f"figures lack {key!r} needed for {standard} acceptance")
-        low, high = ranges[key]
-        value = float(figures[key])
-        rows.append({"figure": key, "value": value, "low": float(low), "high": float(high),
-                     "passed": in_range(value, low, high)})
-    return rows
-
-
-def evaluate_acceptance(figures: Mapping, standard: str, speed_kmh) -> dict:
-    """The ``acceptance`` object of ``metrics.json``:
-    ``{"standard", "speed_kmh", "passed", "rows"}`` with ``passed = all(row["passed"])``."""
-    speed, _ = _ranges(standard, speed_kmh)
-    rows = acceptance_rows(figures, standard, speed_kmh)
-    return {"standard": standard, "speed_kmh": speed,
-            "passed": all(r["passed"] for r in rows), "rows": rows}
-
-
-def _fmt(v) -> str:
-    try:
-        return f"{float(v):.2f}"
-    except (TypeError, ValueError):
-        return str(v)
-
-
-def format_table(pantograph_figures, acceptance=None) -> str:
-    """Fixed-width text table of the figures for printing.
-
-    ``pantograph_figures``: one figures mapping or a sequence of them (each optionally with a
-    ``"name"``). ``acceptance``: ``None``, the :func:`evaluate_acceptance` dict or a list of
-    :func:`acceptance_rows`. With ranges, every pantograph's value is marked OK/FAIL against
-    them, and the overall verdict of ``acceptance`` (if a dict) closes the table.
-    """
-    if isinstance(pantograph_figures, Mapping):
-        pants = [pantograph_figures]
-    elif isinstance(pantograph_figures, Sequence) and not isinstance(pantograph_figures, str):
-        pants = list(pantograph_figures)
-    else:
-        raise ValueError("pantograph_figures must be a mapping or a sequence of mappings")
-    if not pants:
-        raise ValueError("pantograph_figures is empty")
-
-    if isinstance(acceptance, Mapping) and acceptance.get("kind") == "criteria":
-        from .criteria import format_criteria   # EN 50367 / TSI ENE set: a table of its own
-        return format_table(pants) + "\n\n" + format_criteria(acceptance)
-    rows = None
-    title = None
-    overall = None
-    if isinstance(acceptance, Mapping):
-        rows = acceptance.get("rows", [])
-        title = f"{acceptance.get('standard', '?')} at {acceptance.get('speed_kmh', '?')} km/h"
-        overall = acceptance.get("passed")
-    elif acceptance is not None:
-        rows = list(acceptance)
-    ranges = {r["figure"]: (float(r["low"]), float(r["high"])) for r in rows} if rows else {}
-
-    names = [str(p.get("name", f"pantograph {i + 1}")) for i, p in enumerate(pants)]
-    w_fig = max(len(FIGURE_LABELS[k]) for k in FIGURES)
-    w_val = max(10, *(len(n) for n in names))
-    has_ranges = bool(ranges)
-
-    header = f"{'figure':<{w_fig}}  {'unit':<4}"
-    for n in names:
-        header += f"  {n:>{w_val}}" + ("      " if has_ranges else "")
-    if has_ranges:
-        header += f"  {'range':>17}"
-    lines = []
-    if title:
-        lines.append(title)
-    lines += [header, "-" * len(header)]
-    for key in FIGURES:
-        line = f"{FIGURE_LABELS[key]:<{w_fig}}  {FIGURE_UNITS[key]:<4}"
-        for p in pants:
-            v = p.get(key)
-            line += f"  {_fmt(v) if v is not None else '-':>{w_val}}"
-            if has_ranges:
-                if key in ranges and v is not None:
-                    line += "  " + ("OK  " if in_range(v, *ranges[key]) else "FAIL")
-                else:
-                    line += "      "
-        if has_ranges:
-            rng = f"{_fmt(ranges[key][0])} .. {_fmt(ranges[key][1])}" if key in ranges else ""
-            line += f"  {rng:>17}"
-        lines.append(line.rstrip())
-    if rows:
-        n_ok = sum(1 for r in rows if r.get("passed"))
-        verdict = ("PASSED" if overall else "FAILED") if overall is not None else (
-            "PASSED" if n_ok == len(rows) else "FAILED")
-        lines.append("-" * len(header))
-        lines.append(f"acceptance: {verdict} ({n_ok}/{len(rows)} figures inside the ranges)")
-    return "\n".join(lines)

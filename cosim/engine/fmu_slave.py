@@ -36,11 +36,11 @@ process-wide logger receives every FMU's messages and hands each to its instance
 ``logging_on=True`` (default) is passed to fmi2Instantiate: pythonfmu reports a slave's exception
 only then.
 
-Process exit: loading an FMU installs :func:`cosim.fmu_exit.install_exit_guard`, against the
+Process exit: loading an FMU installs :func:`cosim.process.exit_guard.install_exit_guard`, against the
 pythonfmu 0.7 use-after-free at exit (docs/fmu_host.md).
 
 Extracted FMUs live under one temporary directory per process (``modalcat-fmus-<pid>.<host>-*``,
-removed by the next process once its owner is dead, see cosim.tempdirs), one
+removed by the next process once its owner is dead, see cosim.process.tempdirs), one
 sub-directory per FMU file (keyed by absolute path, size and modification time, so a rebuilt FMU
 is extracted afresh), shared by all instances of that FMU.  :func:`cleanup_extracted` removes it;
 it is registered with :mod:`atexit` (a process that leaves through ``os._exit`` must call it
@@ -66,8 +66,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from . import tempdirs
-from .fmu_exit import install_exit_guard
+from cosim.process import tempdirs
+from cosim.process.exit_guard import install_exit_guard
 
 __all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
            "CAUSALITIES", "uri_safe"]

@@ -10,7 +10,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .report import _atomic_write_bytes
+from cosim.process.files import atomic_write_bytes as _atomic_write_bytes
 
 __all__ = ["write_study_png"]
 

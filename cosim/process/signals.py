@@ -1,0 +1,51 @@
+"""SIGINT / SIGTERM: :func:`handle_signals` turns them into :class:`Interrupted`, raised once,
+and remembers the signal whatever code it lands in (exit status 128 + signum)."""
+from __future__ import annotations
+
+import signal
+
+
+
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived (``signum``); exit status 128 + signum."""
+
+    def __init__(self, signum):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Signals:
+    received: int | None = None
+    armed = True
+
+
+def handle_signals(armed: bool = True) -> dict:
+    """SIGINT and SIGTERM: remember the first one and raise Interrupted once, where the main
+    thread runs (``armed``), or only remember it (during the final clean-up).  Returns the
+    previous handlers {signal: handler}."""
+    _Signals.armed = armed
+    if armed:
+        _Signals.received = None
+
+    def on_signal(signum, frame):
+        if _Signals.received is None:
+            _Signals.received = signum
+            if _Signals.armed:
+                raise Interrupted(signum)
+
+    return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def received_signal() -> int | None:
+    """The signal received since handle_signals(), or None."""
+    return _Signals.received
+
+
+def raise_if_interrupted() -> None:
+    """Raise Interrupted if a signal came (in case the code it landed in swallowed it: an FMU
+    reports a Python exception as a failed call)."""
+    if _Signals.received is not None:
+        raise Interrupted(_Signals.received)
+
