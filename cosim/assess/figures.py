@@ -26,19 +26,8 @@ import math
 
 import numpy as np
 
-__all__ = [
-    "ACCEPTANCE",
-    "FIGURES",
-    "FIGURE_LABELS",
-    "FIGURE_UNITS",
-    "lowpass_filter",
-    "contact_figures",
-    "uplift_max_mm",
-    "acceptance_rows",
-    "evaluate_acceptance",
-    "in_range",
-    "format_table",
-]
+__all__ = ["FIGURES", "FIGURE_LABELS", "FIGURE_UNITS", "lowpass_filter", "contact_figures",
+           "uplift_max_mm", "in_range"]
 
 #: The eight figures of a pantograph, in reporting order (keys of ``metrics.json``).
 FIGURES: tuple[str, ...] = (

@@ -60,8 +60,7 @@ from cosim.errors import InputError
 from cosim.engine.fmu_slave import FmuError
 from cosim.engine.computed import Expr
 
-__all__ = ["SlaveLike", "Observer", "Expr", "Function", "ContactLaw", "Position", "contact_force",
-           "Recorder", "Master", "ORDERINGS"]
+__all__ = ["SlaveLike", "Master", "ORDERINGS"]
 
 ORDERINGS = ("jacobi", "gauss-seidel")
 
@@ -89,10 +88,6 @@ class SlaveLike(Protocol):
     def terminate(self) -> None: ...
 
 
-# --------------------------------------------------------------------------- computed inputs
-
-
-# --------------------------------------------------------------------------- observers
 
 
 # --------------------------------------------------------------------------- algorithm

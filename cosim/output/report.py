@@ -15,7 +15,7 @@ import numpy as np
 from cosim.assess.figures import FIGURE_LABELS, FIGURE_UNITS, FIGURES, in_range
 from cosim.process.files import atomic_write_bytes
 
-__all__ = ["write_metrics_json", "write_timeseries_csv", "write_report_png"]
+__all__ = ["write_report_png"]
 
 
 # --------------------------------------------------------------------------- helpers

@@ -15,20 +15,14 @@ from typing import Any
 import numpy as np
 
 from fmu_catenary import contract as cat_c
-from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
 
-from cosim.engine.master import ORDERINGS, Master, SlaveLike
-from cosim.engine.computed import ContactLaw, Expr, Function, Position, contact_force
-from cosim.engine.observers import Observer, Recorder
+from cosim.engine.master import Master
+from cosim.engine.observers import Recorder
 from cosim.errors import InputError
 from cosim.run.results import RunResult, n_steps_for
 from cosim.system.wiring import PositionCheck, open_system
 
-__all__ = [
-    "SlaveLike", "Observer", "Expr", "Function", "ContactLaw", "Position", "contact_force",
-    "Recorder", "Master", "ORDERINGS", "CosimResult", "run_scenario_cosim",
-    "DEFAULT_SECTION_END_M", "DEFAULT_CONTACT_STIFFNESS",
-]
+__all__ = ["CosimResult", "run_scenario_cosim", "DEFAULT_SECTION_END_M"]
 
 DEFAULT_SECTION_END_M = cat_c.DEFAULT_SECTION_END_M
 

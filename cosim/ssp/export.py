@@ -75,10 +75,8 @@ from fmu_catenary.line import extent, is_line
 
 from cosim.process import tempdirs
 from cosim.errors import InputError
-from cosim.system.wiring import CATENARY_COMPONENT
 
-__all__ = ["export_ssp", "jacobi_step", "read_ssd_parameters", "fmpy_parameter_set", "run_with_fmpy",
-           "run_with_libcosim", "CATENARY_COMPONENT", "SSD_NAMESPACES"]
+__all__ = ["export_ssp", "jacobi_step", "SSD_NAMESPACES"]
 
 SSD_NAMESPACES = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",

@@ -57,12 +57,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 from cosim.errors import InputError
 from cosim.assess.figures import FIGURES
-from cosim.inputs.tomlwrite import toml_dumps
 from cosim.study.variants import Study
 from cosim.process.files import atomic_write_text
 
-__all__ = ["Study", "Variant", "load_study", "run_study", "run_variant", "toml_dumps",
-           "format_summary", "start_fork_server"]
+__all__ = ["run_study", "run_variant", "format_summary", "start_fork_server"]
 
 
 # --------------------------------------------------------------------------- study files
