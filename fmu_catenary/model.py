@@ -484,26 +484,36 @@ class CatenaryModel:
         self._blocks = OrderedDict()            # block index -> (rows, 2, n + 1), least recent first
         self._shared_blocks = setup_cache.shared_tables(self._setup_key)
         self._max_blocks = 2 * self.n_pantographs + 2
+        self._last_block = None                 # block of the last lookup (most recent already)
         self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
         self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
 
     def _table_block(self, b):
         """Rows b*B ... b*B + B of the tables (B rows a block; the last row is the next block's
-        first): eigenmode shapes and slopes*dx along the contact wire, then the static profile."""
+        first): eigenmode shapes and slopes*dx along the contact wire, then the static profile.
+        Taken from the other models of this set-up (``setup_cache.share_tables``), else from the
+        disk cache (``setup_cache.read_table``), else built and stored there."""
         blk = None if self._shared_blocks is None else self._shared_blocks.get(b)
         if blk is None:
-            blk = self._build_block(b)
+            blk = setup_cache.read_table(self._setup_key, b, self._block_shape(b))
+            if blk is None:
+                blk = self._build_block(b)
+                setup_cache.write_table(self._setup_key, b, blk)
             if self._shared_blocks is not None:
                 setup_cache.share_table(self._setup_key, b, blk)
         self._blocks[b] = blk
         if len(self._blocks) > self._max_blocks:
             self._blocks.popitem(last=False)
+        self._last_block = b
         return blk
+
+    def _block_shape(self, b):
+        return (min(self._block_rows, self._grid_n - 1 - b * self._block_rows) + 1, 2, self.n + 1)
 
     def _build_block(self, b):
         lo, cw, dx = b * self._block_rows, self.contact, self.grid_dx
-        rows = min(self._block_rows, self._grid_n - 1 - lo) + 1
-        blk = np.empty((rows, 2, self.n + 1))
+        blk = np.empty(self._block_shape(b))
+        rows = blk.shape[0]
         if lo * dx < self._x_exp or (lo + rows - 1) * dx > cw.l - self._x_exp or rows < self._block_rows + 1:
             xg = np.arange(lo, lo + rows) * dx   # near the wire ends: the modes themselves
             blk[:, 0] = cw.shapes_at(xg).T @ self.shape_coef
@@ -521,32 +531,31 @@ class CatenaryModel:
             blk[:, 1] = (self._V @ G[r:]) * dx
         return blk
 
-    def _hermite(self, xw):
-        """(row index g, 4 Hermite weights) at wire coordinate xw."""
-        u = xw / self.grid_dx
-        g = min(max(int(u), 0), self._grid_n - 2)
-        t = u - g
-        t2, t3 = t * t, t * t * t
-        return g, np.array([2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2])
-
-    def _check_x(self, x):
+    def _shape_ext(self, x) -> np.ndarray:
+        """(n + 1,): contact-wire height per eigen-coordinate at x, then the static height
+        (cubic Hermite on the table rows around x)."""
         xw = float(x) + self.offset
-        if not (math.isfinite(xw) and 0.0 <= xw <= self.contact.l):
+        if not (0.0 <= xw <= self.contact.l):              # also NaN and inf
             raise ValueError(f"x = {float(x)!r} m: outside the contact wire "
                              f"[{-self.offset:g}, {self.contact.l - self.offset:g}] m")
-        return xw
-
-    def _shape_ext(self, x) -> np.ndarray:
-        """(n + 1,): contact-wire height per eigen-coordinate at x, then the static height."""
-        g, h = self._hermite(self._check_x(x))
+        u = xw / self.grid_dx
+        g = min(int(u), self._grid_n - 2)
+        t = u - g
+        t2 = t * t
+        t3 = t2 * t
         b = min(g // self._block_rows, self._n_blocks - 1)
-        blk = self._blocks.get(b)
-        if blk is None:
-            blk = self._table_block(b)
+        if b == self._last_block:
+            blk = self._blocks[b]
         else:
-            self._blocks.move_to_end(b)
+            blk = self._blocks.get(b)
+            if blk is None:
+                blk = self._table_block(b)
+            else:
+                self._blocks.move_to_end(b)
+            self._last_block = b
         r = g - b * self._block_rows
-        return h @ blk[r:r + 2].reshape(4, self.n + 1)
+        h = np.array((2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2))
+        return np.dot(h, blk[r:r + 2].reshape(4, self.n + 1))
 
     def shape_at(self, x) -> np.ndarray:
         """Contact-wire height per eigenmode coordinate at section position x: (n,)."""
@@ -562,12 +571,14 @@ class CatenaryModel:
         self.time = 0.0
         # eta, deta, modal force at the start of the step, and a row for the end-of-step force
         self._X = np.zeros((4, self.n))
+        self._Y = np.zeros((4, self.n))                      # the next state (step)
+        self._bd_f = np.zeros((2, self.n))
         self.g_slack = np.zeros(len(self.i_drop))
         self._limit = self.T0 + self.F_buckle                # tension margin above the limit [N]
         self._tol = -1e-9 * (1.0 + np.abs(self.T0))
         k = self.cat.droppers.stiffness_N_per_m
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
-        self._at_cache = (None, None, None, None)
+        self._at_cache = (None, None, None)
         self._probe_cache = (None, None)
         self._any_slack = False
 
@@ -578,16 +589,16 @@ class CatenaryModel:
         """(shapes P (n_p, n), static heights (n_p,)) at positions x [m] (a sequence), cached for
         the last x: by value, and a tuple (immutable) also by identity, which is what a slave
         passes to step() and then probe()."""
-        cache = self._at_cache                  # (last x if a tuple, its bytes, P, ws)
-        if x is cache[0] and type(x) is tuple:
-            return cache[2], cache[3]
-        src, x = x, _positions(x)
-        key = x.tobytes()
-        if cache[1] != key:
-            ext = self._shape_ext(x[0])[None, :] if len(x) == 1 else np.array([self._shape_ext(xk) for xk in x])
-            cache = (None, key, ext[:, :self.n], ext[:, self.n])
-        self._at_cache = (src if type(src) is tuple else None, *cache[1:])
-        return cache[2], cache[3]
+        cache = self._at_cache                  # (last positions as a tuple, P, ws)
+        if x is not cache[0]:
+            xs = x if type(x) is tuple else tuple(_positions(x).tolist())
+            if xs != cache[0]:
+                ext = self._shape_ext(xs[0])[None, :] if len(xs) == 1 else np.array([self._shape_ext(xk) for xk in xs])
+                cache = (xs, ext[:, :self.n], ext[:, self.n])
+            elif xs is x:
+                cache = (x, *cache[1:])         # the same values: hit by identity next time
+            self._at_cache = cache
+        return cache[1], cache[2]
 
     def _coefficients(self, dt):
         """Exact first-order-hold step of every eigen-oscillator for this dt: (Cf (2, 4, n), b1, d1)
@@ -617,6 +628,8 @@ class CatenaryModel:
             self._coef_cache[dt] = hit
         return hit
 
+    reference = False   # True: every step by the plain reference code (tests compare the two)
+
     def step(self, dt, x, F=None, contact=None):
         """Advance by dt [s]; returns the end-of-step contact forces [N].
 
@@ -624,13 +637,49 @@ class CatenaryModel:
         on the contact wire [N]. Instead of F, ``contact(w_free, C) -> F`` may solve the forces
         implicitly, given that the end-of-step contact heights are w_free + C @ F (monolithic
         coupling). Forces vary linearly over the step from their previous values.
+
+        The same operations as ``_step_reference`` (the reference the tests compare with), into
+        buffers: the end state is written into a second state array, which then becomes the
+        state, so a step copies one row instead of three and allocates little.
         """
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r} s: must be finite and > 0")
+        if self.reference:
+            return self._step_reference(dt, x, F, contact)
         Cf, b1, d1, Cf3, bd = self._coefficients(dt)
         P, ws = self._at(x)
-        X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
+        X, Y = self._X, self._Y
+        Pb1 = Cpp = w_free = None
+        if contact is None:                                   # forces given (FMU)
+            F = np.asarray(F, dtype=float).reshape(len(P))
+            np.dot(F, P, out=X[3])
+            new = np.einsum("ijn,jn->in", Cf, X, out=Y[:2])    # [eta, deta] at the end of the step
+        else:                                                 # forces solved with the step
+            new = np.einsum("ijn,jn->in", Cf3, X[:3], out=Y[:2])   # end forces excluded
+            Pb1 = P * b1
+            Cpp = Pb1 @ P.T
+            w_free = P @ new[0] + ws
+            F = np.asarray(contact(w_free, Cpp), dtype=float)
+            np.dot(F, P, out=X[3])
+            new += np.multiply(bd, X[3], out=self._bd_f)
+        e = self.B_drop @ new[0]
+        if (e < self._e_min).any():                           # droppers at their limit
+            return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
+        Y[2] = X[3]
+        self._X, self._Y = Y, X
+        if self._any_slack:
+            self.g_slack[:] = 0.0
+            self._any_slack = False
+        self.time += dt
+        return F
+
+    def _step_reference(self, dt, x, F, contact):
+        """``step`` as plainly written: the reference of the buffered ``step``."""
+        Cf, b1, d1, Cf3, bd = self._coefficients(dt)
+        P, ws = self._at(x)
+        X, B = self._X, self.B_drop
+        Pb1 = Cpp = w_free = None
         if contact is None:                                   # forces given (FMU)
             F = np.asarray(F, dtype=float).reshape(len(P))
             np.dot(F, P, out=X[3])
@@ -644,13 +693,21 @@ class CatenaryModel:
             np.dot(F, P, out=X[3])
             new = free + bd * X[3]
         e = B @ new[0]
-        if not (e < self._e_min).any():                       # fast path: every dropper within its law
-            X[0], X[1], X[2] = new[0], new[1], X[3]
-            if self._any_slack:
-                self.g_slack[:] = 0.0
-                self._any_slack = False
-            self.time += dt
-            return F
+        if (e < self._e_min).any():                           # droppers at their limit
+            return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
+        X[0], X[1], X[2] = new[0], new[1], X[3]
+        if self._any_slack:
+            self.g_slack[:] = 0.0
+            self._any_slack = False
+        self.time += dt
+        return F
+
+    def _slack_step(self, dt, e, F, P, Pb1, Cpp, w_free, contact):
+        """End of a step in which droppers reach their compression limit: the state is still
+        that of the start (row 3: the end-of-step modal force), e the dropper elongations of the
+        uncorrected end state. Finds the active set and writes the corrected end state."""
+        Cf, b1, d1, Cf3, bd = self._coefficients(dt)
+        X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
         m0 = self._limit + k * e                              # tension margins above the limits
         free = np.einsum("ijn,jn->in", Cf3, X[:3])
         resolve = None

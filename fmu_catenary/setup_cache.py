@@ -19,10 +19,14 @@ file per key.
 - After a write, the least recently used entries beyond ``MODALCAT_SETUP_CACHE_MB``
   (default 2048 MB) are removed.
 
-Shape-table blocks (``CatenaryModel._table_block``, built while stepping) are kept per model by
-default. ``share_tables(mb)`` lets the models of one set-up in this process share the blocks
-they build, up to ``mb`` MB in all (read-only arrays): a process that runs many variants of one
-catenary one after another (a study worker) then builds each block once. Memory only.
+Shape-table blocks (``CatenaryModel._table_block``, about one span each, needed while
+stepping) are built once per set-up key and block and stored beside the set-up, one file each
+(``{key}.{block}.table``, same format and checks; ``read_table``, ``write_table``): a later run
+reads a block (~3 ms for 10 spans) instead of building it (~20 ms). Not fsync'ed: a block lost
+in a crash fails its CRC and is rebuilt. They count in the size budget like the set-ups.
+In memory they are kept per model by default; ``share_tables(mb)`` lets the models of one
+set-up in this process share them, up to ``mb`` MB in all (read-only arrays): a process that
+runs many variants of one catenary one after another (a study worker) then reads each once.
 """
 from __future__ import annotations
 
@@ -108,8 +112,9 @@ def _aligned(a) -> np.ndarray:
     return out
 
 
-def write_entry(path: Path, arrays: dict) -> None:
-    """Write ``arrays`` (name -> ndarray) to ``path`` atomically (temp file, fsync, rename)."""
+def write_entry(path: Path, arrays: dict, durable: bool = True) -> None:
+    """Write ``arrays`` (name -> ndarray) to ``path`` atomically (temp file, fsync if
+    ``durable``, rename)."""
     arrays = {k: np.require(v, requirements="C") for k, v in arrays.items()}
     header = json.dumps([[k, v.dtype.str, list(v.shape)] for k, v in arrays.items()]).encode()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
@@ -122,7 +127,8 @@ def write_entry(path: Path, arrays: dict) -> None:
                 crc = zlib.crc32(part, crc)
             f.write(struct.pack("<I", crc))
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -170,7 +176,7 @@ def _prune(folder: Path, keep: Path) -> None:
         if p.suffix == ".tmp":
             if now - st.st_mtime > 3600:         # left by a writer that died
                 p.unlink(missing_ok=True)
-        elif p.suffix == ".setup" and p != keep:
+        elif p.suffix in (".setup", ".table") and p != keep:
             entries.append((st.st_mtime, st.st_size, p))
     total = sum(s for _, s, _ in entries) + keep.stat().st_size
     for _, size, p in sorted(entries):
@@ -213,6 +219,36 @@ def load_or_build(key: str, build) -> tuple[dict, str]:
             while len(_memory) > MEMORY_ENTRIES:
                 _drop_tables(_memory.popitem(last=False)[0])
         return arrays, where
+
+
+def _table_path(key: str, index: int) -> Path:
+    return cache_dir() / f"{key}.{int(index)}.table"
+
+
+def read_table(key: str, index: int, shape) -> np.ndarray | None:
+    """Block ``index`` of the shape tables of set-up ``key`` from the disk cache, or None (disk
+    cache off, no such file, or one that fails its checks or has another shape)."""
+    if not _disk_enabled():
+        return None
+    arrays = read_entry(_table_path(key, index))
+    block = None if arrays is None else arrays.get("block")
+    if block is None or block.shape != tuple(shape) or block.dtype != np.float64:
+        return None
+    return block
+
+
+def write_table(key: str, index: int, block: np.ndarray) -> None:
+    """Store a block just built (no error if the cache folder cannot be written)."""
+    if not _disk_enabled():
+        return
+    path = _table_path(key, index)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_entry(path, {"block": block}, durable=False)
+    except OSError:
+        return
+    with contextlib.suppress(OSError):
+        _prune(path.parent, path)
 
 
 def share_tables(max_mb: float) -> None:

@@ -168,9 +168,15 @@ class LumpedPantograph:
     at the end of each step (implicit). State: y [m] stage heights, v [m/s], a [m/s^2]
     (index 0 = head). Attributes M, C, K: stage matrices [kg], [N s/m], [N/m].
     Initial state: y = v = 0, F_contact = 0; call set_static() for the usual start.
+
+    A Newmark step is affine in the state: s1 = T s + F u for s = [y, v, a, 1]. ``step`` and
+    ``predict`` apply T and u (built per dt from the Newmark formulas ``_free_of`` and
+    ``_end_of``: one 7 x 7 product a step for two stages); ``reference = True`` steps with those
+    formulas directly (the reference the tests compare with).
     """
 
     _CACHE_SIZE = 8
+    reference = False
 
     def __init__(self, params: PantographParams):
         self.params = params.validate()
@@ -183,29 +189,35 @@ class LumpedPantograph:
         self.K = _chain(ks)
         self.C = _chain(cs)
         self._k_ground = float(ks[-1])
-        n = len(masses)
+        n = self._n = len(masses)
         self._f_up = np.zeros(n)
         self._f_up[-1] = p.F_uplift
         self._e_head = np.zeros(n)
         self._e_head[0] = 1.0
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self._y = np.zeros(n)
-        self._v = np.zeros(n)
+        self._affine_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._F = 0.0
-        self._a = self._accel(self._y, self._v, self._F)
-        self._predicted = None  # (dt, y_free, g) of the last predict(), valid until the state changes
+        self._set(np.zeros(n), np.zeros(n), None)
         self.time = 0.0  # [s], sum of the steps taken
 
     # --- properties -----------------------------------------------------------------------
-    n_stages = property(lambda self: len(self._y), doc="2 or 3")
-    y = property(lambda self: self._y.copy(), doc="stage heights [m] (copy), head first")
-    v = property(lambda self: self._v.copy(), doc="stage velocities [m/s] (copy), head first")
-    y_head = property(lambda self: float(self._y[0]), doc="head height [m]")
-    v_head = property(lambda self: float(self._v[0]), doc="head velocity [m/s]")
+    n_stages = property(lambda self: self._n, doc="2 or 3")
+    y = property(lambda self: self._s[:self._n].copy(), doc="stage heights [m] (copy), head first")
+    v = property(lambda self: self._s[self._n:2 * self._n].copy(), doc="stage velocities [m/s] (copy), head first")
+    y_head = property(lambda self: float(self._s[0]), doc="head height [m]")
+    v_head = property(lambda self: float(self._s[self._n]), doc="head velocity [m/s]")
     F_contact = property(lambda self: self._F, doc="last contact force on the head [N], >= 0 pushes down")
     F_uplift = property(lambda self: float(self._f_up[-1]), doc="uplift on the lowest stage [N]")
 
     # --- internals ------------------------------------------------------------------------
+    def _set(self, y, v, a) -> None:
+        """State y, v and a (None: from the equation of motion with the current force)."""
+        n = self._n
+        self._s = np.empty(3 * n + 1)
+        self._s[:n], self._s[n:2 * n], self._s[3 * n] = y, v, 1.0
+        self._s[2 * n:3 * n] = self._accel(self._s[:n], self._s[n:2 * n], self._F) if a is None else a
+        self._predicted = None  # (dt, end state with F_contact = 0) of the last predict(), valid until the state changes
+
     def _accel(self, y, v, F):
         f = self._f_up - F * self._e_head - self.C @ v - self.K @ y
         return f / np.diag(self.M)
@@ -224,18 +236,58 @@ class LumpedPantograph:
             self._cache[dt] = hit
         return hit
 
-    def _free(self, dt: float):
-        """End-of-step heights with F_contact = 0, and the unit-force response g."""
-        k_inv, g = self._matrices(dt)
-        m, y, v, a = self.M, self._y, self._v, self._a
-        rhs = self._f_up + m @ ((4.0 / dt**2) * y + (4.0 / dt) * v + a) + self.C @ ((2.0 / dt) * y + v)
-        return k_inv @ rhs, g
+    def _free_of(self, dt: float, y, v, a, f_up):
+        """Newmark: end-of-step heights with F_contact = 0 from y, v, a and the uplift f_up
+        (vectors, or matrices of as many columns)."""
+        k_inv = self._matrices(dt)[0]
+        rhs = f_up + self.M @ ((4.0 / dt**2) * y + (4.0 / dt) * v + a) + self.C @ ((2.0 / dt) * y + v)
+        return k_inv @ rhs
 
-    def _finish(self, dt: float, y1: np.ndarray, F: float) -> None:
-        dy = y1 - self._y
-        v1 = (2.0 / dt) * dy - self._v
-        a1 = (4.0 / dt**2) * dy - (4.0 / dt) * self._v - self._a
-        self._y, self._v, self._a, self._F = y1, v1, a1, float(F)
+    @staticmethod
+    def _end_of(dt: float, y, v, a, y1):
+        """Newmark: end-of-step velocities and accelerations for the end heights y1."""
+        dy = y1 - y
+        return (2.0 / dt) * dy - v, (4.0 / dt**2) * dy - (4.0 / dt) * v - a
+
+    def _affine(self, dt: float):
+        """(T, u) with s1 = T s + F u for s = [y, v, a, 1], from _free_of and _end_of, cached."""
+        hit = self._affine_cache.get(dt)
+        if hit is None:
+            n, g = self._n, self._matrices(dt)[1]
+            E = np.eye(3 * n + 1)                  # columns: the unit states (the last: uplift)
+            y, v, a = E[:n], E[n:2 * n], E[2 * n:3 * n]
+            y1 = self._free_of(dt, y, v, a, np.outer(self._f_up, E[3 * n]))
+            z = np.zeros(n)
+            u = np.concatenate([g, *self._end_of(dt, z, z, z, g), [0.0]])
+            hit = (np.vstack([y1, *self._end_of(dt, y, v, a, y1), E[3 * n:]]), u)
+            if len(self._affine_cache) >= self._CACHE_SIZE:
+                self._affine_cache.pop(next(iter(self._affine_cache)))
+            self._affine_cache[dt] = hit
+        return hit
+
+    def _free(self, dt: float):
+        """End-of-step state [y, v, a, 1] with F_contact = 0, and its response u to a unit
+        contact force (u[0]: the head compliance)."""
+        if not self.reference:
+            T, u = self._affine(dt)
+            return T @ self._s, u
+        n, s = self._n, self._s
+        y, v, a = s[:n], s[n:2 * n], s[2 * n:3 * n]
+        y1 = self._free_of(dt, y, v, a, self._f_up)
+        g = self._matrices(dt)[1]
+        z = np.zeros(n)
+        return np.concatenate([y1, *self._end_of(dt, y, v, a, y1), [1.0]]), \
+            np.concatenate([g, *self._end_of(dt, z, z, z, g), [0.0]])
+
+    def _finish(self, dt: float, s_free: np.ndarray, u: np.ndarray, F: float) -> None:
+        if self.reference:                 # the end state from the end heights
+            n, s = self._n, self._s
+            y1 = s_free[:n] + F * u[:n]
+            s1 = np.concatenate([y1, *self._end_of(dt, s[:n], s[n:2 * n], s[2 * n:3 * n], y1), [1.0]])
+        else:
+            s1 = u * F
+            s1 += s_free
+        self._s, self._F = s1, float(F)
         self._predicted = None
         self.time += dt
 
@@ -250,19 +302,20 @@ class LumpedPantograph:
     def predict(self, dt: float) -> tuple[float, float]:
         """(head height at the end of a step of dt with F_contact = 0 [m], head_compliance [m/N]);
         the state is unchanged. The step is linear: y_head(F) = y_free + compliance * F."""
-        y_free, g = self._free(float(dt))
-        self._predicted = (float(dt), y_free, g)
-        return float(y_free[0]), float(g[0])
+        dt = float(dt)
+        s_free, u = self._free(dt)
+        self._predicted = (dt, s_free, u)
+        return float(s_free[0]), float(u[0])
 
     def step(self, dt: float, F_contact: float) -> None:
         """Advance dt [s] with the contact force F_contact [N] (>= 0 pushes the head down) at the
         end of the step."""
-        F = float(F_contact)
+        F, dt = float(F_contact), float(dt)
         if not math.isfinite(F):
             raise ValueError(f"F_contact = {F_contact!r}: must be finite")
         pred = self._predicted
-        y_free, g = pred[1:] if pred is not None and pred[0] == float(dt) else self._free(float(dt))
-        self._finish(float(dt), y_free + F * g, F)
+        s_free, u = pred[1:] if pred is not None and pred[0] == dt else self._free(dt)
+        self._finish(dt, s_free, u, F)
 
     def step_internal(self, dt: float, w_wire: float, k_contact: float,
                       v_wire: float = 0.0) -> float:
@@ -275,11 +328,12 @@ class LumpedPantograph:
             raise ValueError(f"w_wire = {w_wire!r}, v_wire = {v_wire!r}: must be finite")
         if not (math.isfinite(kc) and kc > 0):
             raise ValueError(f"k_contact = {k_contact!r}: must be finite and > 0 N/m")
-        y_free, g = self._free(dt)
-        # y1 = y_free[0] + g[0] F  and  F = kc (y1 - w)  =>  F = kc (y_free[0] - w) / (1 - kc g[0])
-        F = kc * (y_free[0] - w) / (1.0 - kc * g[0])
+        s_free, u = self._free(dt)
+        # y1 = y_free + g F  and  F = kc (y1 - w)  =>  F = kc (y_free - w) / (1 - kc g)  (head: [0])
+        y_free, g = float(s_free[0]), float(u[0])
+        F = kc * (y_free - w) / (1.0 - kc * g)
         F = max(F, 0.0)  # head below the wire at the free end position: no contact, y = y_free
-        self._finish(dt, y_free + F * g, F)
+        self._finish(dt, s_free, u, F)
         return F
 
     def set_static(self, w_wire: float = 0.0, k_contact: float = DEFAULT_CONTACT_STIFFNESS) -> float:
@@ -297,14 +351,15 @@ class LumpedPantograph:
         if F < 0 and self._k_ground > 0:  # the wire is above the free equilibrium: no contact
             y, F = np.linalg.solve(self.K, self._f_up), 0.0
         n = self.n_stages
-        self._y, self._v, self._a, self._F = y, np.zeros(n), np.zeros(n), max(float(F), 0.0)
-        self._predicted = None
+        self._F = max(float(F), 0.0)
+        self._set(y, np.zeros(n), np.zeros(n))
         return self._F
 
     def get_state(self) -> dict:
         """JSON-serialisable state (plain lists/floats); set_state restores it exactly."""
-        return {"y": [float(x) for x in self._y], "v": [float(x) for x in self._v],
-                "a": [float(x) for x in self._a], "F_contact": self._F, "time": float(self.time)}
+        n, s = self._n, self._s.tolist()
+        return {"y": s[:n], "v": s[n:2 * n], "a": s[2 * n:3 * n], "F_contact": self._F,
+                "time": float(self.time)}
 
     def set_state(self, state: dict) -> None:
         """Restore a get_state() dict. "a" may be left out: it is then computed from the equation
@@ -320,8 +375,6 @@ class LumpedPantograph:
             if arr.shape != (n,) or not np.all(np.isfinite(arr)):
                 raise ValueError(f"state: {key} = {state[key]!r}: need {n} finite values")
             arrays[key] = arr
-        F = float(state.get("F_contact", 0.0))
-        self._y, self._v, self._F = arrays["y"], arrays["v"], F
-        self._a = arrays["a"] if "a" in arrays else self._accel(self._y, self._v, F)
-        self._predicted = None
+        self._F = float(state.get("F_contact", 0.0))
+        self._set(arrays["y"], arrays["v"], arrays.get("a"))
         self.time = float(state.get("time", 0.0))
