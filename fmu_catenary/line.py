@@ -246,12 +246,13 @@ def solve_contacts(y_free, comp, head, w_free, C, k_c):
     wires. Point c belongs to head ``head[c]``; head p: y_p = y_free_p + comp_p * (sum of its
     forces) (comp <= 0 [m/N]; 0 for a prescribed head); wires: w = w_free + C @ F [m].
     F_c = k_c max(0, y_head[c] - w_c), solved exactly by an active-set loop."""
+    if len(w_free) == 1:                                  # one point: closed form
+        h = int(head[0])
+        F = (float(y_free[h]) - float(w_free[0])) / (1.0 / float(k_c[0]) + float(C[0][0]) - float(comp[h]))
+        return np.array([max(F, 0.0)])
     y_free, comp, k_c = (np.asarray(a, dtype=float) for a in (y_free, comp, k_c))
     head = np.asarray(head, dtype=int)
     n = len(w_free)
-    if n == 1:
-        F = (y_free[head[0]] - w_free[0]) / (1.0 / k_c[0] + C[0, 0] - comp[head[0]])
-        return np.array([max(F, 0.0)])
     G = (head[:, None] == head[None, :]).astype(float)    # points sharing a head
     A_full = C - G * comp[head][:, None] + np.diag(1.0 / k_c)
     y0 = y_free[head]

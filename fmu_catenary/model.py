@@ -486,6 +486,7 @@ class CatenaryModel:
         self._max_blocks = 2 * self.n_pantographs + 2
         self._last_block = None                 # block of the last lookup (most recent already)
         self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
+        self._all_arms = np.arange(len(self.i_arm))
         self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
 
     def _table_block(self, b):
@@ -493,17 +494,19 @@ class CatenaryModel:
         first): eigenmode shapes and slopes*dx along the contact wire, then the static profile.
         Taken from the other models of this set-up (``setup_cache.share_tables``), else from the
         disk cache (``setup_cache.read_table``), else built and stored there."""
+        spare = None
+        if len(self._blocks) >= self._max_blocks:           # drop the least recent (reused)
+            spare = self._blocks.popitem(last=False)[1]
+            spare = spare if spare.flags.writeable else None
         blk = None if self._shared_blocks is None else self._shared_blocks.get(b)
         if blk is None:
-            blk = setup_cache.read_table(self._setup_key, b, self._block_shape(b))
+            blk = setup_cache.read_table(self._setup_key, b, self._block_shape(b), out=spare)
             if blk is None:
                 blk = self._build_block(b)
                 setup_cache.write_table(self._setup_key, b, blk)
             if self._shared_blocks is not None:
                 setup_cache.share_table(self._setup_key, b, blk)
         self._blocks[b] = blk
-        if len(self._blocks) > self._max_blocks:
-            self._blocks.popitem(last=False)
         self._last_block = b
         return blk
 
@@ -580,6 +583,16 @@ class CatenaryModel:
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
         self._probe_cache = (None, None)
+        self._state_no = 0                  # counts the changes of the state (output cache)
+        self._uplift_cache = (-1, None)     # (state number, uplift at every arm)
+        nd = len(self.i_drop)               # the float32 dropper screen (_may_reach_limit)
+        self._screen_B = self.B_drop.astype(np.float32)
+        self._screen_c = 1.1 * (self.n + 3) * 2.0 ** -24 * np.linalg.norm(self.B_drop, axis=1)
+        self._screen_min = self._e_min + 1e-30
+        self._screen_x = np.empty(self.n, dtype=np.float32)
+        self._screen_e = np.empty(nd, dtype=np.float32)
+        self._screen_thr = np.empty(nd)
+        self._screen_hit = np.empty(nd, dtype=bool)
         self._any_slack = False
 
     eta = property(lambda self: self._X[0].copy(), doc="eigen-coordinates of the motion about the static state")
@@ -663,16 +676,34 @@ class CatenaryModel:
             F = np.asarray(contact(w_free, Cpp), dtype=float)
             np.dot(F, P, out=X[3])
             new += np.multiply(bd, X[3], out=self._bd_f)
-        e = self.B_drop @ new[0]
-        if (e < self._e_min).any():                           # droppers at their limit
-            return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
+        if self._may_reach_limit(new[0]):
+            e = self.B_drop @ new[0]
+            if (e < self._e_min).any():                       # droppers at their limit
+                return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
         Y[2] = X[3]
         self._X, self._Y = Y, X
+        self._state_no += 1
         if self._any_slack:
             self.g_slack[:] = 0.0
             self._any_slack = False
         self.time += dt
         return F
+
+    def _may_reach_limit(self, eta) -> bool:
+        """False if no dropper is at its compression limit in state eta, proven by the elongations
+        B eta computed in float32 (half the memory traffic of float64): each is within
+        c_j ||eta|| of the exact value, c_j = 1.1 (n + 3) 2^-24 ||B_j|| (rounding of B, eta and
+        the n-term sum; plus 1e-30 m for underflow), so e32_j >= e_min_j + c_j ||eta|| proves
+        e_j >= e_min_j. True: maybe (the caller then checks in float64)."""
+        nrm = math.sqrt(np.dot(eta, eta))
+        if not nrm < 1e30:                                    # float32 could overflow (or NaN)
+            return True
+        x32 = self._screen_x
+        x32[...] = eta
+        e32 = np.dot(self._screen_B, x32, out=self._screen_e)
+        thr = np.multiply(self._screen_c, nrm, out=self._screen_thr)
+        thr += self._screen_min
+        return bool(np.less(e32, thr, out=self._screen_hit).any())
 
     def _step_reference(self, dt, x, F, contact):
         """``step`` as plainly written: the reference of the buffered ``step``."""
@@ -696,6 +727,7 @@ class CatenaryModel:
         if (e < self._e_min).any():                           # droppers at their limit
             return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
         X[0], X[1], X[2] = new[0], new[1], X[3]
+        self._state_no += 1
         if self._any_slack:
             self.g_slack[:] = 0.0
             self._any_slack = False
@@ -722,6 +754,7 @@ class CatenaryModel:
         S, g, F = self._active_set(m0, b1, F, resolve)
         fP = F @ P - g @ B[S]
         X[0], X[1], X[2] = free[0] + b1 * fP, free[1] + d1 * fP, fP
+        self._state_no += 1
         self.g_slack[:] = 0.0
         self.g_slack[S] = g
         self._any_slack = len(S) > 0
@@ -758,6 +791,7 @@ class CatenaryModel:
         P = np.array([self.shape_at(xk) for xk in np.atleast_1d(x)])
         f = P.T @ np.asarray(F, dtype=float).reshape(len(P))
         self._X = np.stack([f / self.eig_omega ** 2, np.zeros(self.n), f, np.zeros(self.n)])
+        self._state_no += 1
         self.g_slack = np.zeros(len(self.i_drop))
         self._any_slack = False
 
@@ -770,16 +804,21 @@ class CatenaryModel:
 
     # ------------------------------------------------------------------ outputs
     def contact_height(self, x):
-        """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""
-        P, ws = self._at(x)
-        wv = self._X[:2] @ P.T                                # (2, n_p): heights, velocities
-        return wv[0] + ws, wv[1]
+        """(w [m], v [m/s]) of the contact wire at section positions x (static profile included).
+        The uplift at every arm comes from the same matrix product and is kept for
+        ``support_uplift`` until the state changes."""
+        w, v, up = self.probe(x, self._all_arms)
+        self._uplift_cache = (self._state_no, up)
+        return w, v
 
     def support_uplift(self, arms=None):
         """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
         them, or those of the index array ``arms`` (numbered along support_x)."""
-        B = self.B_arm if arms is None else self.B_arm[np.asarray(arms, dtype=int)]
-        return B @ self._X[0]
+        no, up = self._uplift_cache
+        if no != self._state_no:
+            up = self.B_arm @ self._X[0]
+            self._uplift_cache = (self._state_no, up)
+        return up.copy() if arms is None else up[np.asarray(arms, dtype=int)]
 
     def probe(self, x, arms):
         """(w, v) = contact_height(x) and support_uplift(arms) from one matrix product: the
@@ -842,5 +881,6 @@ class CatenaryModel:
             arrs[key] = a
         self.time = float(state["time"])
         self._X = np.stack([arrs["eta"], arrs["deta"], arrs["f0"], np.zeros(n)])
+        self._state_no += 1
         self.g_slack = arrs["g_slack"]
         self._any_slack = bool(np.any(self.g_slack))

@@ -136,8 +136,9 @@ def write_entry(path: Path, arrays: dict, durable: bool = True) -> None:
         raise
 
 
-def read_entry(path: Path) -> dict | None:
-    """The arrays of the entry at ``path``, or None if it is missing, truncated or corrupt."""
+def read_entry(path: Path, into: dict | None = None) -> dict | None:
+    """The arrays of the entry at ``path``, or None if it is missing, truncated or corrupt.
+    ``into``: {name: array} to read an array of that shape and dtype into (no new memory)."""
     try:
         with open(path, "rb") as f:
             magic = f.read(len(MAGIC))
@@ -149,7 +150,9 @@ def read_entry(path: Path) -> dict | None:
             crc = zlib.crc32(header, zlib.crc32(raw, zlib.crc32(magic)))
             arrays = {}
             for name, dtype, shape in json.loads(header):
-                a = _aligned_empty(shape, dtype)
+                a = (into or {}).get(name)
+                if a is None or a.shape != tuple(shape) or a.dtype != np.dtype(dtype):
+                    a = _aligned_empty(shape, dtype)
                 view = memoryview(a).cast("B")
                 if f.readinto(view) != a.nbytes:
                     return None
@@ -225,12 +228,13 @@ def _table_path(key: str, index: int) -> Path:
     return cache_dir() / f"{key}.{int(index)}.table"
 
 
-def read_table(key: str, index: int, shape) -> np.ndarray | None:
-    """Block ``index`` of the shape tables of set-up ``key`` from the disk cache, or None (disk
-    cache off, no such file, or one that fails its checks or has another shape)."""
+def read_table(key: str, index: int, shape, out: np.ndarray | None = None) -> np.ndarray | None:
+    """Block ``index`` of the shape tables of set-up ``key`` from the disk cache (into ``out``
+    if it has the shape), or None (disk cache off, no such file, or one that fails its checks or
+    has another shape)."""
     if not _disk_enabled():
         return None
-    arrays = read_entry(_table_path(key, index))
+    arrays = read_entry(_table_path(key, index), None if out is None else {"block": out})
     block = None if arrays is None else arrays.get("block")
     if block is None or block.shape != tuple(shape) or block.dtype != np.float64:
         return None
