@@ -21,9 +21,10 @@ file per key.
 
 Shape-table blocks (``CatenaryModel._table_block``, about one span each, needed while
 stepping) are built once per set-up key and block and stored beside the set-up, one file each
-(``{key}.{block}.table``, same format and checks; ``read_table``, ``write_table``): a later run
-reads a block (~3 ms for 10 spans) instead of building it (~20 ms). Not fsync'ed: a block lost
-in a crash fails its CRC and is rebuilt. They count in the size budget like the set-ups.
+(``{key}.{block}.table``: magic line, shape, raw float64 data, a 16-byte word-sum/xor checksum;
+``read_table``, ``write_table``): a later run reads a block (~2 ms for 10 spans) instead of
+building it (~20 ms). Not fsync'ed: a block lost in a crash fails its checks and is rebuilt.
+They count in the size budget like the set-ups.
 In memory they are kept per model by default; ``share_tables(mb)`` lets the models of one
 set-up in this process share them, up to ``mb`` MB in all (read-only arrays): a process that
 runs many variants of one catenary one after another (a study worker) then reads each once.
@@ -47,6 +48,7 @@ import numpy as np
 import scipy
 
 MAGIC = b"MODALCAT-SETUP-1\n"
+TABLE_MAGIC = b"MODALCAT-TABLE-1\n"
 SOURCES = ("description.py", "model.py", "modes.py", "setup_cache.py")  # what a set-up depends on
 MEMORY_ENTRIES = 4          # set-ups kept in this process (most recently used)
 _memory: OrderedDict = OrderedDict()
@@ -112,9 +114,8 @@ def _aligned(a) -> np.ndarray:
     return out
 
 
-def write_entry(path: Path, arrays: dict, durable: bool = True) -> None:
-    """Write ``arrays`` (name -> ndarray) to ``path`` atomically (temp file, fsync if
-    ``durable``, rename)."""
+def write_entry(path: Path, arrays: dict) -> None:
+    """Write ``arrays`` (name -> ndarray) to ``path`` atomically (temp file, fsync, rename)."""
     arrays = {k: np.require(v, requirements="C") for k, v in arrays.items()}
     header = json.dumps([[k, v.dtype.str, list(v.shape)] for k, v in arrays.items()]).encode()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
@@ -127,8 +128,7 @@ def write_entry(path: Path, arrays: dict, durable: bool = True) -> None:
                 crc = zlib.crc32(part, crc)
             f.write(struct.pack("<I", crc))
             f.flush()
-            if durable:
-                os.fsync(f.fileno())
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -136,9 +136,8 @@ def write_entry(path: Path, arrays: dict, durable: bool = True) -> None:
         raise
 
 
-def read_entry(path: Path, into: dict | None = None) -> dict | None:
-    """The arrays of the entry at ``path``, or None if it is missing, truncated or corrupt.
-    ``into``: {name: array} to read an array of that shape and dtype into (no new memory)."""
+def read_entry(path: Path) -> dict | None:
+    """The arrays of the entry at ``path``, or None if it is missing, truncated or corrupt."""
     try:
         with open(path, "rb") as f:
             magic = f.read(len(MAGIC))
@@ -150,9 +149,7 @@ def read_entry(path: Path, into: dict | None = None) -> dict | None:
             crc = zlib.crc32(header, zlib.crc32(raw, zlib.crc32(magic)))
             arrays = {}
             for name, dtype, shape in json.loads(header):
-                a = (into or {}).get(name)
-                if a is None or a.shape != tuple(shape) or a.dtype != np.dtype(dtype):
-                    a = _aligned_empty(shape, dtype)
+                a = _aligned_empty(shape, dtype)
                 view = memoryview(a).cast("B")
                 if f.readinto(view) != a.nbytes:
                     return None
@@ -228,27 +225,58 @@ def _table_path(key: str, index: int) -> Path:
     return cache_dir() / f"{key}.{int(index)}.table"
 
 
+def _table_check(block: np.ndarray) -> bytes:
+    """Checksum of a table block: the sum (mod 2^64) and the xor of its 64-bit words, 16 bytes.
+    Computed at memory speed (CRC-32 here costs more than half of reading the block)."""
+    words = block.reshape(-1).view(np.uint64)
+    return struct.pack("<QQ", int(np.add.reduce(words, dtype=np.uint64)),
+                       int(np.bitwise_xor.reduce(words)))
+
+
 def read_table(key: str, index: int, shape, out: np.ndarray | None = None) -> np.ndarray | None:
-    """Block ``index`` of the shape tables of set-up ``key`` from the disk cache (into ``out``
-    if it has the shape), or None (disk cache off, no such file, or one that fails its checks or
-    has another shape)."""
+    """Block ``index`` (float64, ``shape``) of the shape tables of set-up ``key`` from the disk
+    cache, read into ``out`` if it has that shape, or None (disk cache off, no such file, or
+    one that is truncated, fails its checksum or has another shape)."""
     if not _disk_enabled():
         return None
-    arrays = read_entry(_table_path(key, index), None if out is None else {"block": out})
-    block = None if arrays is None else arrays.get("block")
-    if block is None or block.shape != tuple(shape) or block.dtype != np.float64:
+    shape = tuple(int(v) for v in shape)
+    header = json.dumps(list(shape)).encode()
+    block = out if out is not None and out.shape == shape and out.dtype == np.float64 \
+        and out.flags.c_contiguous and out.flags.writeable else None
+    try:
+        with open(_table_path(key, index), "rb") as f:
+            if f.read(len(TABLE_MAGIC) + 8 + len(header)) != \
+                    TABLE_MAGIC + struct.pack("<Q", len(header)) + header:
+                return None
+            block = _aligned_empty(shape, np.float64) if block is None else block
+            if f.readinto(memoryview(block).cast("B")) != block.nbytes or f.read(17) != _table_check(block):
+                return None
+    except OSError:
         return None
     return block
 
 
 def write_table(key: str, index: int, block: np.ndarray) -> None:
-    """Store a block just built (no error if the cache folder cannot be written)."""
+    """Store a block just built (float64; no error if the cache folder cannot be written).
+    Atomic (temp file, rename), not fsync'ed: a block lost in a crash fails its checksum."""
     if not _disk_enabled():
         return
+    block = np.require(block, dtype=np.float64, requirements="C")
+    header = json.dumps(list(block.shape)).encode()
     path = _table_path(key, index)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_entry(path, {"block": block}, durable=False)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                for part in (TABLE_MAGIC, struct.pack("<Q", len(header)), header,
+                             memoryview(block).cast("B"), _table_check(block)):
+                    f.write(part)
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
     except OSError:
         return
     with contextlib.suppress(OSError):
