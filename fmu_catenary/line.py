@@ -256,9 +256,11 @@ def solve_contacts(y_free, comp, head, w_free, C, k_c):
     G = (head[:, None] == head[None, :]).astype(float)    # points sharing a head
     A_full = C - G * comp[head][:, None] + np.diag(1.0 / k_c)
     y0 = y_free[head]
-    active = np.ones(n, dtype=bool)
-    F = np.zeros(n)
-    for _ in range(4 * n + 2):
+    F = np.linalg.solve(A_full, y0 - w_free)            # first pass: every point in contact,
+    if F.min() > 0.0:                                    # the usual case: consistent, done
+        return F
+    active = F > 0
+    for _ in range(4 * n + 1):
         F[:] = 0.0
         a = np.nonzero(active)[0]
         if len(a):

@@ -486,7 +486,6 @@ class CatenaryModel:
         self._max_blocks = 2 * self.n_pantographs + 2
         self._last_block = None                 # block of the last lookup (most recent already)
         self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
-        self._all_arms = np.arange(len(self.i_arm))
         self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
 
     def _table_block(self, b):
@@ -583,8 +582,6 @@ class CatenaryModel:
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
         self._probe_cache = (None, None)
-        self._state_no = 0                  # counts the changes of the state (output cache)
-        self._uplift_cache = (-1, None)     # (state number, uplift at every arm)
         nd = len(self.i_drop)               # the float32 dropper screen (_may_reach_limit)
         self._screen_B = self.B_drop.astype(np.float32)
         self._screen_c = 1.1 * (self.n + 3) * 2.0 ** -24 * np.linalg.norm(self.B_drop, axis=1)
@@ -682,7 +679,6 @@ class CatenaryModel:
                 return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
         Y[2] = X[3]
         self._X, self._Y = Y, X
-        self._state_no += 1
         if self._any_slack:
             self.g_slack[:] = 0.0
             self._any_slack = False
@@ -727,7 +723,6 @@ class CatenaryModel:
         if (e < self._e_min).any():                           # droppers at their limit
             return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
         X[0], X[1], X[2] = new[0], new[1], X[3]
-        self._state_no += 1
         if self._any_slack:
             self.g_slack[:] = 0.0
             self._any_slack = False
@@ -754,7 +749,6 @@ class CatenaryModel:
         S, g, F = self._active_set(m0, b1, F, resolve)
         fP = F @ P - g @ B[S]
         X[0], X[1], X[2] = free[0] + b1 * fP, free[1] + d1 * fP, fP
-        self._state_no += 1
         self.g_slack[:] = 0.0
         self.g_slack[S] = g
         self._any_slack = len(S) > 0
@@ -791,7 +785,6 @@ class CatenaryModel:
         P = np.array([self.shape_at(xk) for xk in np.atleast_1d(x)])
         f = P.T @ np.asarray(F, dtype=float).reshape(len(P))
         self._X = np.stack([f / self.eig_omega ** 2, np.zeros(self.n), f, np.zeros(self.n)])
-        self._state_no += 1
         self.g_slack = np.zeros(len(self.i_drop))
         self._any_slack = False
 
@@ -804,21 +797,16 @@ class CatenaryModel:
 
     # ------------------------------------------------------------------ outputs
     def contact_height(self, x):
-        """(w [m], v [m/s]) of the contact wire at section positions x (static profile included).
-        The uplift at every arm comes from the same matrix product and is kept for
-        ``support_uplift`` until the state changes."""
-        w, v, up = self.probe(x, self._all_arms)
-        self._uplift_cache = (self._state_no, up)
-        return w, v
+        """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""
+        P, ws = self._at(x)
+        wv = self._X[:2] @ P.T                                # (2, n_p): heights, velocities
+        return wv[0] + ws, wv[1]
 
     def support_uplift(self, arms=None):
         """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
         them, or those of the index array ``arms`` (numbered along support_x)."""
-        no, up = self._uplift_cache
-        if no != self._state_no:
-            up = self.B_arm @ self._X[0]
-            self._uplift_cache = (self._state_no, up)
-        return up.copy() if arms is None else up[np.asarray(arms, dtype=int)]
+        B = self.B_arm if arms is None else self.B_arm[np.asarray(arms, dtype=int)]
+        return B @ self._X[0]
 
     def probe(self, x, arms):
         """(w, v) = contact_height(x) and support_uplift(arms) from one matrix product: the
@@ -881,6 +869,5 @@ class CatenaryModel:
             arrs[key] = a
         self.time = float(state["time"])
         self._X = np.stack([arrs["eta"], arrs["deta"], arrs["f0"], np.zeros(n)])
-        self._state_no += 1
         self.g_slack = arrs["g_slack"]
         self._any_slack = bool(np.any(self.g_slack))
