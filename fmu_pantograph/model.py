@@ -236,10 +236,11 @@ class LumpedPantograph:
             self._cache[dt] = hit
         return hit
 
-    def _free_of(self, dt: float, y, v, a, f_up):
+    def _free_of(self, dt: float, y, v, a, f_up, k_inv=None):
         """Newmark: end-of-step heights with F_contact = 0 from y, v, a and the uplift f_up
-        (vectors, or matrices of as many columns)."""
-        k_inv = self._matrices(dt)[0]
+        (vectors, or matrices of as many columns); k_inv: the inverse of K_eff (default: the
+        cached one)."""
+        k_inv = self._matrices(dt)[0] if k_inv is None else k_inv
         rhs = f_up + self.M @ ((4.0 / dt**2) * y + (4.0 / dt) * v + a) + self.C @ ((2.0 / dt) * y + v)
         return k_inv @ rhs
 
@@ -250,16 +251,24 @@ class LumpedPantograph:
         return (2.0 / dt) * dy - v, (4.0 / dt**2) * dy - (4.0 / dt) * v - a
 
     def _affine(self, dt: float):
-        """(T, u) with s1 = T s + F u for s = [y, v, a, 1], from _free_of and _end_of, cached."""
+        """(T, u) with s1 = T s + F u for s = [y, v, a, 1], cached: _free_of and _end_of applied
+        to the unit states, in extended precision (np.longdouble, with the inverse of K_eff
+        refined by two Newton steps) and then rounded, so that the cancellations inside the
+        Newmark formulas (v1 and a1 are differences of terms ~4/dt^2 larger) cost T nothing."""
         hit = self._affine_cache.get(dt)
         if hit is None:
-            n, g = self._n, self._matrices(dt)[1]
-            E = np.eye(3 * n + 1)                  # columns: the unit states (the last: uplift)
+            n, ld = self._n, np.longdouble
+            k_eff = self.K + (2.0 / dt) * self.C + (4.0 / dt**2) * self.M
+            k_inv = self._matrices(dt)[0].astype(ld)
+            for _ in range(2):
+                k_inv = k_inv @ (2.0 * np.eye(n, dtype=ld) - k_eff.astype(ld) @ k_inv)
+            E = np.eye(3 * n + 1, dtype=ld)        # columns: the unit states (the last: uplift)
             y, v, a = E[:n], E[n:2 * n], E[2 * n:3 * n]
-            y1 = self._free_of(dt, y, v, a, np.outer(self._f_up, E[3 * n]))
-            z = np.zeros(n)
+            y1 = self._free_of(dt, y, v, a, np.outer(self._f_up, E[3 * n]), k_inv)
+            g, z = -(k_inv @ self._e_head), np.zeros(n, dtype=ld)
             u = np.concatenate([g, *self._end_of(dt, z, z, z, g), [0.0]])
-            hit = (np.vstack([y1, *self._end_of(dt, y, v, a, y1), E[3 * n:]]), u)
+            T = np.vstack([y1, *self._end_of(dt, y, v, a, y1), E[3 * n:]])
+            hit = (T.astype(float), u.astype(float))
             if len(self._affine_cache) >= self._CACHE_SIZE:
                 self._affine_cache.pop(next(iter(self._affine_cache)))
             self._affine_cache[dt] = hit

@@ -1,0 +1,249 @@
+"""The fast stepping paths against their references (issue 20): the buffered catenary step and
+its float32 dropper screen against ``CatenaryModel._step_reference``, the affine pantograph step
+against the Newmark formulas, table blocks read from disk against built ones, the contact solve's
+first pass against the complementarity conditions, and the EN 50318 figures against dc35a39."""
+import numpy as np
+import pytest
+
+from fmu_catenary import CatenaryModel, catenary_from_dict, setup_cache
+from fmu_catenary.line import solve_contacts
+from fmu_pantograph import LumpedPantograph, load_pantograph
+
+from conftest import short_catenary_dict
+
+DT = 1e-3
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """A fresh, empty set-up cache (disk and memory)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("MODALCAT_SETUP_CACHE", raising=False)
+    setup_cache.clear_memory()
+    yield tmp_path / "cache" / "modalcat" / "setup"
+    setup_cache.clear_memory()
+
+
+def short(n_spans=3):
+    return catenary_from_dict(short_catenary_dict(n_spans), "short")
+
+
+def catenary_trace(model, reference, contact, steps=1200):
+    """eta, deta, the contact heights and forces after every step under a moving pantograph that
+    presses hard enough for droppers to reach their compression limit (400 N peaks)."""
+    model.reference = reference
+    model.set_static_contact([5.0], [120.0])
+    out, slack = [], 0
+    for k in range(steps):
+        x = (5.0 + 70.0 * (k + 1) * DT,)
+        F0 = 120.0 + 280.0 * max(0.0, np.sin(0.01 * k)) ** 4
+        if contact:                   # a penalty spring to a head at a prescribed height
+            y = 0.05 + 0.04 * max(0.0, np.sin(0.01 * k)) ** 4
+
+            def law(w_free, C):
+                return solve_contacts([y], [0.0], [0], w_free, C, [5e4])
+            F = model.step(DT, x, contact=law)
+        else:
+            F = model.step(DT, x, [F0])
+        w, v = model.contact_height(x)
+        slack = max(slack, model.n_slack)
+        out.append(np.concatenate([model.eta, model.deta, w, v, F]))
+    return np.array(out), slack
+
+
+@pytest.mark.parametrize("contact", [False, True], ids=["forces given", "contact solved"])
+def test_buffered_catenary_step_equals_the_reference_step(cache, contact):
+    """Both paths (forces given, as the FMU; contact solved in the step, as the monolithic run),
+    through steps with droppers at their limit: the same numbers to 1e-12 of each series' scale
+    (they do the same operations, so in practice bit for bit)."""
+    cat = short()
+    fast, slack = catenary_trace(CatenaryModel(cat), False, contact)
+    ref, slack_ref = catenary_trace(CatenaryModel(cat), True, contact)
+    assert slack == slack_ref and slack > 0          # the active-set path was exercised
+    scale = np.abs(ref).max(axis=0)
+    assert np.all(np.abs(fast - ref) <= 1e-12 * scale)
+
+
+def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cache):
+    """_may_reach_limit(eta) is False only when every dropper is within its law (e >= e_min),
+    and it is False whenever every margin exceeds twice its bound c_j ||eta||: the float32
+    elongations stay within that proven bound of the float64 ones. Random states, many scaled
+    so that a dropper sits within 1e-5 of its limit elongation."""
+    m = CatenaryModel(short())
+    rng = np.random.default_rng(20)
+    B, e_min = m.B_drop, m._e_min
+    near = clear = 0
+    for _ in range(400):
+        eta = rng.standard_normal(m.n) * rng.uniform(1e-5, 1e-1) * np.exp(-rng.uniform(0, 5, m.n))
+        e = B @ eta
+        j = int(np.argmin(e))
+        if e[j] < 0 and rng.random() < 0.5:                   # dropper j onto its limit
+            eta = eta * (e_min[j] / e[j]) * (1.0 + rng.uniform(-1e-5, 1e-5))
+            e = B @ eta
+        bound = m._screen_c * np.linalg.norm(eta)
+        assert np.all(np.abs(m._screen_B @ eta.astype(np.float32) - e) <= bound)
+        maybe = m._may_reach_limit(eta)
+        assert maybe or np.all(e >= e_min)
+        if np.all(e - e_min > 2 * bound):
+            assert not maybe
+            clear += 1
+        near += bool(np.any(np.abs(e - e_min) < 1e-5 * np.abs(e_min)))
+    assert clear > 50 and near > 50
+
+
+def wire(i, losses):
+    """Wire height under the head at step i [m]: gentle (the head stays on it) or with fast
+    rises that the head cannot follow (contact lost and regained)."""
+    return 0.03 + (0.08 * np.sin(0.01 * i) ** 8 if losses else 0.005 * np.sin(0.004 * i))
+
+
+def pantograph_run(params, reference, losses, k_c=5e4, steps=3000):
+    """Head and stage heights, velocities and the contact force after every step: the internal
+    contact on two steps of three, a force from predict() on the third."""
+    p = LumpedPantograph(params)
+    p.reference = reference
+    p.set_static(0.03, k_c)
+    rows = []
+    for i in range(steps):
+        w = wire(i, losses)
+        if i % 3:
+            F = p.step_internal(DT, w, k_c, 0.1)
+        else:
+            y_free, comp = p.predict(DT)
+            F = max(0.0, k_c * (y_free - w) / (1.0 - k_c * comp))
+            p.step(DT, F)
+        rows.append(np.concatenate([p.y, p.v, [F]]))
+    return np.array(rows)
+
+
+def extended_run(params, losses, k_c=5e4, steps=3000):
+    """pantograph_run's steps (both kinds solve the same penalty law) evaluated with the Newmark formulas of the core
+    (_free_of, _end_of) in np.longdouble, the inverse of K_eff refined by Newton steps."""
+    ld, p = np.longdouble, LumpedPantograph(params)
+    p.set_static(0.03, k_c)
+    n = p.n_stages
+    k_eff = (p.K + (2.0 / DT) * p.C + (4.0 / DT**2) * p.M).astype(ld)
+    k_inv = np.linalg.inv(k_eff.astype(float)).astype(ld)
+    for _ in range(3):
+        k_inv = k_inv @ (2.0 * np.eye(n, dtype=ld) - k_eff @ k_inv)
+    g, f_up = -(k_inv @ p._e_head.astype(ld)), p._f_up.astype(ld)
+    y, v, a = (p._s[i * n:(i + 1) * n].astype(ld) for i in range(3))
+    rows = []
+    for i in range(steps):
+        w = ld(wire(i, losses)) + (ld(0.1) * ld(DT) if i % 3 else 0)
+        y_free = p._free_of(DT, y, v, a, f_up, k_inv)
+        F = max(ld(k_c) * (y_free[0] - w) / (1 - ld(k_c) * g[0]), ld(0))
+        y1 = y_free + F * g
+        v, a = p._end_of(DT, y, v, a, y1)
+        y = y1
+        rows.append(np.concatenate([y, v, [F]]).astype(float))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("losses", [False, True], ids=["in contact", "contact lost"])
+@pytest.mark.parametrize("three", [False, True], ids=["2 stages", "3 stages"])
+def test_affine_pantograph_step_reproduces_the_newmark_recursion(three, losses):
+    """The affine step (T s + F u, T rounded from extended precision) against the Newmark
+    formulas of the core evaluated in extended precision: heights within 1e-12 of their range
+    with the head in contact, 5e-12 through contact losses (free flights of the lightly damped
+    head, where round-off is not damped out); velocities and the force within 2/dt and k_c
+    times that (v1 = 2 (y1 - y)/dt - v, F = k_c (y - w) amplify the round-off of y); and never
+    less accurate than the same formulas evaluated step by step in float64 (``reference =
+    True``, whose cancellations cost it 1e-12 to 1e-9 of the ranges here)."""
+    over = dict(m3=8.0, k3=300.0, c3=20.0, F_static=300.0) if three else dict(F_static=120.0)
+    params = load_pantograph(None).replace(speed_kmh=250.0, **over)
+    exact = extended_run(params, losses)
+    ref, fast = (pantograph_run(params, reference, losses) for reference in (True, False))
+    if losses:
+        assert (exact[:, -1] == 0.0).any() and (exact[:, -1] > 0.0).any()  # lost and regained
+    else:
+        assert exact[:, -1].min() > 0.0
+    n, k_c = params.n_stages, 5e4
+    y_scale = (5e-12 if losses else 1e-12) * np.abs(exact[:, :n]).max()
+    tol = np.array([y_scale] * n + [2.0 / DT * y_scale] * n + [k_c * y_scale])
+    err_fast = np.abs(fast - exact).max(axis=0)
+    assert np.all(err_fast <= tol)
+    assert np.all(err_fast <= np.abs(ref - exact).max(axis=0) + 0.1 * tol)
+
+
+def test_table_blocks_read_from_disk_equal_the_built_ones_and_damaged_files_are_rebuilt(cache, monkeypatch):
+    """A block is built once per set-up and block and stored; another process (here: a model
+    after the memory cache is cleared) reads it bit for bit instead of building it; a truncated
+    or altered file fails its checks and is rebuilt."""
+    cat = short(4)
+    first = CatenaryModel(cat)
+    built = {b: first._table_block(b).copy() for b in range(first._n_blocks)}
+    files = sorted(cache.glob("*.table"))
+    assert len(files) == first._n_blocks
+    setup_cache.clear_memory()
+    second = CatenaryModel(cat)
+
+    def no_build(b):
+        raise AssertionError(f"block {b} rebuilt")
+    monkeypatch.setattr(second, "_build_block", no_build)
+    for b, blk in built.items():
+        assert np.array_equal(second._table_block(b), blk)
+    data = bytearray(files[1].read_bytes())
+    data[len(data) // 2] ^= 0x10                               # one bit of the data
+    files[1].write_bytes(bytes(data))
+    files[2].write_bytes(files[2].read_bytes()[:-100])        # truncated
+    index = {f: int(f.name.split(".")[1]) for f in files}
+    for f in files[1:3]:
+        b = index[f]
+        assert setup_cache.read_table(second._setup_key, b, built[b].shape) is None
+    third = CatenaryModel(cat)
+    for f in files[1:3]:
+        b = index[f]
+        assert np.array_equal(third._table_block(b), built[b])               # rebuilt ...
+        assert np.array_equal(setup_cache.read_table(third._setup_key, b, built[b].shape), built[b])
+
+
+def test_contact_solve_satisfies_the_complementarity_conditions():
+    """solve_contacts (first pass with every point in contact, then the active set): F >= 0,
+    F = k_c (y_head - w) where F > 0 and y_head <= w where F = 0, for random systems of 2-4
+    points on 1-2 heads with compliant wires (C SPD) and heads."""
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n = rng.integers(2, 5)
+        head = np.sort(rng.integers(0, 2, n))
+        A = rng.standard_normal((n, n)) * 1e-4
+        C = A @ A.T + np.diag(rng.uniform(1e-5, 1e-4, n))
+        y_free, comp = rng.uniform(-0.01, 0.01, 2), -rng.uniform(0, 1e-4, 2)
+        w_free, k_c = rng.uniform(-0.01, 0.01, n), rng.uniform(2e4, 8e4, n)
+        F = solve_contacts(y_free, comp, head, w_free, C, k_c)
+        y = y_free[head] + comp[head] * np.array([F[head == h].sum() for h in head])
+        w = w_free + C @ F
+        assert np.all(F >= 0)
+        on = F > 0
+        assert np.allclose(F[on], k_c[on] * (y - w)[on], rtol=1e-9, atol=1e-9)
+        assert np.all((y - w)[~on] <= 1e-12)
+
+
+# The 8 figures of dc35a39 (`modalcat run` of the shipped scenarios: --monolithic at 250 and
+# 300 km/h, through the FMUs at 250 km/h), full precision.
+DC35A39 = {
+    ("monolithic", 250): {"mean_N": 115.95767945549096, "std_N": 30.32555648616108,
+                          "stat_max_N": 206.9343489139742, "stat_min_N": 24.981009997007718,
+                          "max_N": 194.4929212732734, "min_N": 39.99507751195218,
+                          "uplift_max_mm": 45.12525529436644, "loss_of_contact_pct": 0.0},
+    ("monolithic", 300): {"mean_N": 116.18851594097104, "std_N": 34.95483012461678,
+                          "stat_max_N": 221.05300631482137, "stat_min_N": 11.324025567120714,
+                          "max_N": 192.60874351996094, "min_N": 42.898503434659084,
+                          "uplift_max_mm": 56.733893679235635, "loss_of_contact_pct": 0.0},
+    ("cosim", 250): {"mean_N": 115.95726227493961, "std_N": 30.33791598127188,
+                     "stat_max_N": 206.97101021875525, "stat_min_N": 24.943514331123964,
+                     "max_N": 194.56118194345927, "min_N": 40.03859400353467,
+                     "uplift_max_mm": 45.12256455560053, "loss_of_contact_pct": 0.0},
+}
+
+
+def _within(figures, expected):
+    for key, want in expected.items():
+        got = figures[key]
+        assert abs(got - want) <= 1e-3 * abs(want), (key, got, want)
+
+
+def test_en50318_figures_within_0p1_percent_of_dc35a39(en_monolithic, en_cosim_250):
+    for speed in (250, 300):
+        _within(en_monolithic[speed][0][0], DC35A39[("monolithic", speed)])
+    _within(en_cosim_250[0][0], DC35A39[("cosim", 250)])
