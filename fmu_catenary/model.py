@@ -582,11 +582,15 @@ class CatenaryModel:
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
         self._probe_cache = (None, None)
-        nd = len(self.i_drop)               # the float32 dropper screen (_may_reach_limit)
-        self._screen_B = self.B_drop.astype(np.float32)
-        self._screen_c = 1.1 * (self.n + 3) * 2.0 ** -24 * np.linalg.norm(self.B_drop, axis=1)
+        nd = len(self.i_drop)               # the dropper screen (_may_reach_limit)
+        K = self._screen_k = max(1, self.n // 3)
+        self._screen_B = self.B_drop[:, :K].astype(np.float32)
+        self._screen_ct = np.stack([1.1 * (K + 3) * 2.0 ** -24 * np.linalg.norm(self.B_drop[:, :K], axis=1),
+                                    1.001 * np.linalg.norm(self.B_drop[:, K:], axis=1)])
         self._screen_min = self._e_min + 1e-30
-        self._screen_x = np.empty(self.n, dtype=np.float32)
+        self._screen_nrm = np.empty(2)
+        self._screen_all = np.arange(nd)
+        self._screen_x = np.empty(K, dtype=np.float32)
         self._screen_e = np.empty(nd, dtype=np.float32)
         self._screen_thr = np.empty(nd)
         self._screen_hit = np.empty(nd, dtype=bool)
@@ -673,10 +677,10 @@ class CatenaryModel:
             F = np.asarray(contact(w_free, Cpp), dtype=float)
             np.dot(F, P, out=X[3])
             new += np.multiply(bd, X[3], out=self._bd_f)
-        if self._may_reach_limit(new[0]):
-            e = self.B_drop @ new[0]
-            if (e < self._e_min).any():                       # droppers at their limit
-                return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
+        maybe = self._limit_candidates(new[0])
+        if len(maybe) and (self.B_drop[maybe] @ new[0] < self._e_min[maybe]).any():
+            e = self.B_drop @ new[0]                          # droppers at their limit
+            return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
         Y[2] = X[3]
         self._X, self._Y = Y, X
         if self._any_slack:
@@ -685,21 +689,28 @@ class CatenaryModel:
         self.time += dt
         return F
 
-    def _may_reach_limit(self, eta) -> bool:
-        """False if no dropper is at its compression limit in state eta, proven by the elongations
-        B eta computed in float32 (half the memory traffic of float64): each is within
-        c_j ||eta|| of the exact value, c_j = 1.1 (n + 3) 2^-24 ||B_j|| (rounding of B, eta and
-        the n-term sum; plus 1e-30 m for underflow), so e32_j >= e_min_j + c_j ||eta|| proves
-        e_j >= e_min_j. True: maybe (the caller then checks in float64)."""
-        nrm = math.sqrt(np.dot(eta, eta))
-        if not nrm < 1e30:                                    # float32 could overflow (or NaN)
-            return True
+    def _limit_candidates(self, eta) -> np.ndarray:
+        """Indices of the droppers that may be at their compression limit in state eta (e = B
+        eta < e_min); every other dropper is proven within its law, cheaply (the caller checks
+        the candidates in float64). The elongations are
+        split at the K lowest eigenmodes: e_j = B_jK eta_K + B_jT eta_T. The first part is
+        computed in float32 (within c_j ||eta_K||, c_j = 1.1 (K + 3) 2^-24 ||B_jK||: rounding of
+        B, eta and the K-term sum), the second bounded by ||B_jT|| ||eta_T|| (Cauchy-Schwarz),
+        so e32_j >= e_min_j + c_j ||eta_K|| + ||B_jT|| ||eta_T|| (+ 1e-30 m for underflow)
+        proves e_j >= e_min_j. The lowest modes carry the motion: with K = n/3 the bound is
+        within a few tenths of a millimetre, and a quarter of B's memory is read."""
+        K = self._screen_k
+        nrm = self._screen_nrm
+        nrm[0] = math.sqrt(np.dot(eta[:K], eta[:K]))
+        nrm[1] = math.sqrt(np.dot(eta[K:], eta[K:]))
+        if not nrm[0] + nrm[1] < 1e30:                        # float32 could overflow (or NaN)
+            return self._screen_all
         x32 = self._screen_x
-        x32[...] = eta
+        x32[...] = eta[:K]
         e32 = np.dot(self._screen_B, x32, out=self._screen_e)
-        thr = np.multiply(self._screen_c, nrm, out=self._screen_thr)
+        thr = np.dot(nrm, self._screen_ct, out=self._screen_thr)  # c_j ||eta_K|| + t_j ||eta_T||
         thr += self._screen_min
-        return bool(np.less(e32, thr, out=self._screen_hit).any())
+        return np.flatnonzero(np.less(e32, thr, out=self._screen_hit))
 
     def _step_reference(self, dt, x, F, contact):
         """``step`` as plainly written: the reference of the buffered ``step``."""

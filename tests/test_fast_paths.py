@@ -65,28 +65,33 @@ def test_buffered_catenary_step_equals_the_reference_step(cache, contact):
 
 
 def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cache):
-    """_may_reach_limit(eta) is False only when every dropper is within its law (e >= e_min),
-    and it is False whenever every margin exceeds twice its bound c_j ||eta||: the float32
-    elongations stay within that proven bound of the float64 ones. Random states, many scaled
-    so that a dropper sits within 1e-5 of its limit elongation."""
+    """_limit_candidates(eta) names every dropper beyond its limit (e < e_min) and none whose
+    margin exceeds twice its bound: the float32 elongations of
+    the lowest K modes stay within c_j ||eta_K|| of the float64 ones and the rest within
+    t_j ||eta_T||. Random states (amplitudes decaying as 1/omega^2 along the modes, as under a
+    moving load), many scaled so that a dropper sits within 1e-5 of its limit elongation."""
     m = CatenaryModel(short())
     rng = np.random.default_rng(20)
     B, e_min = m.B_drop, m._e_min
     near = clear = 0
     for _ in range(400):
-        eta = rng.standard_normal(m.n) * rng.uniform(1e-5, 1e-1) * np.exp(-rng.uniform(0, 5, m.n))
+        eta = rng.standard_normal(m.n) * rng.uniform(1e-4, 1e-1) / (1.0 + np.arange(m.n) / 20.0) ** 2
         e = B @ eta
         j = int(np.argmin(e))
         if e[j] < 0 and rng.random() < 0.5:                   # dropper j onto its limit
             eta = eta * (e_min[j] / e[j]) * (1.0 + rng.uniform(-1e-5, 1e-5))
             e = B @ eta
-        bound = m._screen_c * np.linalg.norm(eta)
-        assert np.all(np.abs(m._screen_B @ eta.astype(np.float32) - e) <= bound)
-        maybe = m._may_reach_limit(eta)
-        assert maybe or np.all(e >= e_min)
-        if np.all(e - e_min > 2 * bound):
-            assert not maybe
-            clear += 1
+        K = m._screen_k
+        e_K = B[:, :K] @ eta[:K]
+        c, t = m._screen_ct
+        assert np.all(np.abs(m._screen_B @ eta[:K].astype(np.float32) - e_K) <= c * np.linalg.norm(eta[:K]))
+        assert np.all(np.abs(e - e_K) <= t * np.linalg.norm(eta[K:]))
+        bound = c * np.linalg.norm(eta[:K]) + t * np.linalg.norm(eta[K:])
+        maybe = m._limit_candidates(eta)
+        beyond = np.flatnonzero(e < e_min)
+        assert np.all(np.isin(beyond, maybe))                # every dropper beyond is a candidate
+        assert not np.isin(np.flatnonzero(e - e_min > 2 * bound), maybe).any()
+        clear += len(maybe) == 0
         near += bool(np.any(np.abs(e - e_min) < 1e-5 * np.abs(e_min)))
     assert clear > 50 and near > 50
 
