@@ -78,23 +78,26 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
     wall0 = time.perf_counter()
     every = max(1, n // 100)
     y_free, comp = np.zeros(len(pants)), np.zeros(len(pants))
+    heads = np.arange(len(pants))
 
     def contact(w_free, C):
-        return solve_penalty(y_free, comp, w_free, C, k_c)
+        return solve_contacts(y_free, comp, heads, w_free, C, k_c)
 
     if isinstance(model, LineModel):        # contact points per (pantograph, wire)
         contact = PenaltyHeads(y_free, comp, k_c)
+    arms = np.arange(len(model.support_x))
+    starts = x0.tolist()
 
     for i in range(1, n + 1):
         t = i * h
-        x = x0 + v * t
+        x = tuple(xk + v * t for xk in starts)  # a tuple: the catenary's shapes at x are reused
         for k, pt in enumerate(pants):
             y_free[k], comp[k] = pt.predict(h)
         F = model.step(h, x, contact=contact)
         for pt, Fk in zip(pants, F):
             pt.step(h, Fk)
-        w, _ = model.contact_height(x)
-        res.record(i, t, x, F, w, [pt.y_head for pt in pants], model.support_uplift(), model.n_slack)
+        w, _, uplift = model.probe(x, arms)    # heights and uplift from one product
+        res.record(i, t, x, F, w, [pt.y_head for pt in pants], uplift, model.n_slack)
         if observer is not None:
             observer(i, t, model, x)
         if progress and i % every == 0:
