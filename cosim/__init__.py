@@ -6,7 +6,8 @@ nothing imports upward, and there is no cycle:
 - ``assess``   EN 50318 figures, standards and criteria sets (data), evaluation, text tables
 - ``fmus``     building ModalCatenary.fmu / LumpedPantograph.fmu, their variable tables
 - ``inputs``   scenario files (the TOML reader of the master) and the TOML writer
-- ``engine``   the step engine: Master, computed inputs, observers, the fmpy slave wrapper
+- ``engine``   the step engine: Master, coupling algorithms (a registry), computed inputs,
+               observers, the fmpy slave wrapper
 - ``system``   a scenario's components and their wiring, contact law, joint static start
 - ``run``      checks before a run, the co-simulation and the monolithic reference runs
 - ``output``   results directory (metrics.json, timeseries.csv, report.png), plots, progress

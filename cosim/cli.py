@@ -11,6 +11,7 @@ from fmu_catenary import CatenaryInputError
 from fmu_catenary.resources import MEMORY_LIMIT_ENV
 from fmu_pantograph import PantographInputError
 
+from cosim.engine.algorithms import ORDERINGS
 from cosim.fmus.build import BuildError
 from cosim.errors import InputError
 
@@ -215,7 +216,7 @@ def main(argv=None) -> int:
     p.add_argument("--compare-monolithic", action="store_true",
                    help="also run the monolithic reference and report the co-simulation error")
     p.add_argument("--no-plot", action="store_true", help="do not write report.png")
-    p.add_argument("--master", choices=("jacobi", "gauss-seidel"),
+    p.add_argument("--master", choices=ORDERINGS,
                    help="coupling algorithm, overriding the scenario's simulation.master")
     p.add_argument("--animate", action="store_true", help="also write animation.gif: the "
                    "contact-wire deflection with the moving pantograph(s) (from a monolithic run)")

@@ -155,6 +155,36 @@ def test_gauss_seidel_order_and_values():
     assert (a.v["y"], b.v["y"]) == (121.0, 1212.0)
 
 
+def test_coupling_algorithms_come_from_a_registry():
+    """The orderings are classes in a registry: the scenario's and CLI's names, an unknown name
+    refused naming the known ones, and a registered algorithm (here: Gauss-Seidel in reverse
+    stepping order) used by the master under its name."""
+    from cosim.engine.algorithms import ALGORITHMS, ORDERINGS, GaussSeidel, algorithm, register
+    from cosim.inputs.scenario import MASTERS
+    assert ORDERINGS == MASTERS == ("jacobi", "gauss-seidel")
+    with pytest.raises(ValueError, match="jacobi, gauss-seidel"):
+        Master(list(_pair([])), 0.5, connections=CROSS, ordering="newton")
+
+    @register
+    class Reversed(GaussSeidel):
+        name = "reversed-gauss-seidel"
+
+        def macro_step(self, calls, t, h, take, values):
+            super().macro_step(calls[::-1], t, h, take, values)
+    try:
+        assert isinstance(algorithm("reversed-gauss-seidel"), Reversed)
+        log = []
+        a, b = _pair(log)
+        m = Master([a, b], 0.5, connections=CROSS, ordering="reversed-gauss-seidel")
+        m.initialize()
+        log.clear()
+        m.step(1)
+        assert log == [("set", "B", "u", 0.0), ("step", "B", 0.0),      # y_B = 2
+                       ("set", "A", "u", 2.0), ("step", "A", 0.0)]      # y_A = 21
+    finally:
+        del ALGORITHMS["reversed-gauss-seidel"]
+
+
 def test_gauss_seidel_given_order():
     log = []
     a, b = _pair(log)

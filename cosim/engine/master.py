@@ -21,7 +21,7 @@ Values
     before each step the slave's linked inputs are gathered from that vector and set with one
     ``set_reals`` call.
 
-Orderings
+Orderings (coupling algorithms: cosim.engine.algorithms, a registry of classes)
     ``"jacobi"``: the inputs of all slaves are computed from the outputs at t_n, then every slave
     steps t_n → t_n+1 (in the given order), then all outputs are read.
     ``"gauss-seidel"``: the slaves are stepped one after the other in the given order; each takes
@@ -57,12 +57,11 @@ import numpy as np
 
 
 from cosim.errors import InputError
-from cosim.engine.fmu_slave import FmuError
+from cosim.engine.algorithms import algorithm
 from cosim.engine.computed import Expr
+from cosim.engine.fmu_slave import FmuError
 
-__all__ = ["SlaveLike", "Master", "ORDERINGS"]
-
-ORDERINGS = ("jacobi", "gauss-seidel")
+__all__ = ["SlaveLike", "Master"]
 
 
 class SlaveLike(Protocol):
@@ -136,7 +135,8 @@ class Master:
     step_size : macro step h [s], > 0.
     connections : (src slave, src output, dst slave, dst input) tuples.
     computed : (Expr, targets) pairs, targets a list of (dst slave, dst input).
-    ordering : "jacobi" or "gauss-seidel".
+    ordering : a coupling algorithm's name (cosim.engine.algorithms.ORDERINGS: "jacobi",
+        "gauss-seidel").
     order : slave names in stepping order (default: the order of ``slaves``).
     observers : e.g. Recorder instances.
     progress : optional ``progress(fraction)`` (0 < fraction <= 1 of the steps of a
@@ -154,8 +154,7 @@ class Master:
         h = float(step_size)
         if not (math.isfinite(h) and h > 0):
             raise ValueError(f"step_size = {step_size!r}: must be a finite time > 0 s")
-        if ordering not in ORDERINGS:
-            raise ValueError(f"ordering = {ordering!r}: must be one of {', '.join(ORDERINGS)}")
+        self.algorithm = algorithm(ordering)
         self.slaves = list(slaves)
         if not self.slaves:
             raise ValueError("slaves: at least one slave is needed")
@@ -190,21 +189,31 @@ class Master:
                              f"{', '.join(self._by_name)})") from None
 
     def _build(self, reads: list) -> None:
+        read_vars, int_vars, inputs = self._wanted(reads)
+        plans = self._layout(read_vars, int_vars)
+        for s in self.slaves:
+            self._plan_inputs(plans[s.name], inputs[s.name])
+        self._plans = [plans[name] for name in self.order]
+        self._plan_by_name = plans
+        for obs in self.observers:
+            obs.attach(self)
+
+    def _wanted(self, reads: list):
+        """({slave: Real variables read}, {slave: Integer variables read}, {slave: {input:
+        source (slave, output) or Expr}}) of the connections, computed inputs, reads and
+        observers, each checked against the slave's model description."""
         read_vars: dict[str, list[str]] = {s.name: [] for s in self.slaves}
         int_vars: dict[str, list[str]] = {s.name: [] for s in self.slaves}
 
         def want(slave: str, var: str, causality=None) -> None:
             s = self._slave(slave)
             vtype = s.check(var, causality).type
-            if vtype == "Integer":
-                if var not in int_vars[slave]:
-                    int_vars[slave].append(var)
-            elif vtype == "Real":
-                if var not in read_vars[slave]:
-                    read_vars[slave].append(var)
-            else:
+            if vtype not in ("Integer", "Real"):
                 raise ValueError(f"{slave}.{var} is {vtype}: the master reads Real and Integer "
                                  "variables only")
+            names = (int_vars if vtype == "Integer" else read_vars)[slave]
+            if var not in names:
+                names.append(var)
 
         inputs: dict[str, dict[str, Any]] = {s.name: {} for s in self.slaves}
 
@@ -231,13 +240,13 @@ class Master:
             want(slave, var)
         for obs in self.observers:
             for sig in obs.signals:
-                if isinstance(sig, Expr):
-                    for src, svar in sig.sources:
-                        want(src, svar)
-                else:
-                    want(*sig)
+                for src in (sig.sources if isinstance(sig, Expr) else [sig]):
+                    want(*src)
+        return read_vars, int_vars, inputs
 
-        # value vector layout: one contiguous slice per slave
+    def _layout(self, read_vars: dict, int_vars: dict) -> dict:
+        """The value vector, one contiguous slice per slave (its Reals, then its Integers), and
+        a plan per slave with the refs that read them after each step."""
         self._yindex: dict[tuple[str, str], int] = {}
         plans: dict[str, _Plan] = {}
         k = 0
@@ -265,36 +274,33 @@ class Master:
                 p.out_shared = True
             elif names:
                 p.out_refs = s.real_refs(names)
-        for s in self.slaves:
-            p = plans[s.name]
-            names = list(inputs[s.name])
-            p.in_names = names
-            if names:
-                p.in_refs = s.real_refs(names)
-                # refs that share buffers are filled in place (their ``values``)
-                p.in_buf = p.in_refs.values if s.refs_share_buffers else np.zeros(len(names))
-                gather = np.zeros(len(names), dtype=np.intp)
-                for slot, var in enumerate(names):
-                    src = inputs[s.name][var]
-                    if isinstance(src, Expr):
-                        idx = np.array([self._yindex[x] for x in src.sources], dtype=np.intp)
-                        p.exprs.append((slot, src, idx))
-                    else:
-                        gather[slot] = self._yindex[src]
-                p.gather = gather
-                p.step_refs, p.step_buf, p.step_gather = p.in_refs, p.in_buf, gather
-                run = gather[0] + np.arange(len(names))
-                if not p.exprs and s.refs_share_buffers and \
-                        np.array_equal(gather, run):
-                    # the inputs are one run of the value vector: in the step loop fmi2SetReal
-                    # reads them from it (initialisation keeps in_refs, whose buffer is private)
-                    view = self._values[run[0]:run[0] + len(names)]
-                    p.step_refs, p.step_buf, p.step_gather = \
-                        s.real_refs(names, buffer=view), view, None
-        self._plans = [plans[name] for name in self.order]
-        self._plan_by_name = plans
-        for obs in self.observers:
-            obs.attach(self)
+        return plans
+
+    def _plan_inputs(self, p: _Plan, inputs: dict) -> None:
+        """The refs, buffer and gather indices of a slave's linked inputs."""
+        s, names = p.slave, list(inputs)
+        p.in_names = names
+        if not names:
+            return
+        p.in_refs = s.real_refs(names)
+        # refs that share buffers are filled in place (their ``values``)
+        p.in_buf = p.in_refs.values if s.refs_share_buffers else np.zeros(len(names))
+        gather = np.zeros(len(names), dtype=np.intp)
+        for slot, var in enumerate(names):
+            src = inputs[var]
+            if isinstance(src, Expr):
+                idx = np.array([self._yindex[x] for x in src.sources], dtype=np.intp)
+                p.exprs.append((slot, src, idx))
+            else:
+                gather[slot] = self._yindex[src]
+        p.gather = gather
+        p.step_refs, p.step_buf, p.step_gather = p.in_refs, p.in_buf, gather
+        run = gather[0] + np.arange(len(names))
+        if not p.exprs and s.refs_share_buffers and np.array_equal(gather, run):
+            # the inputs are one run of the value vector: in the step loop fmi2SetReal reads
+            # them from it (initialisation keeps in_refs, whose buffer is private)
+            view = self._values[run[0]:run[0] + len(names)]
+            p.step_refs, p.step_buf, p.step_gather = s.real_refs(names, buffer=view), view, None
 
     def _index_of(self, slave: str, var: str) -> int:
         try:
@@ -431,40 +437,19 @@ class Master:
                   _reader(values, p.slave.get_integers, p.int_refs,
                           slice(p.int_lo, p.int_hi))) for p in self._plans]
         take = values.take
-        jacobi = self.ordering == "jacobi"
+        macro_step = self.algorithm.macro_step
         n = self._n
         end = n + n_steps
         done = 0
         countdown = every
-        p = None
         t = n * h
         try:
             while n < end:
                 t = n * h
-                for p, set_in, in_refs, gather, buf, exprs, do_step, read, read_int in calls:
-                    if set_in is not None:
-                        if gather is not None:
-                            take(gather, out=buf)
-                            for slot, expr, idx in exprs:
-                                buf[slot] = expr(t, *values[idx])
-                        set_in(in_refs, buf)
-                    if jacobi:
-                        continue            # every input is set before any slave steps
-                    do_step(t, h)
-                    if read is not None:
-                        read()
-                    if read_int is not None:
-                        read_int()
-                if jacobi:
-                    for p, _, _, _, _, _, do_step, read, read_int in calls:
-                        do_step(t, h)
-                        if read is not None:
-                            read()
-                        if read_int is not None:
-                            read_int()
+                macro_step(calls, t, h, take, values)
                 n += 1
                 self._n = n
-                p = None
+                self.algorithm.current = None
                 t1 = n * h
                 for observe in observers:
                     observe(n, t1, values)
@@ -476,6 +461,7 @@ class Master:
                         progress(done / total)
         except Exception as exc:
             self._failed = exc
+            p = self.algorithm.current
             raise self._wrap(exc, p.slave if p is not None else None, t) from None
 
     # ------------------------------------------------------------------- end

@@ -73,6 +73,7 @@ from fmu_catenary import contract as cat_c
 
 from fmu_catenary.line import extent, is_line
 
+from cosim.engine.algorithms import algorithm
 from cosim.process import tempdirs
 from cosim.errors import InputError
 
@@ -177,9 +178,9 @@ def jacobi_step(scenario) -> tuple[float, str | None]:
     minimum +2.36 % Jacobi 0.5 ms, +2.28 % Gauss–Seidel 1 ms)."""
     sim = scenario.simulation
     h = float(sim.macro_step_s)
-    if sim.master != "gauss-seidel":
+    if not algorithm(sim.master).sequential:
         return h, None
-    return h / 2, (f"{scenario.path}: simulation.master = \"gauss-seidel\" at {h:g} s is "
+    return h / 2, (f"{scenario.path}: simulation.master = \"{sim.master}\" at {h:g} s is "
                    f"exported as Jacobi at {h / 2:g} s (SSP tools step Jacobi; that step "
                    "matches its accuracy, docs/accuracy.md)")
 

@@ -52,7 +52,7 @@ import numpy as np
 from fmu_catenary import contract as cat_c
 from fmu_pantograph import contract as lp_c
 
-from cosim.engine.master import ORDERINGS
+from cosim.engine.algorithms import algorithm
 from cosim.engine.computed import ContactLaw, Position
 from cosim.errors import InputError
 from cosim.engine.fmu_slave import FmuError, FmuSlave
@@ -125,7 +125,7 @@ class System:
     @property
     def order(self) -> list[str] | None:
         """Stepping order: Gauss–Seidel steps the pantographs first (scenario order)."""
-        if self.ordering == "gauss-seidel":
+        if algorithm(self.ordering).sequential:
             return [p.name for p in self.pantographs] + [self.catenary.name]
         return None
 
@@ -353,8 +353,7 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
         fmus = cached_fmus()
     sim = scenario.simulation
     ordering = ordering or sim.master
-    if ordering not in ORDERINGS:
-        raise ValueError(f"ordering = {ordering!r}: must be one of {', '.join(ORDERINGS)}")
+    sequential = algorithm(ordering).sequential    # ValueError naming the known ones
     names = [p.name for p in scenario.pantographs]
     cat_name = CATENARY_COMPONENT
     while cat_name in names:
@@ -383,7 +382,7 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
             params.update({"contact_on_catenary": True,
                            "contact_stiffness": float(scenario.pantographs[0].params.get(
                                "contact_stiffness", lp_c.DEFAULT_CONTACT_STIFFNESS)),
-                           cat_c.EXTRAPOLATE_HEADS: ordering == "jacobi"})
+                           cat_c.EXTRAPOLATE_HEADS: not sequential})
         system.catenary_parameters = params
         _set_all(cat, params, system.file, lambda var: None)
         for k, p in enumerate(scenario.pantographs, start=1):
@@ -404,7 +403,7 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
 def _wire(system: System) -> None:
     """Connections, computed inputs and recorded signals of the system."""
     cat, h, v = system.catenary.name, system.h, system.v
-    gs = system.ordering == "gauss-seidel"
+    gs = algorithm(system.ordering).sequential    # pantographs stepped before the catenary
     signals, names = system.signals, system.signal_names
     for p in system.pantographs:
         k, pn = p.k, p.name
