@@ -22,9 +22,13 @@ the step (first-order hold), which is unconditionally stable. The moving contact
 through the eigenmode shapes along the contact wire, tabulated on a grid and interpolated by cubic
 Hermite (values and slopes); the tables are built per span of the grid when first needed and only
 the few spans around the pantographs are kept, so memory grows with the section length, not with
-its square. A dropper at its compression limit adds a corrective force pair; the
+its square; a span's table is stored in the set-up cache, so a later run reads it instead of
+building it. A dropper at its compression limit adds a corrective force pair; the
 set of such droppers is found by an active-set iteration on the END-of-step state, so the dropper
-states always agree with the state they produce (no energy pumping).
+states always agree with the state they produce (no energy pumping). Whether any dropper is at
+its limit is first decided by a cheap screen with a proven error bound (``_limit_candidates``:
+the lowest third of the eigenmodes in float32, a Cauchy-Schwarz bound for the rest), and only
+its candidates are checked in float64.
 
 Set-up. The modes, dead loads and eigenmodes are computed once per catenary content and cutoff
 and cached (``setup_cache``: in the process and on disk). The eigenproblem K v = lambda M v is

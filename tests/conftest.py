@@ -59,6 +59,17 @@ def scenario_toml(*, macro_step_s="1e-3", f_cutoff_hz="20.0", duration_s="1.2", 
 
 
 @pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """A fresh, empty set-up cache for the test (disk and memory): the folder of its entries."""
+    from fmu_catenary import setup_cache
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("MODALCAT_SETUP_CACHE", raising=False)
+    setup_cache.clear_memory()
+    yield tmp_path / "cache" / "modalcat" / "setup"
+    setup_cache.clear_memory()
+
+
+@pytest.fixture
 def short_catenary_file(tmp_path):
     return write_toml(tmp_path / "short.toml", short_catenary_dict())
 

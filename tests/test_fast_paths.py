@@ -14,16 +14,6 @@ from conftest import short_catenary_dict
 DT = 1e-3
 
 
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    """A fresh, empty set-up cache (disk and memory)."""
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.delenv("MODALCAT_SETUP_CACHE", raising=False)
-    setup_cache.clear_memory()
-    yield tmp_path / "cache" / "modalcat" / "setup"
-    setup_cache.clear_memory()
-
-
 def short(n_spans=3):
     return catenary_from_dict(short_catenary_dict(n_spans), "short")
 

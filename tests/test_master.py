@@ -139,13 +139,19 @@ def test_jacobi_order_and_values():
     assert m.n == 2 and m.time == 1.0
 
 
-def test_gauss_seidel_order_and_values():
+def _stepped_log(ordering, steps):
+    """The calls of ``steps`` macro steps of the cross-coupled pair (after initialisation)."""
     log = []
     a, b = _pair(log)
-    m = Master([a, b], 0.5, connections=CROSS, ordering="gauss-seidel")
+    m = Master([a, b], 0.5, connections=CROSS, ordering=ordering)
     m.initialize()
     log.clear()
-    m.step(2)
+    m.step(steps)
+    return log, a, b
+
+
+def test_gauss_seidel_order_and_values():
+    log, a, b = _stepped_log("gauss-seidel", 2)
     assert log == [
         ("set", "A", "u", 0.0), ("step", "A", 0.0),      # y_A = 1
         ("set", "B", "u", 1.0), ("step", "B", 0.0),      # B sees the fresh y_A: y_B = 12
@@ -173,12 +179,7 @@ def test_coupling_algorithms_come_from_a_registry():
             super().macro_step(calls[::-1], t, h, take, values)
     try:
         assert isinstance(algorithm("reversed-gauss-seidel"), Reversed)
-        log = []
-        a, b = _pair(log)
-        m = Master([a, b], 0.5, connections=CROSS, ordering="reversed-gauss-seidel")
-        m.initialize()
-        log.clear()
-        m.step(1)
+        log, _, _ = _stepped_log("reversed-gauss-seidel", 1)
         assert log == [("set", "B", "u", 0.0), ("step", "B", 0.0),      # y_B = 2
                        ("set", "A", "u", 2.0), ("step", "A", 0.0)]      # y_A = 21
     finally:

@@ -20,16 +20,6 @@ SETUP_FIELDS = ("T0", "F_buckle", "q_static_c", "q_static_u", "eig_omega", "eig_
                 "B_arm", "shape_coef", "arm_reactions_N", "dropper_length_m")
 
 
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    """A fresh, empty set-up cache for the test (disk and memory)."""
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.delenv("MODALCAT_SETUP_CACHE", raising=False)
-    setup_cache.clear_memory()
-    yield tmp_path / "cache" / "modalcat" / "setup"
-    setup_cache.clear_memory()
-
-
 def short(n_spans=3, **overrides):
     return catenary_from_dict(short_catenary_dict(n_spans, overrides), "short")
 
@@ -94,8 +84,9 @@ def test_two_processes_writing_the_same_entry_at_once_end_alike(cache):
     assert h1 == h2
     assert {src1, src2} <= {"built", "disk"}
     files = list(cache.iterdir())
-    assert [f.suffix for f in files] == [".setup"]          # no temp file left behind
-    assert setup_cache.read_entry(files[0]) is not None
+    assert {f.suffix for f in files} <= {".setup", ".table"}   # no temp file left behind
+    setups = [f for f in files if f.suffix == ".setup"]
+    assert len(setups) == 1 and setup_cache.read_entry(setups[0]) is not None
 
 
 @pytest.mark.parametrize("damage", ["flip", "truncate", "empty"])
@@ -288,4 +279,6 @@ def test_the_catenary_fmu_stores_and_finds_the_same_set_up(cache, tmp_path):
         inodes.append(entry.stat().st_ino)
     assert inodes[0] == inodes[1]                                 # found, not rebuilt and replaced
     assert setup_cache.read_entry(entry) is not None
-    assert [p.name for p in cache.iterdir()] == [entry.name]
+    names = sorted(p.name for p in cache.iterdir())
+    assert [n for n in names if not n.endswith(".table")] == [entry.name]
+    assert all(n.startswith(entry.stem + ".") for n in names)        # tables of that set-up
