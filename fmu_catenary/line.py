@@ -357,7 +357,11 @@ class LineModel:
 
     def points(self, x):
         """Contact points at line positions x: [(pantograph k, section s, local x)], in
-        pantograph then section order. Raises ValueError for a position no wire reaches."""
+        pantograph then section order. Raises ValueError for a position no wire reaches.
+        Kept for the last x given as a tuple (a slave's step and outputs pass the same one)."""
+        last = self._points
+        if last is not None and x is last[0]:
+            return last[1]
         pts = []
         for k, xk in enumerate(np.atleast_1d(np.asarray(x, dtype=float))):
             hit = np.nonzero((self.reach[:, 0] <= xk) & (xk <= self.reach[:, 1]))[0]
@@ -365,6 +369,8 @@ class LineModel:
                 raise ValueError(f"x = {float(xk)!r} m: outside the line [{self.reach[0, 0]:g}, "
                                  f"{self.reach[-1, 1]:g}] m")
             pts += [(k, int(s), float(xk - self.start[s])) for s in hit]
+        if type(x) is tuple:
+            self._points = (x, pts)
         return pts
 
     def _catch_up(self, s):

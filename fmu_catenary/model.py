@@ -487,7 +487,7 @@ class CatenaryModel:
         self._n_blocks = -(-(self._grid_n - 1) // self._block_rows)
         self._blocks = OrderedDict()            # block index -> (rows, 2, n + 1), least recent first
         self._shared_blocks = setup_cache.shared_tables(self._setup_key)
-        self._max_blocks = 2 * self.n_pantographs + 2
+        self._max_blocks = self.n_pantographs + 2   # a pantograph reads one block at a time
         self._last_block = None                 # block of the last lookup (most recent already)
         self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
         self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
