@@ -473,6 +473,7 @@ class CatenaryModel:
         self._init_tables()
         self._coef_cache = {}
         self.reset()
+        self._init_screen()
 
     def design_profile(self, x):
         """Design height of the contact wire at section positions x [m] (module function)."""
@@ -586,7 +587,11 @@ class CatenaryModel:
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = (None, None, None)
         self._probe_cache = (None, None)
-        nd = len(self.i_drop)               # the dropper screen (_may_reach_limit)
+        self._any_slack = False
+
+    def _init_screen(self):
+        """Arrays and buffers of the dropper screen (``_limit_candidates``)."""
+        nd = len(self.i_drop)
         K = self._screen_k = max(1, self.n // 3)
         self._screen_B = self.B_drop[:, :K].astype(np.float32)
         self._screen_ct = np.stack([1.1 * (K + 3) * 2.0 ** -24 * np.linalg.norm(self.B_drop[:, :K], axis=1),
@@ -598,7 +603,6 @@ class CatenaryModel:
         self._screen_e = np.empty(nd, dtype=np.float32)
         self._screen_thr = np.empty(nd)
         self._screen_hit = np.empty(nd, dtype=bool)
-        self._any_slack = False
 
     eta = property(lambda self: self._X[0].copy(), doc="eigen-coordinates of the motion about the static state")
     deta = property(lambda self: self._X[1].copy(), doc="their rates")
@@ -702,7 +706,7 @@ class CatenaryModel:
         B, eta and the K-term sum), the second bounded by ||B_jT|| ||eta_T|| (Cauchy-Schwarz),
         so e32_j >= e_min_j + c_j ||eta_K|| + ||B_jT|| ||eta_T|| (+ 1e-30 m for underflow)
         proves e_j >= e_min_j. The lowest modes carry the motion: with K = n/3 the bound is
-        within a few tenths of a millimetre, and a quarter of B's memory is read."""
+        within a few tenths of a millimetre, and a sixth of the float64 B's memory is read."""
         K = self._screen_k
         nrm = self._screen_nrm
         nrm[0] = math.sqrt(np.dot(eta[:K], eta[:K]))

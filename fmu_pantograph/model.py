@@ -258,8 +258,8 @@ class LumpedPantograph:
         hit = self._affine_cache.get(dt)
         if hit is None:
             n, ld = self._n, np.longdouble
+            k_inv = self._matrices(dt)[0].astype(ld)          # ValueError for a bad dt
             k_eff = self.K + (2.0 / dt) * self.C + (4.0 / dt**2) * self.M
-            k_inv = self._matrices(dt)[0].astype(ld)
             for _ in range(2):
                 k_inv = k_inv @ (2.0 * np.eye(n, dtype=ld) - k_eff.astype(ld) @ k_inv)
             E = np.eye(3 * n + 1, dtype=ld)        # columns: the unit states (the last: uplift)
