@@ -11,6 +11,7 @@ two trees alternating, best of --repeat:
 - cosim: the same scenario through the FMUs (Gauss-Seidel, 1 ms): stepping and whole command;
 - line:  scenarios/three_sections_300_two_pantographs.toml (through the FMUs, report.png
   included): the whole command, and its stepping;
+- the figures of each kind: the largest relative difference of the 8 figures between the trees;
 - study: benchmarks/bench_study.py of each tree, run once each (it interleaves nothing itself:
   the 13-variant speed sweep as one `modalcat study` against 13 `modalcat run`): its speed-up.
 
@@ -41,6 +42,8 @@ KINDS = {  # kind: (scenario, extra arguments, label)
     "cosim": (EN50318, ["--no-plot"], "co-simulation (FMUs, Gauss-Seidel, 1 ms)"),
     "line": (LINE, [], "three-section line, 2 pantographs (FMUs)"),
 }
+FIGURES = ("mean_N", "std_N", "stat_max_N", "stat_min_N", "max_N", "min_N", "uplift_max_mm",
+           "loss_of_contact_pct")
 RUNNER = ("import importlib, sys; mod, fn = sys.argv[1].split(':'); "
           "sys.argv = ['modalcat', *sys.argv[2:]]; sys.exit(getattr(importlib.import_module(mod), fn)())")
 
@@ -74,8 +77,20 @@ def run_cli(tree: Path, kind: str, out: Path) -> dict:
     if proc.returncode != 0:
         raise SystemExit(f"{tree}: modalcat run {scenario} failed ({proc.returncode}): "
                          f"{stderr.decode(errors='replace')[-2000:]}")
-    run = json.loads((out / "metrics.json").read_text())["run"]
-    return {"command": wall, "stepping": run["wall_s"], "rss": usage.ru_maxrss / 1024}
+    metrics = json.loads((out / "metrics.json").read_text())
+    return {"command": wall, "stepping": metrics["run"]["wall_s"], "rss": usage.ru_maxrss / 1024,
+            "figures": [{k: v for k, v in p.items() if k in FIGURES} for p in metrics["pantographs"]]}
+
+
+def largest_difference(a, b) -> tuple[float, str]:
+    """Largest relative difference of the figures of two runs, and which figure it is."""
+    worst = (0.0, "-")
+    for k, (pa, pb) in enumerate(zip(a, b), start=1):
+        for key in FIGURES:
+            va, vb = pa[key], pb[key]
+            d = abs(va - vb) / abs(va) if va else abs(vb)
+            worst = max(worst, (d, f"{key} of pantograph {k}"))
+    return worst
 
 
 def study_speedup(tree: Path) -> dict:
@@ -127,6 +142,7 @@ def main() -> int:
                     for side, tree in trees.items():
                         r = run_cli(tree, k, Path(tmp) / side / k)
                         b = best[(side, k)]
+                        b["figures"] = r.pop("figures")
                         for key, val in r.items():
                             b[key] = min(b.get(key, float("inf")), val) if key != "rss" \
                                 else max(b.get(key, 0.0), val)
@@ -153,6 +169,9 @@ def main() -> int:
         print(f"| speed sweep (13 variants, FMUs): study vs 13 separate commands "
               f"| {b['speedup']:.2f}× ({b['study']:.1f} s vs {b['runs']:.1f} s) "
               f"| {n['speedup']:.2f}× ({n['study']:.1f} s vs {n['runs']:.1f} s) | | |")
+    for k in (k for k in kinds if k in KINDS):
+        d, which = largest_difference(best[("base", k)]["figures"], best[("new", k)]["figures"])
+        print(f"figures of {KINDS[k][2]}: largest relative difference {d:.1e} ({which})")
     print(f"load average (1 min) before / after: {load[0]:.2f} / {load[-1]:.2f}")
     return 0
 
