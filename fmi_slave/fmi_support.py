@@ -54,7 +54,7 @@ import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 EXIT_HOOKED: set = set()  # binaries whose exit hook is registered (per process)
@@ -70,6 +70,7 @@ UNITS = {"m": ({"m": 1}, 1.0), "m/s": ({"m": 1, "s": -1}, 1.0),
          "s": ({"s": 1}, 1.0), "km/h": ({"m": 1, "s": -1}, 1 / 3.6),
          "N s2/m2": ({"kg": 1, "m": -1}, 1.0), "-": ({}, 1.0)}
 _UNIT_RE = re.compile(r"\[([^\[\]]*)\]\s*$")
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}   # FMI 2.0 names
 
 INSTANTIATED, INITIALIZATION, INITIALIZED, TERMINATED = (
     "instantiated", "initialization mode", "initialized", "terminated")
@@ -197,6 +198,22 @@ class SlaveSupport(Fmi2Slave):
                 and var.variability != Fmi2Variability.constant):
             var.setter = lambda value: setattr(ref(), name, value)
         super().register_variable(var, nested=False)
+
+    def register_table(self, rows, getters: dict) -> None:
+        """Register the variables of a contract table in its order, so that a variable's value
+        reference is its row index. rows: (name, causality, variability, type, unit, start,
+        description) with FMI 2.0 names (the contract modules' ``variables()``); the attribute
+        ``name`` starts at ``start`` (None: the slave has set it), the description ends with
+        "[unit]", outputs are initial = exact; getters: name -> getter, where not the attribute.
+        Variability "continuous", FMI's default, is left out of the model description."""
+        for name, causality, variability, vtype, unit, start, description in rows:
+            if start is not None:
+                setattr(self, name, start)
+            self.register_variable(_TYPES[vtype](
+                name, causality=Fmi2Causality[causality], getter=getters.get(name),
+                variability=None if variability == "continuous" else Fmi2Variability[variability],
+                initial=Fmi2Initial.exact if causality == "output" else None,
+                description=f"{description} [{unit}]"))
 
     def to_xml(self, model_options: dict = dict()) -> Element:   # noqa: B006 (base signature)
         """The model description, with a unit on every Real variable, UnitDefinitions, and the

@@ -18,12 +18,10 @@ import math
 import operator
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
 
-from fmu_catenary.contract import N_MAX, F_contact, vy, y
+from fmu_catenary.contract import N_MAX, F_contact, variables, vy, y
 from fmu_catenary.line import LineModel, PenaltyHeads, as_line, build_model, load_description
 from fmu_catenary.fmi_support import F_MAX_N, INITIALIZATION, SlaveSupport, check_value, hook_exit
-
 
 
 class ModalCatenary(SlaveSupport):
@@ -37,39 +35,10 @@ class ModalCatenary(SlaveSupport):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.catenary_file = ""
-        self.f_cutoff_hz = 60.0
-        self.n_pantographs = 1
-        for k in range(1, N_MAX + 1):
-            setattr(self, f"x_{k}", 0.0)
-            setattr(self, f"F_{k}", 0.0)
-            setattr(self, f"w_{k}", 0.0)
-            setattr(self, f"v_{k}", 0.0)
-            setattr(self, f"x0_{k}", 0.0)
-            setattr(self, f"F_static_{k}", 0.0)
-            setattr(self, f"k_static_{k}", 0.0)
-            setattr(self, f"y_{k}", 0.0)
-            setattr(self, f"vy_{k}", 0.0)
-            for name in (f"F_contact_{k}", f"F_contact_{k}_wire1", f"F_contact_{k}_wire2",
-                         f"F_contact_{k}_next"):
-                setattr(self, name, 0.0)
-        self.contact_on_catenary = False
-        self.contact_stiffness = 50e3
-        self._F_out_names = {n: [F_contact(k, w) for w in ("", "_wire1", "_wire2")
+        self._F_out_names = {n: [F_contact(k, part) for part in ("", "_wire1", "_wire2")
                                  for k in range(1, n + 1)] for n in range(1, N_MAX + 1)}
         self._F_prev = None      # total forces of the previous communication point
-        self.extrapolate_heads = False
         self._y_hist = None      # (heads y_k, dt) of the last catenary-side contact step
-        self.uplift_start_m = 0.0
-        self.uplift_end_m = 1.0e9
-        self.uplift_max = 0.0
-        self.n_slack = 0
-        self.n_slack_real = 0.0
-        self.section_start = 0.0
-        self.section_end = 0.0
-        self.wave_speed = 0.0
-        self.n_modes_contact = 0
-        self.n_modes_messenger = 0
         # output names for n contact points: w_1..w_n, v_1..v_n
         self._wv_names = {n: [f"w_{k}" for k in range(1, n + 1)] + [f"v_{k}" for k in range(1, n + 1)]
                           for n in range(1, N_MAX + 1)}
@@ -83,125 +52,10 @@ class ModalCatenary(SlaveSupport):
         self._model = None
         self._built_with = None
         self._time = 0.0
-
-        self.register_variable(String(
-            "catenary_file", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description="path of a catenary TOML file (relative: to the host's working "
-                        "directory); empty = built-in EN 50318:2002 reference catenary [-]"))
-        self.register_variable(Real(
-            "f_cutoff_hz", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description="highest natural frequency of the wire modes kept [Hz]"))
-        self.register_variable(Integer(
-            "n_pantographs", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description=f"number of contact points k = 1..n served, 1-{N_MAX} [-]"))
-        self.register_variable(Real(
-            "uplift_start_m", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description="registration arms at x >= uplift_start_m count for uplift_max [m]"))
-        self.register_variable(Real(
-            "uplift_end_m", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description="registration arms at x <= uplift_end_m count for uplift_max [m]"))
-        for k in range(1, N_MAX + 1):
-            self.register_variable(Real(
-                f"x_{k}", causality=Fmi2Causality.input,
-                description=f"position of pantograph {k} along the section at the end of the "
-                            f"step [m]"))
-            self.register_variable(Real(
-                f"F_{k}", causality=Fmi2Causality.input,
-                description=f"contact force of pantograph {k} on the contact wire at the end of "
-                            f"the step, upward positive; |F_{k}| <= {F_MAX_N:g} N [N]"))
-        for k in range(1, N_MAX + 1):
-            self.register_variable(Real(
-                f"w_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-                getter=self._output_getter(f"w_{k}"),
-                description=f"contact-wire height at x_{k} relative to the nominal height "
-                            f"(static sag included), upward positive [m]"))
-            self.register_variable(Real(
-                f"v_{k}", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-                getter=self._output_getter(f"v_{k}"),
-                description=f"vertical velocity of the contact wire at x_{k}, upward positive "
-                            f"[m/s]"))
-        self.register_variable(Real(
-            "uplift_max", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-            description="largest uplift of the contact wire over its static height at the "
-                        "registration arms within [uplift_start_m, uplift_end_m], now [m]"))
-        for name, what in (("section_start", "first support of the section [m]"),
-                           ("section_end", "last support of the section [m]"),
-                           ("wave_speed", "wave speed sqrt(T/rhoA) of the contact wire [m/s]")):
-            self.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-                                        description=what))
-        for name, wire in (("n_modes_contact", "contact wire"), ("n_modes_messenger", "messenger")):
-            self.register_variable(Integer(
-                name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-                variability=Fmi2Variability.discrete,
-                description=f"number of {wire} modes below f_cutoff_hz [-]"))
-        self.register_variable(Integer(
-            "n_slack", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-            variability=Fmi2Variability.discrete,
-            description="number of droppers at their compression limit, now [-]"))
-        self.register_variable(Real(
-            "n_slack_real", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-            description="n_slack as a Real, so that one fmi2GetReal reads it with w_k and "
-                        "uplift_max [-]"))
-        for k in range(1, N_MAX + 1):      # registered last: the earlier references stay
-            for name, doc in (
-                    (f"x0_{k}", f"start position of contact point {k}, used when x_{k} is not "
-                                f"set before exitInitializationMode [m]"),
-                    (f"F_static_{k}", f"static law of pantograph {k}, used when > 0 (then in "
-                                      f"place of an F_{k} set during initialisation) or when "
-                                      f"F_{k} is not set before exitInitializationMode: the "
-                                      f"catenary starts in "
-                                      f"joint static equilibrium with the force F_static_{k} - "
-                                      f"k_static_{k} w_{k} (its static contact force against a "
-                                      f"rigid wire at height w_{k}); 0 <= F_static_{k} <= "
-                                      f"{F_MAX_N:g} N [N]"),
-                    (f"k_static_{k}", f"static stiffness of pantograph {k}'s law (see "
-                                      f"F_static_{k}), >= 0 [N/m]")):
-                self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                            variability=Fmi2Variability.fixed, description=doc))
-        # catenary-side contact and lines (registered after the above: their references stay)
-        self.register_variable(Boolean(
-            "contact_on_catenary", causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-            description="true: inputs y_k (head heights), the penalty contact is solved here and "
-                        "F_contact_k is its force; false: inputs F_k [-]"))
-        self.register_variable(Real(
-            "contact_stiffness", causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-            description="penalty contact stiffness per wire k_c; with F_k inputs it shares a "
-                        "force among the wires of an overlap [N/m]"))
-        for k in range(1, N_MAX + 1):
-            self.register_variable(Real(
-                f"y_{k}", causality=Fmi2Causality.input,
-                description=f"head height of pantograph {k} at the end of the step, relative to "
-                            f"the nominal contact-wire height, upward positive; used when "
-                            f"contact_on_catenary = true [m]"))
-            self.register_variable(Real(
-                f"vy_{k}", causality=Fmi2Causality.input,
-                description=f"head velocity of pantograph {k}: the head height at the end of the "
-                            f"step is taken as y_{k} + vy_{k} h; connect it when the master gives "
-                            f"y_{k} of the step's start (Jacobi), leave it 0 when y_{k} is that of "
-                            f"the step's end [m/s]"))
-        for k in range(1, N_MAX + 1):
-            for name, what in ((f"F_contact_{k}", "total contact force"),
-                               (f"F_contact_{k}_wire1", "contact force on the first wire reached "
-                                                        "(along the line)"),
-                               (f"F_contact_{k}_wire2", "contact force on the second wire reached "
-                                                        "(in an overlap; else 0)"),
-                               (f"F_contact_{k}_next", "F_contact_k extrapolated linearly to the "
-                                                       "next communication point (2 F(t) - F(t-h)), "
-                                                       "for a Jacobi master's pantograph input")):
-                self.register_variable(Real(
-                    name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-                    getter=self._output_getter(name),
-                    description=f"{what} of pantograph {k} at the end of the step, upward on "
-                                f"the wire [N]"))
-        self.register_variable(Boolean(   # registered after the above: their references stay
-            "extrapolate_heads", causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-            description="with contact_on_catenary: true takes the head height at the end of the "
-                        "step as y_k + h (y_k - y_k_prev) / h_prev, extrapolated from the last two "
-                        "inputs (for a master that gives y_k of the step's start, with no vy_k "
-                        "connection); false (default) takes y_k + vy_k h [-]"))
+        # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
+        static = self._wv_names[N_MAX] + [F_contact(k, part) for k in range(1, N_MAX + 1)
+                                          for part in ("", "_wire1", "_wire2", "_next")]
+        self.register_table(variables(F_MAX_N), {name: self._output_getter(name) for name in static})
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------

@@ -10,24 +10,11 @@ from __future__ import annotations
 import math
 import weakref
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Real
-
 from fmu_pantograph import LumpedPantograph as _Core
 from fmu_pantograph import PantographParams, load_pantograph
 from fmu_pantograph.contract import CORE_PARAMETERS as _CORE_PARAMS
-from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS
+from fmu_pantograph.contract import FORCE_NEXT, OUTPUTS, W_MAX_M, variables
 from fmu_pantograph.fmi_support import F_MAX_N, SlaveSupport, check_value, hook_exit
-
-W_MAX_M = 3.0   # largest |w_wire| accepted [m]: a pantograph's whole working range
-_UNITS = {"m1": "kg", "k1": "N/m", "c1": "N s/m", "m2": "kg", "k2": "N/m", "c2": "N s/m",
-          "m3": "kg", "k3": "N/m", "c3": "N s/m"}
-_DOC = {
-    "m1": "head mass (stage 1)", "k1": "head suspension stiffness, stage 1 to 2",
-    "c1": "head suspension damping, stage 1 to 2", "m2": "stage 2 (frame) mass",
-    "k2": "stage 2 stiffness (to ground if m3 = 0, else to stage 3)", "c2": "stage 2 damping",
-    "m3": "stage 3 mass (0 = two stages)", "k3": "stage 3 stiffness to ground",
-    "c3": "stage 3 damping to ground",
-}
 
 
 class LumpedPantograph(SlaveSupport):
@@ -41,84 +28,17 @@ class LumpedPantograph(SlaveSupport):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         ref = load_pantograph(None)
-        for name in _CORE_PARAMS:
+        for name in _CORE_PARAMS:        # their start: the reference pantograph's values
             setattr(self, name, float(getattr(ref, name)))
-        self.x0 = 0.0
-        self.contact_stiffness = DEFAULT_CONTACT_STIFFNESS
-        self.internal_contact = True      # alone, it rests against a wire at w_wire = 0
-        self.extrapolate_wire = True
         self._w_hist = None               # (w_wire, dt) of the last internal-contact step
-        self.F_contact_next = 0.0
         self._F_before = None             # F_contact at the start of the last step [N]
-        self.w_wire = 0.0
-        self.F_contact_in = 0.0
-        self.x = 0.0
-        self.y_head = 0.0
-        self.v_head = 0.0
-        self.F_contact = 0.0
         self._core = None
         self._seat_pending = False
         self._t_start = 0.0
         self._time = 0.0
-
-        def par(name, doc, unit):
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.fixed,
-                                        description=f"{doc} [{unit}]"))
-
-        for name in _CORE_PARAMS[:9]:
-            par(name, _DOC[name], _UNITS[name])
-        par("F_static", "static uplift force on the lowest stage", "N")
-        par("c_aero", "aerodynamic uplift coefficient, F = c_aero v^2 on the lowest stage",
-            "N s2/m2")
-        par("speed_kmh", "train speed, x = x0 + v t", "km/h")
-        par("x0", "position along the section at the start time", "m")
-        par("contact_stiffness", "penalty contact stiffness k_c (also used for the static start)",
-            "N/m")
-        self.register_variable(Boolean(
-            "internal_contact", causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-            description="true (default: alone, the FMU rests against a wire at w_wire = 0): "
-                        "F_contact = k_c max(0, y_head - w_wire) solved in the step; false: "
-                        "F_contact = F_contact_in [-]"))
-        self.register_variable(Real(
-            "w_wire", causality=Fmi2Causality.input,
-            description=f"contact-wire height under the head, upward positive; |w_wire| <= "
-                        f"{W_MAX_M:g} m [m]"))
-        self.register_variable(Real(
-            "F_contact_in", causality=Fmi2Causality.input,
-            description=f"contact force on the head at the end of the step (>= 0 pushes the head "
-                        f"down), used when internal_contact = false; |F_contact_in| <= "
-                        f"{F_MAX_N:g} N [N]"))
-        for name, doc in (("x", "position along the section, x0 + v t [m]"),
-                          ("y_head", "head height, upward positive [m]"),
-                          ("v_head", "head vertical velocity, upward positive [m/s]"),
-                          ("F_contact", "contact force between head and wire at the end of the "
-                                        "step (>= 0: pressing) [N]")):
-            self.register_variable(Real(name, causality=Fmi2Causality.output,
-                                        initial=Fmi2Initial.exact, description=doc,
-                                        getter=self._output_getter(name)))
-        for i, (name, doc) in enumerate((   # registered last: the earlier references stay
-                ("F_static_contact", "static law: static contact force against a rigid wire at "
-                                     "the nominal height, for the catenary's F_static_k [N]"),
-                ("k_static", "static law: decrease of the static contact force per metre of "
-                             "wire height, for the catenary's k_static_k [N/m]"))):
-            self.register_variable(Real(name, causality=Fmi2Causality.calculatedParameter,
-                                        variability=Fmi2Variability.fixed, description=doc,
-                                        getter=self._law_getter(i)))
-        self.register_variable(Boolean(     # registered last: the earlier references stay
-            "extrapolate_wire", causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-            description="with internal_contact: true (default) meets the wire at the end of the "
-                        "step at w_wire + h (w_wire - w_wire_prev) / h_prev, its height "
-                        "extrapolated along the head's path from the last two inputs (the "
-                        "coupling error is then second order in h); false holds it at w_wire [-]"))
-        self.register_variable(Real(
-            "F_contact_next", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
-            getter=self._output_getter("F_contact_next"),
-            description="F_contact extrapolated to the end of the next step, max(0, 2 F(t) - "
-                        "F(t - h)): the catenary's F_k input for a Jacobi master, which steps "
-                        "the catenary from t to t + h with the values of t [N]"))
+        getters = {name: self._output_getter(name) for name in OUTPUTS + (FORCE_NEXT,)}
+        getters.update(F_static_contact=self._law_getter(0), k_static=self._law_getter(1))
+        self.register_table(variables(F_MAX_N), getters)
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
