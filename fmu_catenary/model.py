@@ -740,14 +740,6 @@ class CatenaryModel:
         n_p = len(P)
         return r[:n_p, 0] + ws, r[:n_p, 1], r[n_p:, 0]
 
-    def dropper_forces(self):
-        """Tension in every dropper [N] (positive = tension)."""
-        e = self.B_drop @ self._X[0]
-        T = self.T0 + self.cat.droppers.stiffness_N_per_m * e
-        if np.any(self.c_drop):
-            T = T + self.c_drop * (self.B_drop @ self._X[1])
-        return T + self.g_slack
-
     @property
     def n_slack(self) -> int:
         """Droppers at their compression limit now."""

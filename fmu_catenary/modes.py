@@ -28,14 +28,6 @@ def characteristic(a, l, T, EI):
     return 2 * a * b * (sech - np.cos(a * l)) + (b * b - a * a) * np.sin(a * l) * np.tanh(bl)
 
 
-def omega_of(a, T, EI, rhoA):
-    """Angular eigenfrequency [rad/s] for trig wavenumber ``a`` [1/m]."""
-    b = math.sqrt(a * a + T / EI) if EI > 0 else None
-    if EI == 0:
-        return a * math.sqrt(T / rhoA)
-    return a * b * math.sqrt(EI / rhoA)
-
-
 class BeamModes:
     """Mass-normalised clamped-clamped modes of one tensioned beam, up to ``f_cutoff_hz``.
 

@@ -23,15 +23,6 @@ def builtin_pantograph(params: dict, speed_kmh: float):
     return load_pantograph(None).replace(speed_kmh=speed_kmh, **over), k_c
 
 
-def solve_penalty(y_free, comp, w_free, C, k_c):
-    """End-of-step contact forces F >= 0 of penalty springs k_c between heads and wire.
-
-    Head k: y = y_free + comp*F (comp < 0); wire: w = w_free + C @ F. F = k_c max(0, y - w).
-    Solved exactly by an active-set loop (the matrix is an M-matrix-like SPD system).
-    """
-    return solve_contacts(y_free, comp, np.arange(len(y_free)), w_free, C, k_c)
-
-
 def check_monolithic(scenario) -> None:
     """The monolithic reference steps the built-in pantograph core: any other pantograph FMU is
     an InputError naming it (never substituted)."""
@@ -78,9 +69,10 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
     wall0 = time.perf_counter()
     every = max(1, n // 100)
     y_free, comp = np.zeros(len(pants)), np.zeros(len(pants))
+    heads = np.arange(len(pants))     # one contact point per head
 
     def contact(w_free, C):
-        return solve_penalty(y_free, comp, w_free, C, k_c)
+        return solve_contacts(y_free, comp, heads, w_free, C, k_c)
 
     if isinstance(model, LineModel):        # contact points per (pantograph, wire)
         contact = PenaltyHeads(y_free, comp, k_c)
