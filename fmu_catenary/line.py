@@ -320,7 +320,6 @@ class LineModel:
         self.sections = [CatenaryModel(s.catenary, f_cutoff_hz, n_pantographs) for s in line.sections]
         self.n_pantographs, self.k_split, self.t_left_s = n_pantographs, float(k_split), float(t_left_s)
         self.start = np.array([s.start_m for s in line.sections])
-        ns = len(self.sections)
         # reach of each wire along the line: first to last support, and the extra spans at the
         # two line ends (an overlap end's wire goes up to its anchor: not reachable)
         self.reach = np.array([[s.start_m, s.end_m] for s in line.sections])
