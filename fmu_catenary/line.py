@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .contract import DEFAULT_CONTACT_STIFFNESS, DEFAULT_F_CUTOFF_HZ
 from .description import Catenary, CatenaryInputError, _check_geometry, catenary_from_dict, load_catenary
 from .model import CatenaryModel
 from .resources import check as check_resources
@@ -312,8 +313,8 @@ class LineModel:
     section at every step (tests/test_line.py).
     """
 
-    def __init__(self, line: Line, f_cutoff_hz: float = 60.0, n_pantographs: int = 1,
-                 k_split: float = 50e3, t_left_s: float = 0.5):
+    def __init__(self, line: Line, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1,
+                 k_split: float = DEFAULT_CONTACT_STIFFNESS, t_left_s: float = 0.5):
         self.line = line
         check_resources([s.catenary for s in line.sections], f_cutoff_hz, n_pantographs,
                         where=f"{line.source}: f_cutoff_hz = {f_cutoff_hz!r}")   # all at once
@@ -607,7 +608,7 @@ class LineModel:
         self.F_wire = np.array(state["F_wire"], dtype=float).reshape(-1, 2)
 
 
-def build_model(desc, f_cutoff_hz: float = 60.0, n_pantographs: int = 1, **line_options):
+def build_model(desc, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1, **line_options):
     """CatenaryModel for a catenary, LineModel for a line (``line_options``: LineModel's)."""
     if isinstance(desc, Line):
         return LineModel(desc, f_cutoff_hz, n_pantographs, **line_options)

@@ -47,6 +47,7 @@ import numpy as np
 import scipy.linalg
 
 from . import setup_cache, threads
+from .contract import DEFAULT_F_CUTOFF_HZ
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
 from .resources import check as check_resources
@@ -431,7 +432,7 @@ class CatenaryModel:
     fraction)`` receives the stages of a set-up that is computed (default: lines on a terminal
     when it takes more than about 2 s)."""
 
-    def __init__(self, cat: Catenary, f_cutoff_hz: float = 60.0, n_pantographs: int = 1, *,
+    def __init__(self, cat: Catenary, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1, *,
                  progress=None):
         if not (isinstance(n_pantographs, int) and 1 <= n_pantographs <= 4):
             raise CatenaryInputError(f"n_pantographs = {n_pantographs!r}: must be an integer 1-4")

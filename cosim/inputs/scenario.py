@@ -94,7 +94,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fmu_catenary.contract import N_MAX
+from fmu_catenary.contract import DEFAULT_F_CUTOFF_HZ, N_MAX
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, OVERRIDABLE
 
 from cosim.errors import InputError
@@ -126,7 +126,6 @@ DEFAULT_MACRO_STEP_S = 0.5e-3
 #: Accepted macro steps [s], the step bounds the FMUs accept (finer steps resolve nothing the
 #: modes below any affordable cutoff carry; coarser ones miss the dropper spacing at speed).
 MACRO_STEP_BOUNDS_S = (1e-7, 1.0)
-DEFAULT_F_CUTOFF_HZ = 60.0
 BUILTIN = "builtin"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 
