@@ -296,7 +296,9 @@ class Master:
         for obs in self.observers:
             obs.attach(self)
 
-    def _index_of(self, slave: str, var: str) -> int:
+    def index_of(self, slave: str, var: str) -> int:
+        """Index of slave.var in the array of values the master reads (ValueError if it does not
+        read it)."""
         try:
             return self._yindex[(slave, var)]
         except KeyError:
@@ -316,7 +318,7 @@ class Master:
 
     def value(self, slave: str, var: str) -> float:
         """Current value of a variable the master reads (after the last step / exit of init)."""
-        return float(self._values[self._index_of(slave, var)])
+        return float(self._values[self.index_of(slave, var)])
 
     # ------------------------------------------------------------------- helpers (loop)
     def _fill_inputs(self, p: _Plan, t: float, init: Mapping | None = None) -> None:

@@ -62,11 +62,11 @@ class Recorder:
         var_cols, var_idx, exprs = [], [], []
         for col, s in enumerate(self.signals):
             if isinstance(s, Expr):
-                exprs.append((col, s, np.array([master._index_of(*src) for src in s.sources],
+                exprs.append((col, s, np.array([master.index_of(*src) for src in s.sources],
                                                dtype=np.intp)))
             else:
                 var_cols.append(col)
-                var_idx.append(master._index_of(*s))
+                var_idx.append(master.index_of(*s))
         self._var_cols = np.array(var_cols, dtype=np.intp)
         self._var_idx = np.array(var_idx, dtype=np.intp)
         self._contiguous = bool(len(var_cols) == len(self.signals))

@@ -204,7 +204,7 @@ class PositionCheck:
         self._checks: list = []
 
     def attach(self, master) -> None:
-        self._checks = [(master._index_of(*s), p.x0, p) for s, p in zip(self.signals, self.links)]
+        self._checks = [(master.index_of(*s), p.x0, p) for s, p in zip(self.signals, self.links)]
 
     def start(self, planned_steps) -> None:
         pass
