@@ -214,11 +214,13 @@ def catenary_from_dict(data: dict, file: str = "<dict>") -> Catenary:
     parts["stitch_wires"] = tuple(_build(StitchWire, t, f"stitch_wire[{i}]", file)
                                   for i, t in enumerate(stitch))
     cat = Catenary(**parts, source=file)
-    _check_geometry(cat, file)
+    check_geometry(cat, file)
     return cat
 
 
-def _check_geometry(cat: Catenary, file: str) -> None:
+def check_geometry(cat: Catenary, file: str) -> None:
+    """CatenaryInputError naming file and key if the section, droppers or arms of cat do not
+    fit together (the checks of the assembled catenary, after those of each value)."""
     s, d = cat.section, cat.droppers
     if s.n_spans < 1:
         raise CatenaryInputError.at(file, "section.n_spans", s.n_spans, "must be >= 1")

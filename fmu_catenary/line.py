@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .contract import DEFAULT_CONTACT_STIFFNESS, DEFAULT_F_CUTOFF_HZ
-from .description import Catenary, CatenaryInputError, _check_geometry, catenary_from_dict, load_catenary
+from .description import Catenary, CatenaryInputError, check_geometry, catenary_from_dict, load_catenary
 from .model import CatenaryModel
 from .resources import check as check_resources
 
@@ -170,7 +170,7 @@ def line_from_dict(data: dict, file: str = "<dict>", directory=Path(".")) -> Lin
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise err(f"{p}.n_spans", n, "must be an integer >= 1")
             cat = replace(cat, section=replace(cat.section, n_spans=n))
-            _check_geometry(cat, file)
+            check_geometry(cat, file)
         sections.append(TensionSection(name, cat, float(start)))
     for a, b in zip(sections, sections[1:]):
         if not b.start_m > a.start_m:
@@ -236,7 +236,7 @@ def _with_rise(cat: Catenary, rise) -> Catenary:
     base = s.support_rise_mm or (0.0,) * (s.n_spans + 1)
     section = replace(s, support_rise_mm=tuple(a + b for a, b in zip(base, rise)))
     out = replace(cat, section=section)
-    _check_geometry(out, cat.source)
+    check_geometry(out, cat.source)
     return out
 
 
