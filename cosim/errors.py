@@ -1,4 +1,27 @@
-"""Input errors of the co-simulation master.
+"""The exceptions of ModalCat, and how the ``modalcat`` command ends on each.
+
+Bad input, exit status 2 (one line on stderr naming file, key and value)::
+
+    ValueError
+    ├── InputError                        (here) scenario, study, command line, FMU file
+    ├── fmu_catenary.CatenaryInputError   catenary or line file, f_cutoff_hz
+    │   └── fmu_catenary.ResourceError    the model would exceed the mode or memory limit
+    └── fmu_pantograph.PantographInputError   pantograph file or parameter
+
+The cores' errors cannot derive from :class:`InputError` (the cores import nothing of ``cosim``,
+and each FMU ships only its own core): the CLI catches the three as ``cosim.cli.BAD_INPUT``.
+
+A step that failed, exit status 1 (:class:`OperationError`; the CLI prints it on one line)::
+
+    RuntimeError
+    └── OperationError                    (here)
+        ├── cosim.engine.fmu_slave.FmuError   an FMU call failed or an FMU was used wrongly
+        └── cosim.fmus.build.BuildError       pythonfmu could not build the FMUs
+
+Others: ``cosim.process.signals.Interrupted`` (a ``KeyboardInterrupt``: SIGINT or SIGTERM,
+exit status 128 + signal number); ``cosim.process.tempdirs.OutputBusy`` (an ``OSError``: another
+run writes the output directory, reported as an InputError on the output key);
+``fmi_slave.fmi_support.HostError`` stays inside the FMUs (the host sees an FMI status).
 
 Every problem with a user-supplied file (scenario, catenary, pantograph, FMU) is raised as
 :class:`InputError`, a ``ValueError`` whose ``str`` is exactly one line::
@@ -17,7 +40,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["InputError", "format_value"]
+__all__ = ["InputError", "OperationError", "format_value"]
 
 _MISSING = object()
 _MAX_VALUE_CHARS = 80
@@ -81,3 +104,8 @@ class InputError(ValueError):
         parts.append(reason)
         return cls(": ".join(parts), file=file_s, key=key,
                    value=value if has_value else None, has_value=has_value, reason=reason)
+
+
+class OperationError(RuntimeError):
+    """A step failed for a reason other than bad input (an FMU call, the FMU build): exit
+    status 1 in the CLI, which prints the message naming what failed on one line."""
