@@ -66,6 +66,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from cosim.errors import OperationError
 from cosim.process import tempdirs
 from cosim.process.exit_guard import install_exit_guard
 
@@ -77,7 +78,7 @@ _TYPES = ("Real", "Integer", "Boolean", "String")
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
-class FmuError(RuntimeError):
+class FmuError(OperationError):
     """An FMU failed or was used wrongly.  One-line message naming the slave (and the time).
 
     Attributes: ``slave`` (instance name), ``time`` (float or None), ``variable`` (or None),

@@ -37,6 +37,7 @@ import tempfile
 import threading
 from pathlib import Path
 
+from cosim.errors import OperationError
 from cosim.process import tempdirs
 
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
@@ -61,7 +62,7 @@ for job in jobs:
 """
 
 
-class BuildError(RuntimeError):
+class BuildError(OperationError):
     """The FMU build failed; the message carries the builder's own error output."""
 
 
