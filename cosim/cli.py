@@ -11,9 +11,9 @@ from fmu_catenary import CatenaryInputError
 from fmu_catenary.resources import MEMORY_LIMIT_ENV
 from fmu_pantograph import PantographInputError
 
-from cosim.fmus.build import BuildError
-from cosim.errors import InputError
+from cosim.errors import InputError, OperationError
 
+#: The bad-input errors, exit status 2 (the exceptions and exit statuses: cosim/errors.py).
 BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 
@@ -267,7 +267,6 @@ def main(argv=None) -> int:
 
 def _failure(exc) -> int:
     """One line on stderr and the exit status for an exception that ends a command."""
-    from cosim.engine.fmu_slave import FmuError
     from cosim.process.signals import received_signal
     signum = received_signal()
     if signum is not None:    # whatever it became on its way (an FMU reports a failed call)
@@ -280,7 +279,7 @@ def _failure(exc) -> int:
     if isinstance(exc, KeyboardInterrupt):
         print("modalcat: interrupted", file=sys.stderr)
         return 130
-    if isinstance(exc, (FmuError, BuildError)):
+    if isinstance(exc, OperationError):     # FmuError, BuildError
         print(f"modalcat: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     raise exc
