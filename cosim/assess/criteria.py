@@ -15,6 +15,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from cosim.assess.figures import FIGURES
+
 __all__ = ["CriteriaSet", "criteria_sets", "find_set", "evaluate_criteria", "bound_value", "format_criteria"]
 
 DIRECTORY = Path(__file__).parent / "data"   # the shipped criteria sets
@@ -35,7 +37,6 @@ class CriteriaSet:
 def _load(path: Path) -> CriteriaSet:
     """Read and check one criteria file (a broken shipped file is a programming error)."""
     data = tomllib.loads(path.read_text(encoding="utf-8"))
-    from cosim.assess.figures import FIGURES
     crit = []
     for c in data["criterion"]:
         if c["figure"] not in FIGURES:

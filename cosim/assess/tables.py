@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from cosim.assess.figures import FIGURE_LABELS, FIGURE_UNITS, FIGURES, in_range
+from cosim.assess.criteria import format_criteria
 
 
 
@@ -50,7 +51,6 @@ def format_table(pantograph_figures, acceptance=None) -> str:
         raise ValueError("pantograph_figures is empty")
 
     if isinstance(acceptance, Mapping) and acceptance.get("kind") == "criteria":
-        from cosim.assess.criteria import format_criteria
         return format_table(pants) + "\n\n" + format_criteria(acceptance)
     rows = None
     title = None
