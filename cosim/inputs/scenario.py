@@ -98,6 +98,7 @@ from fmu_catenary.contract import DEFAULT_F_CUTOFF_HZ, N_MAX
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, OVERRIDABLE
 
 from cosim.errors import InputError
+from cosim.assess.criteria import criteria_sets
 
 __all__ = [
     "Simulation", "Pantograph", "Analysis", "Acceptance", "Output", "Scenario",
@@ -519,7 +520,6 @@ def _acceptance(r: _Reader, data: dict, sim: Simulation,
     if t is None:
         return Acceptance(None)
     p = "acceptance."
-    from cosim.assess.criteria import criteria_sets
     standard = r.string(t, "standard", p, None)
     cset = criteria_sets().get(standard) if standard else None
     r.keys(t, _ACCEPTANCE_KEYS + (tuple(cset.parameters) if cset else ()), p)

@@ -20,6 +20,7 @@ from cosim.process import tempdirs
 from cosim.errors import InputError
 from cosim.run.results import n_steps_for
 from cosim.inputs.scenario import check_against_catenary
+from cosim.run.monolithic import builtin_pantograph
 
 
 def check_scenario(scenario):
@@ -33,7 +34,6 @@ def check_scenario(scenario):
     start, end, wave_speed = extent(cat)
     check_against_catenary(scenario, wave_speed_mps=wave_speed,
                            section_start_m=start, section_end_m=end)
-    from cosim.run.monolithic import builtin_pantograph
     for k, p in enumerate(scenario.pantographs, start=1):
         if p.mapping is None:
             try:

@@ -21,6 +21,7 @@ from cosim.engine.observers import Recorder
 from cosim.errors import InputError
 from cosim.run.results import RunResult, n_steps_for
 from cosim.system.wiring import PositionCheck, open_system
+from cosim.inputs.scenario import check_against_catenary
 
 __all__ = ["CosimResult", "run_scenario_cosim", "DEFAULT_SECTION_END_M"]
 
@@ -121,7 +122,6 @@ def run_scenario_cosim(scenario, fmus: Mapping[str, Any] | None = None, progress
         if "section_end" in extra:
             section_end, source = float(extra["section_end"]), "fmu"
         if {"section_start", "section_end", "wave_speed"} <= set(extra):
-            from cosim.inputs.scenario import check_against_catenary
             check_against_catenary(scenario, wave_speed_mps=float(extra["wave_speed"]),
                                    section_start_m=float(extra["section_start"]),
                                    section_end_m=float(extra["section_end"]))
