@@ -37,7 +37,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from cosim.errors import OperationError
+from cosim.errors import InputError, OperationError
 from cosim.process import tempdirs
 
 __all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
@@ -243,7 +243,6 @@ def cached_fmus(cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
 def _uncached_fmus(base: Path, exc: OSError) -> dict[str, Path]:
     """Both FMUs built into a temporary directory of this process (removed at exit), when the
     cache cannot be written; one note on stderr.  Raises InputError if $TMPDIR fails too."""
-    from cosim.errors import InputError
     print(f"modalcat: note: FMU cache {base} not writable ({exc.strerror or exc}); building "
           "into a temporary directory (set XDG_CACHE_HOME to a writable directory to keep "
           "the build)", file=sys.stderr)

@@ -19,10 +19,13 @@ so that the documentation cannot drift from the FMUs; tests/test_ssp.py checks i
 """
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import sys
 from pathlib import Path
+
+from cosim.fmus.build import cached_fmus
 
 __all__ = ["variable_rows", "markdown_table", "update_doc", "doc_tables", "MARKER_RE"]
 
@@ -34,7 +37,7 @@ COLUMNS = ("variable", "causality", "variability", "type", "unit", "start", "des
 
 def variable_rows(fmu_path: str | os.PathLike) -> list[dict[str, str]]:
     """The table rows (all values str) of the FMU's model variables."""
-    from fmpy import read_model_description
+    from fmpy import read_model_description   # here: fmpy takes 0.1-0.6 s to import
     md = read_model_description(str(fmu_path), validate=False)
     types = {t.name: t for t in md.typeDefinitions}
     rows = []
@@ -106,7 +109,6 @@ def update_doc(doc_path: str | os.PathLike, fmus: dict[str, str | os.PathLike]) 
 
 
 def main(argv=None) -> int:
-    import argparse
     parser = argparse.ArgumentParser(prog="python -m cosim.fmus.vartable",
                                      description="Markdown variable table of an FMU")
     parser.add_argument("fmu", nargs="*", help="FMU file(s); with --update-doc default: "
@@ -118,7 +120,6 @@ def main(argv=None) -> int:
         if args.fmu:
             fmus = {Path(f).name: f for f in args.fmu}
         else:
-            from cosim.fmus.build import cached_fmus
             fmus = {p.name: p for p in cached_fmus().values()}
         names = update_doc(args.update_doc, fmus)
         print(f"{args.update_doc}: updated {', '.join(names) or 'nothing'}")
