@@ -14,6 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from fmu_catenary import load_catenary
+
+from cosim.run.monolithic import run_monolithic
+from cosim.run.results import n_steps_for
+
 __all__ = ["record_frames", "write_animation"]
 
 
@@ -23,9 +28,6 @@ def record_frames(scenario, n_frames: int = 60, grid_dx_m: float = 1.0):
     Returns (x_grid [m], times [s] (n_frames,), heights [m] (n_frames, len(x_grid)) relative to
     the nominal height, static sag included, pantograph positions [m] (n_frames, n_pant)) and the
     run result.  Frames are evenly spaced over the run."""
-    from fmu_catenary import load_catenary
-    from cosim.run.monolithic import run_monolithic
-    from cosim.run.results import n_steps_for
     cat = load_catenary(scenario.catenary_file)
     n_steps = n_steps_for(scenario, cat.section_length_m)
     every = max(1, n_steps // n_frames)
@@ -49,6 +51,7 @@ def record_frames(scenario, n_frames: int = 60, grid_dx_m: float = 1.0):
 
 def write_animation(path, scenario, n_frames: int = 60, fps: int = 10, dpi: int = 72) -> Path:
     """Write the GIF to ``path``; returns it."""
+    # here: matplotlib takes ~0.8 s to import, and only an animation needs it
     from matplotlib.animation import PillowWriter
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

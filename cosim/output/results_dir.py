@@ -2,10 +2,12 @@
 output directory atomically (cosim.process.tempdirs)."""
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import shutil
 from pathlib import Path
 
+import numpy as np
 
 from fmu_catenary.line import Line
 
@@ -60,7 +62,6 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
 def _window_uplift(result, analysis):
     """Uplift [m] per sample: the maximum over the steady arms in the analysis window (the
     co-simulation's catenary FMU reports that maximum already, as its one column)."""
-    import numpy as np
     u, sx = result.uplift, np.asarray(result.support_x, dtype=float)
     if u.shape[1] == 0:
         return None
@@ -73,7 +74,6 @@ def _window_uplift(result, analysis):
 
 def run_parameters(scenario, result) -> dict:
     """What a report sheet states about the run: {label: text}."""
-    import importlib.metadata
     sim, a = scenario.simulation, scenario.analysis
     try:
         version = importlib.metadata.version("modalcat")
