@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from fmu_catenary import contract as cat_contract
+from cosim.engine.fmu_slave import FmuSlave
 
 __all__ = ["static_state", "static_force", "equilibrium", "force_in_static", "PROBE_FORCE_N",
            "PROBE_HEIGHT_M"]
@@ -32,7 +33,6 @@ PROBE_HEIGHT_M = 0.05
 
 def _probe(p, inp: str, value: float, out: str) -> float:
     """Static output *out* of a fresh instance of p's FMU initialised with input *inp* = value."""
-    from cosim.engine.fmu_slave import FmuSlave
     s = FmuSlave(p.slave.path, f"{p.name}~static-probe")
     try:
         for var, val in p.parameters.items():

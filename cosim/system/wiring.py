@@ -57,6 +57,7 @@ from cosim.engine.computed import ContactLaw, Position
 from cosim.errors import InputError
 from cosim.engine.fmu_slave import FmuError, FmuSlave
 from cosim.system.static import equilibrium, force_in_static, static_state
+from cosim.fmus.build import cached_fmus
 
 __all__ = ["System", "PantographLink", "PositionCheck", "open_system", "fmu_path",
            "computed_by_master", "CATENARY_COMPONENT", "POSITION_TOLERANCE_M"]
@@ -349,7 +350,6 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
     ``scenario.simulation.master``.  Raises InputError for a problem with a user-given FMU or
     mapping; every instance is closed then."""
     if fmus is None:
-        from cosim.fmus.build import cached_fmus
         fmus = cached_fmus()
     sim = scenario.simulation
     ordering = ordering or sim.master
