@@ -2,14 +2,15 @@
 either tool and print the final values of every output connector."""
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
+from cosim.process.exit_guard import install_exit_guard
 from cosim.ssp.runners import run_with_fmpy, run_with_libcosim
 
 
 def _main(argv=None) -> int:
-    import argparse
     parser = argparse.ArgumentParser(prog="python -m cosim.ssp",
                                      description="run an SSP package exported by modalcat")
     parser.add_argument("tool", choices=("libcosim", "fmpy"))
@@ -21,7 +22,6 @@ def _main(argv=None) -> int:
                         help="fmpy only: keep fmpy's zeros on the inputs in step 1")
     parser.add_argument("--json", help="write the series to this JSON file")
     args = parser.parse_args(argv)
-    from cosim.process.exit_guard import install_exit_guard
     install_exit_guard()
     if args.tool == "fmpy":
         series = run_with_fmpy(args.ssp, args.steps, zero_start=args.zero_start)

@@ -65,6 +65,7 @@ import os
 import tempfile
 import tomllib
 import zipfile
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Mapping
 from xml.sax.saxutils import quoteattr
@@ -75,6 +76,11 @@ from fmu_catenary.line import extent, is_line
 
 from cosim.process import tempdirs
 from cosim.errors import InputError
+from cosim.inputs.scenario import Scenario, load_scenario
+from cosim.inputs.tomlwrite import toml_dumps
+from cosim.run.checks import check_scenario
+from cosim.run.results import n_steps_for
+from cosim.system.wiring import computed_by_master, open_system
 
 __all__ = ["export_ssp", "jacobi_step", "SSD_NAMESPACES"]
 
@@ -162,7 +168,6 @@ def _resource_name(path: Path, taken: dict[str, Path]) -> str:
 
 
 def _load(scenario) -> Any:
-    from cosim.inputs.scenario import Scenario, load_scenario
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
@@ -198,10 +203,6 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     Raises InputError (one line naming file, key, value) for a bad scenario, an output path that
     is not a writable ``.ssp`` file, and a pantograph that cannot be exported.
     """
-    from cosim.run.results import n_steps_for
-    from cosim.run.checks import check_scenario
-    from cosim.system.wiring import computed_by_master, open_system
-
     scenario = _load(scenario)
     out = Path(out_path).expanduser().absolute()
     if out.suffix.lower() != ".ssp":
@@ -265,7 +266,6 @@ def _write_catenary_copy(src: Path, dst: Path) -> None:
     if not is_line(data):
         dst.write_text(text, encoding="utf-8")
         return
-    from cosim.inputs.tomlwrite import toml_dumps
     for section in data["tension_section"]:
         f = section.get("file")
         if isinstance(f, str) and f != "builtin":
@@ -314,7 +314,6 @@ def _ssd_text(scenario, components, connections, stop: float, h: float) -> str:
     """The SystemStructure.ssd text: the system, a DefaultExperiment with the step (OSP
     annotation, read by libcosim) and the algorithm (modalcat annotation: Jacobi at h, and the
     scenario's own master and step)."""
-    from importlib.metadata import PackageNotFoundError, version
     try:
         tool = f"modalcat {version('modalcat')}"
     except PackageNotFoundError:

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import os
+import xml.etree.ElementTree as ET
 import zipfile
 from typing import Any
+
 from cosim.ssp.export import SSD_NAMESPACES
 
 
@@ -17,7 +19,6 @@ def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
             {variable: typed value}, "connectors": {name: (kind, type)}}},
          "connections": [(start element, start connector, end element, end connector)]}
     """
-    import xml.etree.ElementTree as ET
     with zipfile.ZipFile(ssp_path) as zf:
         root = ET.fromstring(zf.read("SystemStructure.ssd"))
     q = SSD_NAMESPACES
@@ -56,7 +57,7 @@ def fmpy_parameter_set(ssp_path: str | os.PathLike):
     hierarchical names ``component.variable`` and typed values: what
     ``fmpy.ssp.simulation.simulate_ssp(..., parameter_set=...)`` needs, because fmpy 0.3.32 does
     not apply the bindings itself (and would read "false" as true)."""
-    from fmpy.ssp.ssd import Parameter, ParameterSet
+    from fmpy.ssp.ssd import Parameter, ParameterSet   # here: fmpy takes 0.1-0.6 s to import
     info = read_ssd_parameters(ssp_path)
     ps = ParameterSet(name="modalcat")
     for comp, c in info["components"].items():
@@ -74,7 +75,7 @@ def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
     ``n_steps`` default: stop / step of the SSD.  See the module docstring for what this wrapper
     adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
     connectors unless ``zero_start``, an exact step count)."""
-    import fmpy.ssp.simulation as fsim
+    import fmpy.ssp.simulation as fsim   # here: fmpy takes 0.1-0.6 s to import
     info = read_ssd_parameters(ssp_path)
     starts = {(comp, name): value for comp, c in info["components"].items()
               for name, value in c["parameters"].items()
@@ -123,6 +124,8 @@ def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *
     ``fmpy_start=True``: feed the first step with zeros on every connected input, as fmpy's
     simulate_ssp does (an override manipulator during step 1), so the two tools can be
     compared sample by sample."""
+    # here: libcosimpy is an optional (test) dependency, and it segfaults in a process that
+    # has loaded ecospy: only this function loads it
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
