@@ -70,6 +70,9 @@ from cosim.errors import OperationError
 from cosim.process import tempdirs
 from cosim.process.exit_guard import install_exit_guard
 
+# fmpy (0.1-0.6 s to import) is imported in the functions that open an FMU: the master with
+# mock slaves, the monolithic path and a study's client never pay for it.
+
 __all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
            "CAUSALITIES", "uri_safe"]
 
