@@ -44,21 +44,38 @@ docs/studies.md).
 """
 from __future__ import annotations
 
+import atexit
 import csv
 import hashlib
 import io
 import json
+import logging
+import multiprocessing
 import os
+import shutil
 import sys
 import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from multiprocessing import forkserver
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from fmu_catenary import setup_cache
 
 from cosim.errors import InputError
 from cosim.assess.figures import FIGURES
 from cosim.study.variants import Study
 from cosim.process.files import atomic_write_text
+from cosim.engine.fmu_slave import cleanup_extracted
+from cosim.process import tempdirs
+from cosim.assess.evaluate import evaluate
+from cosim.inputs.scenario import load_scenario
+from cosim.run.checks import check_scenario
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.monolithic import run_monolithic
 
 __all__ = ["run_study", "run_variant", "format_summary", "start_fork_server"]
 
@@ -81,10 +98,6 @@ def _init_worker() -> None:
     catenary's shape-table blocks shared by the variants of one catenary, and a directory of
     its own, removed at exit (or at the teardown of a forked worker: _worker_cleanup_plugin)."""
     if not _WORKER_DIR:
-        import atexit
-        from threadpoolctl import threadpool_limits
-        from fmu_catenary import setup_cache
-        from cosim.process import tempdirs
         threadpool_limits(1)
         setup_cache.share_tables(WORKER_TABLES_MB)
         _WORKER_DIR.append(tempdirs.make_dir(tempfile.gettempdir(), WORKER_PREFIX))
@@ -93,8 +106,6 @@ def _init_worker() -> None:
 
 def _cleanup_worker() -> None:
     """Remove what a worker process wrote in $TMPDIR (its directory, the FMUs it unpacked)."""
-    import shutil
-    from cosim.engine.fmu_slave import cleanup_extracted
     cleanup_extracted()
     while _WORKER_DIR:
         shutil.rmtree(_WORKER_DIR.pop(), ignore_errors=True)
@@ -112,9 +123,6 @@ def run_variant(spec: dict) -> dict:
     t0 = time.perf_counter()
     _init_worker()
     try:
-        from cosim.run.checks import check_scenario
-        from cosim.assess.evaluate import evaluate
-        from cosim.inputs.scenario import load_scenario
         # variants with the same catenary share one catenary file in this process, so a
         # catenary set-up cache keyed on the file finds it again
         cat_text = spec["catenary_toml"]
@@ -126,10 +134,8 @@ def run_variant(spec: dict) -> dict:
         scenario = load_scenario(d / f"{spec['id']}.toml")
         check_scenario(scenario)
         if spec["monolithic"]:
-            from cosim.run.monolithic import run_monolithic
             result = run_monolithic(scenario)
         else:
-            from cosim.run.cosimulation import run_scenario_cosim
             result = run_scenario_cosim(scenario)
         figures, acceptance = evaluate(result, scenario)
         run = {k: v for k, v in result.run.items() if isinstance(v, (int, float, str))}
@@ -203,7 +209,6 @@ class _QuietClientLog:
     off the terminal until restore()."""
 
     def __init__(self):
-        import logging
         self._log = logging.getLogger("distributed.client")
         self._level = self._log.level
         self._log.setLevel(logging.CRITICAL)
@@ -219,8 +224,6 @@ def start_fork_server() -> bool:
     It imports in the background: call it early (``modalcat study`` does, before reading the
     study); the LocalCluster of run_study calls it anyway.  False where the platform has no
     fork server (the workers are then spawned)."""
-    import multiprocessing
-    from multiprocessing import forkserver
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return False
     multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
@@ -241,7 +244,7 @@ LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.work-stealing": False,
 def _worker_cleanup_plugin():
     """A Dask WorkerPlugin whose teardown is _cleanup_worker: a forked worker process ends with
     os._exit, which runs no atexit handler."""
-    from distributed import WorkerPlugin
+    from distributed import WorkerPlugin   # here: dask/distributed take ~1.4 s to import
 
     class Cleanup(WorkerPlugin):
         name = "modalcat-cleanup"
@@ -254,8 +257,8 @@ def _worker_cleanup_plugin():
 def _client(scheduler: str | None, n_workers: int | None):
     """(dask client, cluster or None): the given scheduler, or a LocalCluster with one
     single-threaded worker process per core, forked from the fork server (start_fork_server)."""
-    import dask
-    from distributed import Client, LocalCluster
+    import dask                   # here: dask/distributed take ~1.4 s to import, and only a
+    from distributed import Client, LocalCluster   # study run needs them
     if scheduler:
         try:
             return Client(scheduler, timeout=30), None
@@ -303,7 +306,7 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
     to use instead (left open).  The variants are submitted the longest first (most macro
     steps), so that the workers finish together.  ``progress(done, failed)`` is called as
     variants finish.  Returns the study.json document."""
-    from distributed import as_completed
+    from distributed import as_completed   # here: dask/distributed take ~1.4 s to import
     results = _finished(study) if study.out_dir.is_dir() else {}
     todo = [v for v in study.variants if v.id not in results]
     failed, lost = 0, None
@@ -401,7 +404,6 @@ def _document(study: Study, results: dict, wall_s: float) -> dict:
 
 
 def _percentiles(vals: list) -> dict:
-    import numpy as np
     a = np.asarray(vals, dtype=float)
     return {"P5": float(np.percentile(a, 5)), "P50": float(np.percentile(a, 50)),
             "P95": float(np.percentile(a, 95)), "min": float(a.min()), "max": float(a.max())}
@@ -449,7 +451,7 @@ def _write_results(study: Study, doc: dict, plot: bool = True) -> None:
     w.writerows(rows)
     atomic_write_text(study.out_dir / "study.csv", buf.getvalue())
     atomic_write_text(study.out_dir / "study.json", json.dumps(doc, indent=1) + "\n")
-    if plot:
+    if plot:       # here: study_plot imports matplotlib (~0.8 s)
         from cosim.output.study_plot import write_study_png
         write_study_png(study.out_dir / "study.png", study, doc)
 
