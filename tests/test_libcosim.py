@@ -61,7 +61,8 @@ _EMULATE = textwrap.dedent("""
     import sys
     import numpy as np
     from cosim.engine.fmu_slave import FmuSlave
-    from cosim.run.cosimulation import Master, Recorder
+    from cosim.engine.master import Master
+    from cosim.engine.observers import Recorder
     n, fmu_dir = int(sys.argv[1]), sys.argv[3]
     fm = {name: f"{fmu_dir}/{name}.fmu" for name in ("ModalCatenary", "LumpedPantograph")}
     cat = FmuSlave(fm["ModalCatenary"], "catenary")
