@@ -18,14 +18,19 @@ BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 
 def _run(args) -> int:
+    from cosim.inputs.overrides import overridden
     from cosim.process import tempdirs
-    from cosim.run.checks import check_output, check_scenario
-    from cosim.inputs.scenario import load_scenario
 
     if args.memory_limit_gb is not None:     # read by every model set-up of this process
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
     tempdirs.clean_temp_leftovers()
-    scenario = load_scenario(args.scenario)
+    with overridden(args.scenario, _settings(args)) as scenario:
+        return _run_scenario(args, scenario)
+
+
+def _run_scenario(args, scenario) -> int:
+    from cosim.process import tempdirs
+    from cosim.run.checks import check_output, check_scenario
     cat = check_scenario(scenario)
     if args.monolithic or args.compare_monolithic:
         from cosim.run.monolithic import check_monolithic
@@ -41,6 +46,12 @@ def _run(args) -> int:
         _matplotlib_config_dir()
     with lock:
         return _run_checked(args, scenario, cat, out)
+
+
+def _settings(args) -> dict:
+    """The ``--set KEY=VALUE`` options as {dotted key: value} (the last of a key wins)."""
+    from cosim.inputs.overrides import parse_assignment
+    return dict(parse_assignment(text) for text in args.set or ())
 
 
 def _matplotlib_config_dir() -> None:
@@ -68,74 +79,16 @@ def _matplotlib_config_dir() -> None:
     os.environ["MPLCONFIGDIR"] = str(tmp)
 
 
-def _catenary_input_error(exc, scenario):
-    """The catenary FMU refused its set-up: the core's own one-line reason if the catenary
-    description is the cause (the same message as on the --monolithic path), else None."""
-    if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
-        return None
-    from fmu_catenary import Catenary, CatenaryModel
-    from fmu_catenary.line import load_description
-    try:
-        desc = load_description(scenario.catenary_file)
-        if not isinstance(desc, Catenary):
-            return None
-        CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
-                      n_pantographs=len(scenario.pantographs))
-    except CatenaryInputError as cause:
-        return cause
-    return None
-
-
 def _run_checked(args, scenario, cat, out) -> int:
-    from cosim.assess.tables import format_table
-    from cosim.engine.fmu_slave import FmuError
-    from cosim.output.progress import Progress
-    from cosim.assess.evaluate import compare, evaluate, window_figures
-    from cosim.assess.tables import format_comparison
-    from cosim.output.results_dir import write_outputs
-
-    results = {}
-    if args.monolithic or args.compare_monolithic:
-        from cosim.run.monolithic import run_monolithic
-        bar = Progress("monolithic")
-        results["monolithic"] = run_monolithic(scenario, progress=bar)
-        bar.done()
-    if not args.monolithic:
-        from cosim.run.cosimulation import run_scenario_cosim
-        bar = Progress("co-simulation")
-        try:
-            results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
-                                                  dropper_x=cat.dropper_x,
-                                                  ordering=args.master)
-        except FmuError as exc:
-            cause = _catenary_input_error(exc, scenario)
-            if cause is not None:
-                raise cause from None
-            raise
-        bar.done()
-    main = results["monolithic" if args.monolithic else "cosim"]
-    figures, acceptance = evaluate(main, scenario)
-    if args.compare_monolithic:
-        mono_figs, _ = evaluate(results["monolithic"], scenario)
-        rows = compare(figures, mono_figs)
-        main.run["compare_monolithic"] = rows
-        main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
-    windows = window_figures(main, scenario, cat)
-    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat,
-                  windows=windows)
+    from modalcat.api import run_loaded
+    result = run_loaded(scenario, monolithic=args.monolithic,
+                        compare_monolithic=args.compare_monolithic, master=args.master,
+                        catenary=cat)
+    result.write(out, plot=not args.no_plot)
     if args.animate:
         from cosim.output.animation import write_animation
         write_animation(out / "animation.gif", scenario)
-    print(format_table(figures, acceptance))
-    for w in windows or ():
-        print(f"\n{w['name']}: {w['start_m']:g} - {w['end_m']:g} m")
-        print(format_table(w["pantographs"]))
-    if args.compare_monolithic:
-        print(format_comparison(main.run["compare_monolithic"]))
-    r = main.run
-    print(f"{r['master']}: {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
-          f"({r['real_time_factor']:.1f}x real time), {r['macro_steps']} steps of "
-          f"{r['macro_step_s'] * 1e3:g} ms; results in {out}")
+    print(f"{result.summary()}; results in {out}")
     return 0
 
 
@@ -152,10 +105,10 @@ def _build(args) -> int:
 
 
 def _export_ssp(args) -> int:
-    from cosim.inputs.scenario import load_scenario
+    from cosim.inputs.overrides import overridden
     from cosim.ssp.export import export_ssp, jacobi_step
-    scenario = load_scenario(args.scenario)
-    path = export_ssp(scenario, args.out)
+    with overridden(args.scenario, _settings(args)) as scenario:
+        path = export_ssp(scenario, args.out)
     _step, warning = jacobi_step(scenario)
     if warning:
         print(f"modalcat: warning: {warning}", file=sys.stderr)
@@ -203,12 +156,43 @@ def _positive_gb(text):
     return value
 
 
-def main(argv=None) -> int:
+#: exit statuses of every command (``modalcat --help`` and the README list them)
+EXIT_CODES = """exit status:
+  0    done (a failed acceptance is still 0; see --strict)
+  1    the run failed (an FMU or the build failed, a study variant failed)
+  2    bad input: one line on stderr naming the file, key and value; nothing written
+  3    --strict: a figure outside its acceptance range
+  4    the run finished but its result is implausible (not written as a result)
+  130  interrupted by SIGINT (Ctrl-C), 143 by SIGTERM; temporary files removed"""
+
+
+def _version() -> str:
+    """``modalcat 0.3.0 (FMU sources <hash>)``: the installed version and the hash of the sources
+    the FMUs are built from (the key of the FMU cache)."""
+    from cosim.fmus.build import source_hash
+    from modalcat import version
+    return f"modalcat {version()} (FMU sources {source_hash()})"
+
+
+def _set_option(parser) -> None:
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="change one key of the scenario, as a study's [[vary]] key "
+                        "(simulation.speed_kmh=300, pantograph.params.F_static=110, "
+                        "catenary.contact_wire.tension_N=22e3); VALUE is read as TOML; "
+                        "repeatable")
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="modalcat", description="Modal pantograph-catenary "
-                                     "dynamics: FMI co-simulation and EN 50318 validation.")
+                                     "dynamics: FMI co-simulation and EN 50318 validation.",
+                                     epilog=EXIT_CODES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("run", help="run a scenario file and report the EN 50318 figures")
+    p = sub.add_parser("run", help="run a scenario file and report the EN 50318 figures",
+                       epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    _set_option(p)
     p.add_argument("--out", help="output directory (default: the scenario's [output] dir)")
     p.add_argument("--monolithic", action="store_true",
                    help="step the physics cores directly (the reference), no FMUs")
@@ -240,8 +224,13 @@ def main(argv=None) -> int:
                        "connections, parameters) for libcosim, fmpy and other SSP tools")
     e.add_argument("scenario", help="scenario TOML file (see scenarios/)")
     e.add_argument("out", help="the .ssp file to write")
+    _set_option(e)
     e.set_defaults(func=_export_ssp)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
     from cosim.engine.fmu_slave import cleanup_extracted
     from cosim.process.signals import handle_signals, received_signal
     owns_process = argv is None     # the program itself, not a call from Python code

@@ -15,7 +15,7 @@ import numpy as np
 from cosim.assess.figures import FIGURE_LABELS, FIGURE_UNITS, FIGURES, in_range
 from cosim.process.files import atomic_write_bytes
 
-__all__ = ["write_metrics_json", "write_timeseries_csv", "write_report_png"]
+__all__ = ["write_report_png", "report_figure"]
 
 
 # --------------------------------------------------------------------------- helpers
@@ -54,10 +54,17 @@ def _limits(acceptance, name: str, figs) -> dict:
     return out
 
 
-def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=None,
-                     uplift_m=None, acceptance=None, title=None, parameters=None,
-                     dpi: int = 110, section_ends_m=(), overlaps_m=()) -> None:
-    """Write a one-figure report, one column per pantograph.
+def write_report_png(path, pantographs, **kwargs) -> None:
+    """Write the figure of :func:`report_figure` (same arguments) as a PNG file, atomically."""
+    buf = io.BytesIO()
+    report_figure(pantographs, **kwargs).savefig(buf, format="png")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def report_figure(pantographs, *, support_x=(), dropper_x=(), window_m=None,
+                  uplift_m=None, acceptance=None, title=None, parameters=None,
+                  dpi: int = 110, section_ends_m=(), overlaps_m=()):
+    """A one-figure report (a matplotlib ``Figure``), one column per pantograph.
 
     ``pantographs``: sequence of mappings with
       * ``name`` (str), ``x_m`` (position [m] per sample), ``F_N`` (raw contact force [N]);
@@ -77,7 +84,7 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
     Legends sit outside the plotting areas, so they hide no data.
 
     matplotlib is optional for the package: RuntimeError if it is not installed. Uses the Agg
-    canvas directly (no pyplot, no global backend switch). Atomic.
+    canvas directly (no pyplot, no global backend switch).
     """
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -209,6 +216,4 @@ def write_report_png(path, pantographs, *, support_x=(), dropper_x=(), window_m=
                           f"{acceptance.get('speed_kmh', '')} km/h", fontsize=9)
 
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97) if title else None)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    atomic_write_bytes(path, buf.getvalue())
+    return fig

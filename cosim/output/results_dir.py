@@ -11,7 +11,7 @@ from fmu_catenary.line import Line
 
 from cosim.assess.figures import lowpass_filter
 from cosim.output.files import write_metrics_json, write_timeseries_csv
-from cosim.output.report import write_report_png
+from cosim.output.report import report_figure, write_report_png
 from cosim.process import tempdirs
 from cosim.process.signals import raise_if_interrupted
 
@@ -36,25 +36,34 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
         cols["n_slack"] = result.n_slack.astype(float)
         write_timeseries_csv(tmp / "timeseries.csv", cols)
         if plot:
-            a = scenario.analysis
-            pants = [{"name": n, "x_m": result.x[:, k], "F_N": result.F[:, k],
-                      "F_filtered_N": lowpass_filter(result.t, result.F[:, k], a.lowpass_hz),
-                      "w_m": result.w[:, k], "figures": figures[k]}
-                     for k, n in enumerate(result.names)]
-            sx, dx = ((catenary.support_x, catenary.dropper_x) if catenary is not None
-                      else (result.support_x, result.dropper_x))
-            write_report_png(tmp / "report.png", pants, support_x=sx,
-                                    dropper_x=dx, window_m=(a.start_m, a.end_m),
-                                    uplift_m=_window_uplift(result, a), acceptance=acceptance,
-                                    title=f"{scenario.path.name}: {result.run.get('master')}",
-                                    parameters=run_parameters(scenario, result),
-                                    **_line_marks(catenary))
+            write_report_png(tmp / "report.png",
+                             **_report_arguments(result, scenario, figures, acceptance, catenary))
         raise_if_interrupted()
         tempdirs.replace_dir(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
+
+
+def run_report(result, scenario, figures, acceptance, catenary=None):
+    """The figure of report.png (a matplotlib ``Figure``); arguments as :func:`write_outputs`."""
+    return report_figure(**_report_arguments(result, scenario, figures, acceptance, catenary))
+
+
+def _report_arguments(result, scenario, figures, acceptance, catenary) -> dict:
+    """The arguments of :func:`cosim.output.report.report_figure` for a run."""
+    a = scenario.analysis
+    pants = [{"name": n, "x_m": result.x[:, k], "F_N": result.F[:, k],
+              "F_filtered_N": lowpass_filter(result.t, result.F[:, k], a.lowpass_hz),
+              "w_m": result.w[:, k], "figures": figures[k]}
+             for k, n in enumerate(result.names)]
+    sx, dx = ((catenary.support_x, catenary.dropper_x) if catenary is not None
+              else (result.support_x, result.dropper_x))
+    return dict(pantographs=pants, support_x=sx, dropper_x=dx, window_m=(a.start_m, a.end_m),
+                uplift_m=_window_uplift(result, a), acceptance=acceptance,
+                title=f"{scenario.path.name}: {result.run.get('master')}",
+                parameters=run_parameters(scenario, result), **_line_marks(catenary))
 
 
 def _window_uplift(result, analysis):

@@ -33,8 +33,9 @@ __all__ = ["owner_tag", "make_dir", "remove_dead", "file_mode", "replace_dir", "
            "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES"]
 
 #: prefixes of our temporary directories in $TMPDIR (extracted FMUs, FMU builds, matplotlib
-#: configuration when HOME is read-only, study workers)
-TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-", "modalcat-mpl-", "modalcat-worker-")
+#: configuration when HOME is read-only, study workers, a scenario changed by --set)
+TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-", "modalcat-mpl-", "modalcat-worker-",
+                 "modalcat-set-")
 _umask_lock = threading.Lock()
 
 

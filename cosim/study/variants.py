@@ -28,10 +28,8 @@ A study file (TOML; paths relative to it; unknown keys are an error)::
     [output]
     dir = "results/NAME"     # default results/<study file stem>, relative to the working dir
 
-Keys: ``simulation.*``, ``analysis.*``, ``acceptance.*`` as in a scenario;
-``pantograph.params.X`` / ``pantograph.x0_m`` (every pantograph) or ``pantograph.N.params.X``
-(the N-th, from 1); ``catenary.TABLE.KEY`` edits the catenary description (the base scenario's
-file, or the built-in one), e.g. ``catenary.contact_wire.tension_N``.  The height errors go to
+Keys: the dotted keys of :mod:`cosim.inputs.overrides` (``simulation.speed_kmh``,
+``pantograph.N.params.X``, ``catenary.TABLE.KEY``, ...).  The height errors go to
 the catenary's ``droppers.height_offsets_m`` (the dead-load initialisation then finds the dropper
 lengths that give that profile).
 
@@ -50,11 +48,11 @@ import json
 import math
 import os
 import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.errors import InputError
+from cosim.inputs.overrides import base_tables, read_toml, set_path
 from cosim.inputs.tomlwrite import toml_dumps
 
 
@@ -117,17 +115,6 @@ class Study:
         return "parameters"
 
 
-def _read_toml(path: Path, what: str) -> dict:
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError.at(str(path), reason=f"{what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError.at(str(path), reason=f"cannot read {what}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError.at(str(path), reason=f"TOML syntax error: {exc}") from None
-
-
 def _number(file, key, value, *, integer=False, positive=False, nonnegative=False):
     ok = isinstance(value, int if integer else (int, float)) and not isinstance(value, bool)
     if not ok or not math.isfinite(value):
@@ -158,36 +145,6 @@ def _values(file: str, where: str, t: dict) -> list:
         raise InputError.at(file, where + ".stop", stop, f"gives {n} values")
     integer = all(isinstance(t[k], int) for k in ("start", "stop", "step"))
     return [start + i * step if integer else float(start + i * step) for i in range(n)]
-
-
-def _set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> bool:
-    """Apply one dotted key to the raw scenario / catenary dicts; True if it is a catenary key."""
-    parts = key.split(".")
-    if parts[0] == "catenary":
-        if len(parts) != 3:
-            raise InputError.at(file, where, key, "catenary keys are catenary.TABLE.KEY")
-        table = cat.setdefault(parts[1], {})
-        if not isinstance(table, dict):
-            raise InputError.at(file, where, key, f"catenary table {parts[1]!r} is not a table")
-        table[parts[2]] = value
-        return True
-    if parts[0] == "pantograph":
-        pants = scen.get("pantograph", [])
-        rest = parts[1:]
-        if rest and rest[0].isdigit():
-            n = int(rest[0])
-            if not 1 <= n <= len(pants):
-                raise InputError.at(file, where, key, f"the base scenario has {len(pants)} pantograph(s)")
-            pants, rest = [pants[n - 1]], rest[1:]
-        if not rest or len(rest) > 2:
-            raise InputError.at(file, where, key, "pantograph keys are pantograph[.N].KEY or pantograph[.N].params.KEY")
-        for p in pants:
-            (p.setdefault("params", {}) if len(rest) == 2 else p)[rest[-1]] = value
-        return False
-    if len(parts) != 2:
-        raise InputError.at(file, where, key, "must be TABLE.KEY (simulation.speed_kmh, ...)")
-    scen.setdefault(parts[0], {})[parts[1]] = value
-    return False
 
 
 def _profile_offsets(file: str, csv_path: Path, dropper_x) -> list:
@@ -225,7 +182,7 @@ def _profile_offsets(file: str, csv_path: Path, dropper_x) -> list:
 def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
     """Read a study file and build (and check) every variant; raise InputError on bad input."""
     import numpy as np
-    from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
+    from fmu_catenary import CatenaryInputError
     from fmu_pantograph import PantographInputError
     from fmu_catenary.line import extent
     from cosim.run.results import n_steps_for
@@ -234,7 +191,7 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
 
     path = Path(path).expanduser().resolve()
     file = str(path)
-    data = _read_toml(path, "study file")
+    data = read_toml(path, "study file")
     for k, v in data.items():
         if k not in _STUDY_TABLES:
             raise InputError.at(file, k, v, "unknown table (allowed: " + ", ".join(_STUDY_TABLES) + ")")
@@ -250,15 +207,7 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
     mono = bool(st.get("monolithic", False)) if monolithic is None else monolithic
     base_path = (path.parent / st["scenario"]).resolve()
     load_scenario(base_path)                    # the base itself must be valid
-    base = _read_toml(base_path, "scenario file")
-    # make the base's paths absolute: variants are written elsewhere
-    cat_file = (base.get("catenary") or {}).get("file")
-    cat_path = None if cat_file in (None, "builtin") else (base_path.parent / cat_file).resolve()
-    base.pop("catenary", None)
-    for p in base.get("pantograph", []):
-        if p.get("fmu", "builtin") != "builtin":
-            p["fmu"] = str((base_path.parent / p["fmu"]).resolve())
-    base_cat = tomllib.loads((cat_path or Path(BUILTIN_CATENARY)).read_text(encoding="utf-8"))
+    base, base_cat, cat_path = base_tables(base_path)   # variants are written elsewhere
     if "acceptance" in data:
         base["acceptance"] = data["acceptance"]
 
@@ -311,7 +260,7 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
             for col, value in point.items():
                 _, keys, _, where = axis_of[col]
                 for key in keys:
-                    custom_cat |= _set_path(file, where + ".key", scen, cat, key, value)
+                    custom_cat |= set_path(file, where + ".key", scen, cat, key, value)
             if mc:
                 dropper_x = [i * cat["section"]["span_length_m"] + x for i in range(cat["section"]["n_spans"])
                              for x in cat["droppers"]["positions_m"]]

@@ -1,0 +1,259 @@
+"""The public Python API: :func:`run` a scenario, :func:`evaluate` any contact force.
+
+``modalcat run`` (cosim/cli.py) goes through :func:`run_loaded` too, so a script, a notebook
+and the command give the same figures bit for bit.  Units: SI (s, m, N), uplift in mm in the
+figures, speeds in km/h.
+"""
+from __future__ import annotations
+
+import types
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.assess import evaluate as assess
+from cosim.assess.tables import format_comparison, format_table
+from cosim.inputs.overrides import overridden
+from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
+                                   DEFAULT_LOWPASS_HZ, Acceptance, Analysis, Scenario)
+from cosim.run.results import RunResult
+
+__all__ = ["Result", "Assessment", "run", "run_loaded", "evaluate"]
+
+
+@dataclass(frozen=True)
+class Result:
+    """What a run gives.
+
+    ``figures``: one dict per pantograph, ``{"name", "mean_N", "std_N", "stat_max_N",
+    "stat_min_N", "max_N", "min_N", "uplift_max_mm", "loss_of_contact_pct"}`` (the
+    ``pantographs`` of metrics.json); ``acceptance``: the verdict ``{"standard", "speed_kmh",
+    "passed", "rows"}`` (None when the scenario names no standard); ``windows``: the figures per
+    overlap and section of a line (None for one catenary); ``series``: the time series
+    (:class:`cosim.run.results.RunResult`, one sample per macro step); ``comparison``: rows
+    against the monolithic reference (``compare_monolithic=True`` only).
+    """
+    scenario: Scenario
+    figures: list
+    acceptance: dict | None
+    series: RunResult
+    windows: list | None = None
+    comparison: list | None = None
+    catenary: Any = field(default=None, repr=False)   # the loaded catenary or line description
+
+    @property
+    def passed(self) -> bool | None:
+        """The acceptance verdict (None without a standard)."""
+        return None if self.acceptance is None else bool(self.acceptance["passed"])
+
+    @property
+    def t(self) -> np.ndarray:
+        """(n,) time [s]."""
+        return self.series.t
+
+    @property
+    def x(self) -> np.ndarray:
+        """(n, pantographs) position along the section [m]."""
+        return self.series.x
+
+    @property
+    def F(self) -> np.ndarray:
+        """(n, pantographs) raw contact force [N], upward on the wire."""
+        return self.series.F
+
+    @property
+    def w(self) -> np.ndarray:
+        """(n, pantographs) contact-wire height at the contact [m], upward from nominal."""
+        return self.series.w
+
+    @property
+    def y_head(self) -> np.ndarray:
+        """(n, pantographs) pantograph head height [m]."""
+        return self.series.y_head
+
+    @property
+    def uplift(self) -> np.ndarray:
+        """(n, columns) support uplift [m]: one column per registration arm at ``support_x``
+        (monolithic), or one column, the largest over the arms in the window (co-simulation)."""
+        return self.series.uplift
+
+    @property
+    def support_x(self) -> np.ndarray:
+        """Position of each ``uplift`` column [m] (the window centre for the co-simulation's)."""
+        return self.series.support_x
+
+    @property
+    def info(self) -> dict:
+        """The ``run`` object of metrics.json (wall_s, macro_step_s, master, ...)."""
+        return self.series.run
+
+    def summary(self) -> str:
+        """The text ``modalcat run`` prints: the figures and verdict, per window, the
+        comparison with the monolithic reference, and one line on the run."""
+        parts = [format_table(self.figures, self.acceptance)]
+        for w in self.windows or ():
+            parts.append(f"\n{w['name']}: {w['start_m']:g} - {w['end_m']:g} m\n"
+                         + format_table(w["pantographs"]))
+        if self.comparison:
+            parts.append(format_comparison(self.comparison))
+        r = self.info
+        parts.append(f"{r['master']}: {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
+                     f"({r['real_time_factor']:.1f}x real time), {r['macro_steps']} steps of "
+                     f"{r['macro_step_s'] * 1e3:g} ms")
+        return "\n".join(parts)
+
+    def plot(self):
+        """The report sheet of report.png as a matplotlib ``Figure`` (force, wire height and
+        uplift against position, the figures against their ranges)."""
+        from cosim.output.results_dir import run_report
+        return run_report(self.series, self.scenario, self.figures, self.acceptance,
+                          self.catenary)
+
+    def write(self, out_dir, *, plot: bool = True) -> Path:
+        """Write metrics.json, timeseries.csv and (``plot``) report.png into ``out_dir``,
+        replacing it atomically; returns its absolute path."""
+        from cosim.output.results_dir import write_outputs
+        from cosim.run.checks import check_output
+        out = check_output(str(out_dir), "<Python>", "out")
+        return write_outputs(out, self.series, self.scenario, self.figures, self.acceptance,
+                             plot=plot, catenary=self.catenary, windows=self.windows)
+
+
+def run(scenario, *, set: Mapping[str, Any] | None = None, monolithic: bool = False,
+        compare_monolithic: bool = False, master: str | None = None, out=None) -> Result:
+    """Run a scenario and assess it.
+
+    ``scenario``: a scenario TOML file (path) or a loaded :class:`cosim.inputs.scenario.Scenario`.
+    ``set``: {dotted key: value} changes of the file, as ``modalcat run --set`` and the ``key``
+    of a study's ``[[vary]]`` (``{"simulation.speed_kmh": 300, "catenary.contact_wire.tension_N":
+    22e3}``). ``monolithic``: step the physics cores directly (the reference, built-in
+    pantographs only) instead of the FMUs; ``compare_monolithic``: both, the co-simulation
+    assessed and compared. ``master``: "jacobi" or "gauss-seidel" instead of the scenario's
+    ``simulation.master``. ``out``: also write the results directory there.
+    Raises :class:`cosim.errors.InputError` (a ``ValueError``, one line naming file, key and
+    value) on bad input, before any work.
+    """
+    if isinstance(scenario, Scenario):
+        if set:
+            raise ValueError("set= changes a scenario file: pass its path, not a loaded Scenario")
+        result = run_loaded(scenario, monolithic=monolithic,
+                            compare_monolithic=compare_monolithic, master=master)
+    else:
+        with overridden(scenario, set or {}, where="set") as loaded:
+            result = run_loaded(loaded, monolithic=monolithic,
+                                compare_monolithic=compare_monolithic, master=master)
+    if out is not None:
+        result.write(out)
+    return result
+
+
+def run_loaded(scenario: Scenario, *, monolithic: bool = False, compare_monolithic: bool = False,
+               master: str | None = None, catenary=None) -> Result:
+    """:func:`run` for a loaded scenario; ``catenary``: its description if already checked
+    (:func:`cosim.run.checks.check_scenario`), else checked here."""
+    from cosim.engine.fmu_slave import FmuError
+    from cosim.output.progress import Progress
+    from cosim.run.checks import check_scenario
+
+    cat = check_scenario(scenario) if catenary is None else catenary
+    runs = {}
+    if monolithic or compare_monolithic:
+        from cosim.run.monolithic import check_monolithic, run_monolithic
+        check_monolithic(scenario)      # built-in pantographs only, refused before any work
+        bar = Progress("monolithic")
+        runs["monolithic"] = run_monolithic(scenario, progress=bar)
+        bar.done()
+    if not monolithic:
+        from cosim.run.cosimulation import run_scenario_cosim
+        bar = Progress("co-simulation")
+        try:
+            runs["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
+                                               dropper_x=cat.dropper_x, ordering=master)
+        except FmuError as exc:
+            cause = _catenary_input_error(exc, scenario)
+            if cause is not None:
+                raise cause from None
+            raise
+        bar.done()
+    series = runs["monolithic" if monolithic else "cosim"]
+    figures, acceptance = assess.evaluate(series, scenario)
+    comparison = None
+    if compare_monolithic:
+        mono_figures, _ = assess.evaluate(runs["monolithic"], scenario)
+        comparison = assess.compare(figures, mono_figures)
+        series.run["compare_monolithic"] = comparison
+        series.run["monolithic_wall_s"] = runs["monolithic"].run["wall_s"]
+    return Result(scenario=scenario, figures=figures, acceptance=acceptance, series=series,
+                  windows=assess.window_figures(series, scenario, cat), comparison=comparison,
+                  catenary=cat)
+
+
+def _catenary_input_error(exc, scenario):
+    """The catenary FMU refused its set-up: the core's own one-line reason if the catenary
+    description is the cause (the same message as on the monolithic path), else None."""
+    from fmu_catenary import Catenary, CatenaryInputError, CatenaryModel
+    from fmu_catenary.line import load_description
+    if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
+        return None
+    try:
+        desc = load_description(scenario.catenary_file)
+        if not isinstance(desc, Catenary):
+            return None
+        CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
+                      n_pantographs=len(scenario.pantographs))
+    except CatenaryInputError as cause:
+        return cause
+    return None
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """The figures of one contact force and their verdict (see :func:`evaluate`)."""
+    figures: dict
+    acceptance: dict | None
+
+    @property
+    def passed(self) -> bool | None:
+        return None if self.acceptance is None else bool(self.acceptance["passed"])
+
+    def table(self) -> str:
+        """The fixed-width table ``modalcat run`` prints."""
+        return format_table([self.figures], self.acceptance)
+
+
+def evaluate(t, x, F, *, uplift_m, support_x=None, standard: str | None = None,
+             speed_kmh: float | None = None, start_m: float = DEFAULT_ANALYSIS_START_M,
+             end_m: float = DEFAULT_ANALYSIS_END_M, lowpass_hz: float = DEFAULT_LOWPASS_HZ,
+             parameters: Mapping[str, float] | None = None, name: str = "P1") -> Assessment:
+    """Assess a contact force from any tool with ModalCat's own method (docs/evaluation.md).
+
+    ``t`` [s] uniform time grid, ``x`` [m] pantograph position, ``F`` [N] raw contact force
+    (1-D, one sample each); ``uplift_m`` [m]: the support uplift, either (n,) already the
+    largest over the registration arms in the window, or (n, supports) with ``support_x`` [m]
+    the position of each. Window ``start_m <= x <= end_m`` [m], low-pass ``lowpass_hz`` [Hz].
+    ``standard``: None (figures only), "EN 50318:2002" (needs ``speed_kmh`` 250 or 300) or a
+    criteria set ("TSI ENE AC", ...; ``parameters`` override the set's, e.g.
+    ``steady_arm_free_space_mm``). Raises ValueError for arrays, window or standard that do not
+    fit.
+    """
+    t, x, F = (np.asarray(a, dtype=float) for a in (t, x, F))
+    uplift = np.asarray(uplift_m, dtype=float)
+    if uplift.ndim == 1:                 # one column, kept by the window like the co-simulation's
+        uplift, support_x = uplift[:, None], [0.5 * (start_m + end_m)]
+    elif support_x is None:
+        raise ValueError("uplift_m with one column per support needs support_x [m]")
+    if standard is not None and speed_kmh is None:
+        raise ValueError(f"standard {standard!r} needs speed_kmh")
+    series = RunResult(names=[name], support_x=np.asarray(support_x, dtype=float),
+                       dropper_x=np.zeros(0), t=t, x=x[:, None], F=F[:, None],
+                       w=np.zeros_like(F)[:, None], y_head=np.zeros_like(F)[:, None], uplift=uplift,
+                       n_slack=np.zeros(len(t), dtype=int))
+    case = types.SimpleNamespace(
+        analysis=Analysis(float(start_m), float(end_m), float(lowpass_hz)),
+        acceptance=Acceptance(standard, dict(parameters or {})),
+        simulation=types.SimpleNamespace(speed_kmh=speed_kmh))
+    figures, acceptance = assess.evaluate(series, case)
+    return Assessment(figures=figures[0], acceptance=acceptance)
