@@ -1,6 +1,8 @@
 """The command line: bad input is one line on stderr naming file, key and value, exit 2, and
 no output directory; a good monolithic run writes the contract files."""
 import json
+import os
+import re
 import subprocess
 import sys
 
@@ -83,3 +85,66 @@ def test_monolithic_run_writes_the_contract_files(case):
     before = (out / "metrics.json").read_text()
     assert modalcat("run", str(bad), "--monolithic", cwd=case).returncode == 2
     assert (out / "metrics.json").read_text() == before
+
+
+def test_set_gives_what_the_edited_files_give(case):
+    """`--set` of a scenario key and of a catenary key runs what a copy of the files with those
+    two values edited runs: the figures agree bit for bit (and the output dir is the file's)."""
+    path, out = write_scenario(case, GOOD)
+    r = modalcat("run", str(path), "--monolithic", "--no-plot", "--set", "simulation.macro_step_s=2e-3",
+                 "--set", "catenary.contact_wire.tension_N=22000", cwd=case)
+    assert r.returncode == 0, r.stderr
+    d = short_catenary_dict(3)
+    d["contact_wire"]["tension_N"] = 22000.0
+    write_toml(case / "cat22.toml", d)
+    edited = case / "edited.toml"
+    edited.write_text(GOOD.replace("macro_step_s = 1e-3", "macro_step_s = 2e-3")
+                      .replace('"cat.toml"', '"cat22.toml"').replace('"OUT"', f'"{case / "OUT2"}"'))
+    assert modalcat("run", str(edited), "--monolithic", "--no-plot", cwd=case).returncode == 0
+    got, ref = (json.loads((case / d / "metrics.json").read_text()) for d in ("OUT", "OUT2"))
+    assert got["pantographs"] == ref["pantographs"] and got["run"]["macro_steps"] == 600
+
+
+@pytest.mark.parametrize("setting,words", [
+    ("simulation.speed_kmh=fast", ["s.toml", "simulation.speed_kmh", '"fast"', "must be a number"]),
+    ("simulation.speed_mph=3", ["s.toml", "speed_mph", "unknown key"]),
+    ("speed_kmh", ["--set", "KEY=VALUE"]),
+    ("pantograph.2.x0_m=10", ["s.toml", "pantograph.2.x0_m", "1 pantograph"]),
+    ("catenary.contact_wire.tension_N=-5", ["cat.toml", "--set", "tension_N", "-5", "> 0"]),
+])
+def test_bad_set_is_one_line_exit_2_and_nothing_written(case, setting, words):
+    path, out = write_scenario(case, GOOD)
+    tmp = case / "tmp"
+    tmp.mkdir()
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--monolithic",
+                        "--set", setting], cwd=case, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "TMPDIR": str(tmp)})
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and all(w in lines[0] for w in words), lines
+    assert not out.exists() and list(tmp.iterdir()) == []     # no temporary scenario left
+
+
+def test_export_ssp_takes_set(case):
+    path, _ = write_scenario(case, GOOD)
+    r = modalcat("export-ssp", str(path), str(case / "s.ssp"), "--set", "simulation.speed_kmh=245",
+                 cwd=case)
+    assert r.returncode == 0, r.stderr
+    from cosim.ssp.runners import read_ssd_parameters
+    pants = [c for c in read_ssd_parameters(case / "s.ssp")["components"].values()
+             if "speed_kmh" in c["parameters"]]
+    assert [c["parameters"]["speed_kmh"] for c in pants] == [245.0]
+
+
+def test_version_and_exit_codes_in_help(tmp_path):
+    import importlib.metadata
+    from cosim.fmus.build import source_hash
+    r = modalcat("--version", cwd=tmp_path)
+    assert r.returncode == 0
+    assert r.stdout.strip() == (f"modalcat {importlib.metadata.version('modalcat')} "
+                                f"(FMU sources {source_hash()})")
+    for args in (["--help"], ["run", "--help"]):
+        text = modalcat(*args, cwd=tmp_path).stdout
+        status = text[text.index("exit status:"):]
+        for code in ("0", "1", "2", "3", "4", "130", "143"):
+            assert re.search(rf"\b{code}\b", status), (code, status)
