@@ -2,6 +2,7 @@
 nothing imports upward, and there is no cycle:
 
 - ``errors``   InputError: bad input named by file, key and value (exit 2)
+- ``version``  the installed version of ModalCat
 - ``process``  temporary directories, atomic files, signals, the process exit guard
 - ``assess``   EN 50318 figures, standards and criteria sets (data), evaluation, text tables
 - ``fmus``     building ModalCatenary.fmu / LumpedPantograph.fmu, their variable tables

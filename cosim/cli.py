@@ -166,12 +166,18 @@ EXIT_CODES = """exit status:
   130  interrupted by SIGINT (Ctrl-C), 143 by SIGTERM; temporary files removed"""
 
 
-def _version() -> str:
-    """``modalcat 0.3.0 (FMU sources <hash>)``: the installed version and the hash of the sources
-    the FMUs are built from (the key of the FMU cache)."""
-    from cosim.fmus.build import source_hash
-    from modalcat import version
-    return f"modalcat {version()} (FMU sources {source_hash()})"
+class _Version(argparse.Action):
+    """``--version``: ``modalcat 0.3.0 (FMU sources <hash>)``, the installed version and the hash
+    of the sources the FMUs are built from (the key of the FMU cache), computed when asked."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from cosim.fmus.build import source_hash
+        from cosim.version import installed_version
+        print(f"modalcat {installed_version()} (FMU sources {source_hash()})")
+        parser.exit()
 
 
 def _set_option(parser) -> None:
@@ -187,7 +193,7 @@ def _parser() -> argparse.ArgumentParser:
                                      "dynamics: FMI co-simulation and EN 50318 validation.",
                                      epilog=EXIT_CODES,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--version", action="version", version=_version())
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a scenario file and report the EN 50318 figures",
                        epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -13,18 +13,10 @@ The public Python API (docs/API.md)::
 ``modalcat run`` (the command) goes through the same functions.
 """
 from cosim.errors import InputError
+from cosim.version import installed_version as version
 from modalcat.api import Assessment, Result, evaluate, run
 
-__all__ = ["run", "evaluate", "Result", "Assessment", "InputError", "__version__", "version"]
+__all__ = ["run", "evaluate", "Result", "Assessment", "InputError", "version", "__version__"]
 
-
-def version() -> str:
-    """``"0.3.0"``: the installed distribution's version ("unknown" when not installed)."""
-    import importlib.metadata
-    try:
-        return importlib.metadata.version("modalcat")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
-
-
+#: the installed version, e.g. "0.3.0"
 __version__ = version()

@@ -13,12 +13,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from fmu_catenary import Catenary, CatenaryInputError, CatenaryModel
+from fmu_catenary.line import load_description
 
 from cosim.assess import evaluate as assess
 from cosim.assess.tables import format_comparison, format_table
 from cosim.inputs.overrides import overridden
 from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
                                    DEFAULT_LOWPASS_HZ, Acceptance, Analysis, Scenario)
+from cosim.engine.fmu_slave import FmuError
+from cosim.output.progress import Progress
+from cosim.output.results_dir import run_report, write_outputs
+from cosim.run.checks import check_output, check_scenario
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.monolithic import check_monolithic, run_monolithic
 from cosim.run.results import RunResult
 
 __all__ = ["Result", "Assessment", "run", "run_loaded", "evaluate"]
@@ -108,15 +116,12 @@ class Result:
     def plot(self):
         """The report sheet of report.png as a matplotlib ``Figure`` (force, wire height and
         uplift against position, the figures against their ranges)."""
-        from cosim.output.results_dir import run_report
         return run_report(self.series, self.scenario, self.figures, self.acceptance,
                           self.catenary)
 
     def write(self, out_dir, *, plot: bool = True) -> Path:
         """Write metrics.json, timeseries.csv and (``plot``) report.png into ``out_dir``,
         replacing it atomically; returns its absolute path."""
-        from cosim.output.results_dir import write_outputs
-        from cosim.run.checks import check_output
         out = check_output(str(out_dir), "<Python>", "out")
         return write_outputs(out, self.series, self.scenario, self.figures, self.acceptance,
                              plot=plot, catenary=self.catenary, windows=self.windows)
@@ -154,20 +159,15 @@ def run_loaded(scenario: Scenario, *, monolithic: bool = False, compare_monolith
                master: str | None = None, catenary=None) -> Result:
     """:func:`run` for a loaded scenario; ``catenary``: its description if already checked
     (:func:`cosim.run.checks.check_scenario`), else checked here."""
-    from cosim.engine.fmu_slave import FmuError
-    from cosim.output.progress import Progress
-    from cosim.run.checks import check_scenario
 
     cat = check_scenario(scenario) if catenary is None else catenary
     runs = {}
     if monolithic or compare_monolithic:
-        from cosim.run.monolithic import check_monolithic, run_monolithic
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
         bar = Progress("monolithic")
         runs["monolithic"] = run_monolithic(scenario, progress=bar)
         bar.done()
     if not monolithic:
-        from cosim.run.cosimulation import run_scenario_cosim
         bar = Progress("co-simulation")
         try:
             runs["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
@@ -194,8 +194,6 @@ def run_loaded(scenario: Scenario, *, monolithic: bool = False, compare_monolith
 def _catenary_input_error(exc, scenario):
     """The catenary FMU refused its set-up: the core's own one-line reason if the catenary
     description is the cause (the same message as on the monolithic path), else None."""
-    from fmu_catenary import Catenary, CatenaryInputError, CatenaryModel
-    from fmu_catenary.line import load_description
     if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
         return None
     try:

@@ -18,7 +18,10 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
+
 from cosim.errors import InputError, format_value
+from cosim.inputs.scenario import load_scenario
 from cosim.inputs.tomlwrite import toml_dumps
 from cosim.process import tempdirs
 
@@ -90,7 +93,6 @@ def base_tables(path: Path) -> tuple[dict, dict, Path | None]:
     """The raw tables of a (valid) scenario file to edit and write elsewhere: (scenario without
     its ``[catenary]`` table and with absolute pantograph FMU paths, the raw catenary
     description it names, that file's absolute path or None for the built-in catenary)."""
-    from fmu_catenary import BUILTIN_CATENARY
     path = Path(path).resolve()
     scen = read_toml(path, "scenario file")
     cat_file = (scen.pop("catenary", None) or {}).get("file")
@@ -108,8 +110,6 @@ def overridden(path, overrides: Mapping[str, Any], *, where: str = "--set") -> I
     the ``with`` block runs (the changed files are temporary until then).  Its ``path``, output
     directory and error messages stay those of the file; a bad key or value raises an
     InputError naming the file, the change and the reason."""
-    from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
-    from cosim.inputs.scenario import load_scenario
     base = load_scenario(path)                     # the file itself must be valid
     if not overrides:
         yield base

@@ -14,6 +14,7 @@ from cosim.output.files import write_metrics_json, write_timeseries_csv
 from cosim.output.report import report_figure, write_report_png
 from cosim.process import tempdirs
 from cosim.process.signals import raise_if_interrupted
+from cosim.version import installed_version
 
 
 def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, catenary=None,
@@ -82,12 +83,7 @@ def _window_uplift(result, analysis):
 
 def run_parameters(scenario, result) -> dict:
     """What a report sheet states about the run: {label: text}."""
-    import importlib.metadata
     sim, a = scenario.simulation, scenario.analysis
-    try:
-        version = importlib.metadata.version("modalcat")
-    except importlib.metadata.PackageNotFoundError:
-        version = "unknown"
     pants = "; ".join(
         f"{p.name}: {'built-in' if p.is_builtin else Path(p.fmu).name}"
         + (" " + ", ".join(f"{k}={v:g}" for k, v in p.params.items()) if p.params else "")
@@ -101,7 +97,7 @@ def run_parameters(scenario, result) -> dict:
                        else "") + ")",
             "cut-off": f"modes to {sim.f_cutoff_hz:g} Hz",
             "filter": f"low-pass {a.lowpass_hz:g} Hz; window {a.start_m:g}-{a.end_m:g} m",
-            "ModalCat": version}
+            "ModalCat": installed_version()}
 
 
 def _line_marks(desc):
