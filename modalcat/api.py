@@ -32,7 +32,7 @@ from cosim.run.results import RunResult
 __all__ = ["Result", "Assessment", "run", "run_loaded", "evaluate"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Result:
     """What a run gives.
 
@@ -56,6 +56,12 @@ class Result:
     def passed(self) -> bool | None:
         """The acceptance verdict (None without a standard)."""
         return None if self.acceptance is None else bool(self.acceptance["passed"])
+
+    def __repr__(self) -> str:
+        figs = "; ".join(f"{f['name']}: mean {f['mean_N']:.2f} N, sigma {f['std_N']:.2f} N"
+                         for f in self.figures)
+        verdict = "" if self.acceptance is None else f", {self.acceptance['standard']} passed={self.passed}"
+        return f"<Result {self.scenario.path.name} ({self.info.get('master')}): {figs}{verdict}>"
 
     @property
     def t(self) -> np.ndarray:
