@@ -76,3 +76,23 @@ def test_run_refuses_a_bad_key_before_any_work():
     with pytest.raises(modalcat.InputError) as err:
         modalcat.run(ROOT / "scenarios" / "en50318_2002_250.toml", set={"simulation.speed": 300})
     assert "en50318_2002_250.toml" in str(err.value) and "simulation.speed" in str(err.value)
+
+
+def test_run_prints_what_the_api_returns(tmp_path):
+    """`modalcat run` and modalcat.run of one (short) scenario: the same figures bit for bit,
+    the same table text; plot() is the report sheet (three panels per pantograph)."""
+    from conftest import scenario_toml, short_catenary_dict, write_toml
+    write_toml(tmp_path / "cat.toml", short_catenary_dict(3))
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_toml(output_dir=str(tmp_path / "OUT")))
+    cli = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--monolithic",
+                          "--no-plot"], capture_output=True, text=True, timeout=600, env=_env(),
+                         cwd=tmp_path)
+    assert cli.returncode == 0, cli.stderr
+    result = modalcat.run(path, monolithic=True)
+    metrics = json.loads((tmp_path / "OUT" / "metrics.json").read_text())
+    assert result.figures == metrics["pantographs"] and result.acceptance is None
+    assert result.summary().splitlines()[:-1] == cli.stdout.splitlines()[:-1]   # the last: wall time
+    assert result.F.shape == result.x.shape == (metrics["run"]["macro_steps"] + 1, 1)
+    fig = result.plot()
+    assert type(fig).__name__ == "Figure" and len(fig.axes) >= 3
