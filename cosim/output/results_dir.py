@@ -2,7 +2,6 @@
 output directory atomically (cosim.process.tempdirs)."""
 from __future__ import annotations
 
-import importlib.metadata
 import os
 import shutil
 from pathlib import Path
