@@ -26,6 +26,8 @@ def _run(args) -> int:
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
     tempdirs.clean_temp_leftovers()
     scenario = load_scenario(args.scenario)
+    if args.strict:
+        _check_strict(scenario.acceptance.standard, scenario.path, "acceptance.standard")
     cat = check_scenario(scenario)
     if args.monolithic or args.compare_monolithic:
         from cosim.run.monolithic import check_monolithic
@@ -136,7 +138,93 @@ def _run_checked(args, scenario, cat, out) -> int:
     print(f"{r['master']}: {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
           f"({r['real_time_factor']:.1f}x real time), {r['macro_steps']} steps of "
           f"{r['macro_step_s'] * 1e3:g} ms; results in {out}")
-    return 0
+    return _strict_status(acceptance) if args.strict else 0
+
+
+STRICT_FAILED = 3     # exit status of --strict when a figure is outside its limit
+
+
+def _check_strict(standard, file, key) -> None:
+    """--strict needs a standard to check against (refused before any work)."""
+    if not standard:
+        raise InputError.at(file, key, reason="--strict needs a standard to check the figures "
+                            "against (none is given)")
+
+
+def _strict_status(acceptance) -> int:
+    """--strict: STRICT_FAILED when an applicable limit is missed that is not the documented,
+    expected deviation of that standard and speed (the table marks those XFAIL), else 0."""
+    from cosim.assess.standards import strict_failure
+    if not strict_failure(acceptance):
+        return 0
+    missed = [f"{r['label']}{' (' + r['pantograph'] + ')' if r.get('pantograph') else ''}"
+              for r in acceptance["rows"] if r["applicable"] and not r["passed"]
+              and not r["expected_deviation"]]
+    print(f"modalcat: --strict: outside the {acceptance['standard']} limits: "
+          + "; ".join(missed), file=sys.stderr)
+    return STRICT_FAILED
+
+
+def _evaluate(args) -> int:
+    """modalcat evaluate: the figures (and acceptance) of a recorded series CSV."""
+    import json
+    from cosim.assess.evaluate import evaluate_series
+    from cosim.assess.series import read_series_csv
+    from cosim.assess.tables import format_table
+    if args.strict:
+        _check_strict(args.standard, "<command line>", "--standard")
+    series = read_series_csv(args.timeseries)
+    inferred = series.speed_kmh()
+    speed = inferred if args.speed_kmh is None else args.speed_kmh
+    if args.speed_kmh is not None and not abs(speed - inferred) <= 0.01 * abs(speed):
+        raise InputError.at("<command line>", "--speed-kmh", speed,
+                            f"the series moves at {inferred:g} km/h ({args.timeseries})")
+    try:
+        figures, acceptance = evaluate_series(
+            series.t, series.x, series.F, series.uplift, start_m=args.start_m,
+            end_m=args.end_m, lowpass_hz=args.lowpass_hz, standard=args.standard,
+            speed_kmh=speed, names=series.names)
+    except ValueError as exc:
+        raise InputError.at(args.timeseries, None, reason=str(exc)) from None
+    if args.json:
+        print(json.dumps({"pantographs": figures, "acceptance": acceptance,
+                          "evaluation": {"file": str(args.timeseries), "speed_kmh": speed,
+                                         "start_m": args.start_m, "end_m": args.end_m,
+                                         "lowpass_hz": args.lowpass_hz}}, indent=1))
+    else:
+        print(f"{args.timeseries}: {speed:g} km/h, window {args.start_m:g}-{args.end_m:g} m, "
+              f"low-pass {args.lowpass_hz:g} Hz" + ("" if series.uplift is not None else
+                                                   "; no uplift column"))
+        print(format_table(figures, acceptance))
+    return _strict_status(acceptance) if args.strict else 0
+
+
+def _add_evaluate_parser(sub) -> None:
+    from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
+                                       DEFAULT_LOWPASS_HZ)
+    v = sub.add_parser("evaluate", help="assess a recorded contact-force series (ours or another "
+                       "tool's CSV) with ModalCat's method (docs/evaluation.md)")
+    v.add_argument("timeseries", help="CSV with columns t_s (or t), x_1_m, F_1_N (or x, F), "
+                   "optional uplift_max_m; a run's timeseries.csv is one")
+    v.add_argument("--standard", help='compare with a standard: "EN 50318:2002", "TSI ENE AC", '
+                   '"TSI ENE DC 3kV" (default: figures only)')
+    v.add_argument("--speed-kmh", type=float, help="train speed [km/h] (default: the series' "
+                   "own, from x and t)")
+    v.add_argument("--start-m", type=float, default=DEFAULT_ANALYSIS_START_M,
+                   help=f"analysis window start [m] (default {DEFAULT_ANALYSIS_START_M:g})")
+    v.add_argument("--end-m", type=float, default=DEFAULT_ANALYSIS_END_M,
+                   help=f"analysis window end [m] (default {DEFAULT_ANALYSIS_END_M:g})")
+    v.add_argument("--lowpass-hz", type=float, default=DEFAULT_LOWPASS_HZ,
+                   help=f"low-pass cut-off [Hz] (default {DEFAULT_LOWPASS_HZ:g})")
+    v.add_argument("--json", action="store_true", help="print the figures and acceptance as JSON")
+    _add_strict(v)
+    v.set_defaults(func=_evaluate)
+
+
+def _add_strict(parser) -> None:
+    parser.add_argument("--strict", action="store_true", help=f"exit {STRICT_FAILED} when a "
+                        "figure is outside its limit (a documented, expected deviation of the "
+                        "standard at that speed, marked XFAIL, does not count)")
 
 
 def _build(args) -> int:
@@ -222,6 +310,7 @@ def main(argv=None) -> int:
     p.add_argument("--memory-limit-gb", type=_positive_gb, metavar="GB",
                    help=f"refuse a run whose estimated peak memory exceeds GB (default: "
                    f"${MEMORY_LIMIT_ENV}, else half of the available memory)")
+    _add_strict(p)
     p.set_defaults(func=_run)
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")
@@ -241,6 +330,7 @@ def main(argv=None) -> int:
     e.add_argument("scenario", help="scenario TOML file (see scenarios/)")
     e.add_argument("out", help="the .ssp file to write")
     e.set_defaults(func=_export_ssp)
+    _add_evaluate_parser(sub)
     args = parser.parse_args(argv)
     from cosim.engine.fmu_slave import cleanup_extracted
     from cosim.process.signals import handle_signals, received_signal

@@ -4,12 +4,13 @@ import csv
 import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import signal
 
-from cosim.assess.standards import ACCEPTANCE, acceptance_rows, evaluate_acceptance
+from cosim.assess.standards import acceptance_rows, evaluate_acceptance
 from cosim.assess.figures import FIGURES, contact_figures, lowpass_filter, uplift_max_mm
 from cosim.assess.tables import format_table
 from cosim.output.files import write_metrics_json, write_timeseries_csv
@@ -156,18 +157,30 @@ def test_uplift_max_mm():
 
 # ----------------------------------------------------------------------------- acceptance
 
-def test_acceptance_table_has_eight_ranges_per_speed():
-    for speed in (250, 300):
-        r = ACCEPTANCE["EN 50318:2002"][speed]
-        assert tuple(r) == FIGURES
-        assert r["loss_of_contact_pct"] == (0.0, 0.0)
-        assert all(lo <= hi for lo, hi in r.values())
+#: seed Table 3, typed again here: the data file must hold exactly these ranges
+TABLE_3 = {250: {"mean_N": (110, 120), "std_N": (26, 31), "stat_max_N": (190, 210),
+                 "stat_min_N": (20, 40), "max_N": (175, 210), "min_N": (50, 70),
+                 "uplift_max_mm": (40, 55), "loss_of_contact_pct": (0, 0)},
+           300: {"mean_N": (110, 120), "std_N": (32, 40), "stat_max_N": (210, 230),
+                 "stat_min_N": (-5, 20), "max_N": (190, 225), "min_N": (30, 55),
+                 "uplift_max_mm": (55, 65), "loss_of_contact_pct": (0, 0)}}
+
+
+def test_en50318_ranges_are_data_and_hold_seed_table_3():
+    from cosim.assess.criteria import DIRECTORY, find_set
+    cset = find_set("EN 50318:2002")
+    assert Path(cset.file) == DIRECTORY / "en50318_2002.toml"
+    assert cset.kind == "ranges" and cset.speeds_kmh == (250.0, 300.0) and cset.n_pantographs == 1
+    for speed, ranges in TABLE_3.items():
+        rows = acceptance_rows(CATANA_250, "EN 50318:2002", speed)
+        assert [r["figure"] for r in rows] == list(FIGURES)
+        assert {r["figure"]: (r["low"], r["high"]) for r in rows} == ranges
 
 
 def test_catana_250_all_pass():
     rows = acceptance_rows(CATANA_250, "EN 50318:2002", 250)
     assert [r["figure"] for r in rows] == list(FIGURES)
-    assert all(set(r) == {"figure", "value", "low", "high", "passed"} for r in rows)
+    assert all(set(r) >= {"figure", "value", "low", "high", "passed"} for r in rows)
     assert all(r["passed"] for r in rows)
     acc = evaluate_acceptance(CATANA_250, "EN 50318:2002", 250.0)
     assert acc["passed"] is True and acc["speed_kmh"] == 250
@@ -184,7 +197,7 @@ def test_catana_300_six_of_eight_pass():
 def test_acceptance_errors_name_standard_and_speed():
     with pytest.raises(ValueError, match="EN 50367"):
         acceptance_rows(CATANA_250, "EN 50367", 250)
-    with pytest.raises(ValueError, match="270"):
+    with pytest.raises(ValueError, match="270.*only at 250 and 300"):
         acceptance_rows(CATANA_250, "EN 50318:2002", 270)
     with pytest.raises(ValueError, match="std_N"):
         acceptance_rows({k: v for k, v in CATANA_250.items() if k != "std_N"},
@@ -205,9 +218,10 @@ def test_format_table():
     body = lines[3:11]
     assert len(body) == 8
     assert sum(" FAIL " in ln for ln in body) == 2 and sum(" OK " in ln for ln in body) == 6
+    assert "XFAIL" not in text          # no documented deviation at 300 km/h
     assert all(" FAIL " in ln for ln in body if ln.startswith(("standard", "actual minimum")))
     assert "30.41" in text and "32.00 .. 40.00" in text
-    assert "FAILED (6/8" in text
+    assert "FAILED (6/8" in text and "--strict" not in text
     plain = format_table(CATANA_250)            # single mapping, no ranges
     assert "118.48" in plain and "FAIL" not in plain and "OK" not in plain
 
@@ -229,10 +243,11 @@ def test_metrics_json_roundtrip(tmp_path):
     assert set(doc) == {"pantographs", "acceptance", "run"}
     assert set(doc["pantographs"][0]) == {"name", *FIGURES}
     assert doc["pantographs"][0]["std_N"] == 27.26
-    assert set(doc["acceptance"]) == {"standard", "speed_kmh", "passed", "rows"}
+    assert set(doc["acceptance"]) >= {"standard", "speed_kmh", "passed", "rows"}   # extended
+    assert doc["acceptance"]["verdict"] == "passed"
     assert doc["acceptance"]["standard"] == "EN 50318:2002"
     assert doc["acceptance"]["speed_kmh"] == 250 and doc["acceptance"]["passed"] is True
-    assert all(set(r) == {"figure", "value", "low", "high", "passed"}
+    assert all(set(r) >= {"figure", "value", "low", "high", "passed"}
                for r in doc["acceptance"]["rows"])
     assert doc["run"] == RUN
     assert os.listdir(tmp_path) == ["metrics.json"]   # no temp file left behind

@@ -3,11 +3,11 @@ over the analysis window (and over each window of a line), the acceptance of the
 standard, and the co-simulation error against the monolithic reference."""
 from __future__ import annotations
 
-
+import numpy as np
 
 from fmu_catenary.line import Line
 
-from cosim.assess import criteria, figures as metrics
+from cosim.assess import figures as metrics
 from cosim.assess.standards import evaluate_acceptance
 
 
@@ -23,16 +23,41 @@ def evaluate(result, scenario):
                                                      start_m=a.start_m, end_m=a.end_m,
                                                      time_mask=in_window if len(result.names) > 1 else None)
         figures.append({"name": name, **{key: fig[key] for key in metrics.FIGURES}})
-    acceptance = None
     acc = scenario.acceptance
-    if acc.standard:
-        cset = criteria.find_set(acc.standard)
-        if cset is not None:
-            acceptance = criteria.evaluate_criteria(figures, cset, scenario.simulation.speed_kmh,
-                                                    acc.parameters)
-        else:
-            acceptance = evaluate_acceptance(figures[0], acc.standard,
-                                                     scenario.simulation.speed_kmh)
+    acceptance = (evaluate_acceptance(figures, acc.standard, scenario.simulation.speed_kmh,
+                                      acc.parameters) if acc.standard else None)
+    return figures, acceptance
+
+
+def evaluate_series(t, x, F, uplift=None, *, start_m: float, end_m: float,
+                    lowpass_hz: float = 20.0, standard: str | None = None,
+                    speed_kmh: float | None = None, names=None, parameters=None):
+    """Assess recorded contact forces with ModalCat's own method (docs/evaluation.md), whatever
+    tool produced them: the same figures and acceptance as a run gives.
+
+    ``t`` (n,) [s] uniform; ``x`` and ``F`` (n,) or (n, k) [m], [N] per pantograph; ``uplift``
+    None or (n,) [m]: the largest steady-arm uplift over the supports of the window at each
+    instant (taken over the whole record for one pantograph, over the instants the pantograph
+    is inside the window for several, as a run does); without it the uplift figure is None and
+    an uplift criterion fails. ``names`` default P1, P2, ... Returns (figures per pantograph,
+    acceptance or None); ValueError as :func:`cosim.assess.figures.contact_figures` and
+    :func:`cosim.assess.standards.evaluate_acceptance`.
+    """
+    x2 = np.asarray(x, dtype=float).reshape(len(t), -1)
+    F2 = np.asarray(F, dtype=float).reshape(len(t), -1)
+    if x2.shape != F2.shape:
+        raise ValueError(f"x has {x2.shape[1]} pantograph columns but F has {F2.shape[1]}")
+    names = list(names) if names is not None else [f"P{k + 1}" for k in range(F2.shape[1])]
+    figures = []
+    for k, name in enumerate(names):
+        fig = metrics.contact_figures(t, x2[:, k], F2[:, k], start_m=start_m, end_m=end_m,
+                                      lowpass_hz=lowpass_hz)
+        in_window = (x2[:, k] >= start_m) & (x2[:, k] <= end_m)
+        fig["uplift_max_mm"] = None if uplift is None else metrics.uplift_max_mm(
+            uplift, time_mask=in_window if len(names) > 1 else None)
+        figures.append({"name": name, **{key: fig[key] for key in metrics.FIGURES}})
+    acceptance = (evaluate_acceptance(figures, standard, speed_kmh, parameters)
+                  if standard else None)
     return figures, acceptance
 
 

@@ -1,4 +1,4 @@
-"""EN 50318 contact-force figures and acceptance checks (numpy/scipy only, no FMI).
+"""EN 50318 contact-force figures (numpy/scipy only, no FMI); the method: docs/evaluation.md.
 
 Definitions used here (and relied on by ``metrics.json``, see docs/architecture.md §2):
 
@@ -27,17 +27,13 @@ import math
 import numpy as np
 
 __all__ = [
-    "ACCEPTANCE",
     "FIGURES",
     "FIGURE_LABELS",
     "FIGURE_UNITS",
     "lowpass_filter",
     "contact_figures",
     "uplift_max_mm",
-    "acceptance_rows",
-    "evaluate_acceptance",
     "in_range",
-    "format_table",
 ]
 
 #: The eight figures of a pantograph, in reporting order (keys of ``metrics.json``).

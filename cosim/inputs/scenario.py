@@ -39,7 +39,7 @@ File format (all keys; units in the key names)::
 
     [acceptance]                # optional table
     standard = "EN 50318:2002"  # compare with the ranges of this standard, or assess with a
-                                # criteria set of cosim/criteria/ ("TSI ENE AC", ...)
+                                # criteria set of cosim/assess/data/ ("TSI ENE AC", ...)
     steady_arm_free_space_mm = 120.0  # criteria sets only: overrides of the set's [parameters]
 
     [output]
@@ -102,7 +102,7 @@ from cosim.errors import InputError
 __all__ = [
     "Simulation", "Pantograph", "Analysis", "Acceptance", "Output", "Scenario",
     "load_scenario", "check_against_catenary",
-    "PANTOGRAPH_PARAM_KEYS", "KNOWN_STANDARDS", "MASTERS", "CONTACT_SIDES", "MAPPING_MODES",
+    "PANTOGRAPH_PARAM_KEYS", "MASTERS", "CONTACT_SIDES", "MAPPING_MODES",
     "DEFAULT_ANALYSIS_START_M", "DEFAULT_ANALYSIS_END_M", "DEFAULT_LOWPASS_HZ", "MAX_PANTOGRAPHS",
     "MACRO_STEP_BOUNDS_S",
 ]
@@ -117,8 +117,6 @@ MAPPING_MODES = ("force_in", "displacement_in")
 PANTOGRAPH_PARAM_KEYS = OVERRIDABLE
 _NONNEGATIVE_PARAMS = ("m2", "m3", "k1", "k2", "k3", "c1", "c2", "c3")
 _POSITIVE_PARAMS = ("m1", "contact_stiffness")
-#: Standards with acceptance ranges, and the cases those ranges are defined for.
-KNOWN_STANDARDS = {"EN 50318:2002": {"speeds_kmh": (250.0, 300.0), "n_pantographs": 1}}
 DEFAULT_ANALYSIS_START_M = 240.0   # spans 5-6 of the built-in 10 x 60 m section
 DEFAULT_ANALYSIS_END_M = 360.0
 DEFAULT_LOWPASS_HZ = 20.0
@@ -192,8 +190,8 @@ class Analysis:
 
 @dataclass(frozen=True)
 class Acceptance:
-    """``[acceptance]``: ``standard`` is None (no acceptance check), a key of KNOWN_STANDARDS or
-    the name of a criteria set (cosim.assess.criteria); ``parameters`` override the set's parameters."""
+    """``[acceptance]``: ``standard`` is None (no acceptance check) or the name of a standard of
+    cosim/assess/data (cosim.assess.criteria); ``parameters`` override the set's parameters."""
     standard: str | None = None
     parameters: dict[str, float] = field(default_factory=dict)
 
@@ -520,29 +518,23 @@ def _acceptance(r: _Reader, data: dict, sim: Simulation,
     if t is None:
         return Acceptance(None)
     p = "acceptance."
-    from cosim.assess.criteria import criteria_sets
+    from cosim.assess.criteria import case_error, criteria_sets
     standard = r.string(t, "standard", p, None)
     cset = criteria_sets().get(standard) if standard else None
     r.keys(t, _ACCEPTANCE_KEYS + (tuple(cset.parameters) if cset else ()), p)
     if standard is None:
         return Acceptance(None)
-    if cset is not None:
-        params = {key: r.number(t, key, p, positive=True) for key in t if key != "standard"}
-        return Acceptance(standard, params)
-    if standard not in KNOWN_STANDARDS:
+    if cset is None:
         raise r.error(p + "standard", standard, "unknown standard (known: "
-                      + ", ".join(f'"{s}"' for s in (*KNOWN_STANDARDS, *criteria_sets())) + ")")
-    case = KNOWN_STANDARDS[standard]
-    if not any(abs(sim.speed_kmh - s) < 1e-9 for s in case["speeds_kmh"]):
+                      + ", ".join(f'"{s}"' for s in criteria_sets()) + ")")
+    problem = case_error(cset, sim.speed_kmh, len(pantographs))
+    if problem is not None and problem[0] == "speed":
         raise r.error("simulation.speed_kmh", sim.speed_kmh,
-                      f'{standard} gives acceptance ranges only at '
-                      + " and ".join(f"{s:g}" for s in case["speeds_kmh"])
-                      + " km/h; remove [acceptance] for other speeds")
-    if len(pantographs) != case["n_pantographs"]:
-        raise r.error(p + "standard", standard,
-                      f"its ranges are for {case['n_pantographs']} pantograph, the scenario has "
-                      f"{len(pantographs)}; remove [acceptance]")
-    return Acceptance(standard)
+                      problem[1] + "; remove [acceptance] for other speeds")
+    if problem is not None:
+        raise r.error(p + "standard", standard, problem[1] + "; remove [acceptance]")
+    params = {key: r.number(t, key, p, positive=True) for key in t if key != "standard"}
+    return Acceptance(standard, params)
 
 
 def _output(r: _Reader, data: dict, abs_path: Path) -> Output:

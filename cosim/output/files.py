@@ -23,12 +23,12 @@ _ACCEPTANCE_KEYS = ("standard", "speed_kmh", "passed", "rows")
 _ROW_KEYS = ("figure", "value", "low", "high", "passed")
 
 
-# extensions written by criteria sets (cosim.assess.criteria.evaluate_criteria)
-_ACCEPTANCE_EXTRA = ("kind", "parameters", "file")
+# extensions (cosim.assess.criteria.evaluate_criteria)
+_ACCEPTANCE_EXTRA = ("kind", "verdict", "parameters", "file")
 
 
 _ROW_EXTRA = ("criterion", "label", "pantograph", "applicable", "strict_low", "strict_high",
-              "source", "confirmed")
+              "source", "confirmed", "placeholder", "expected_deviation", "deviation_reason")
 
 
 def _plain(obj, where: str):
@@ -69,10 +69,11 @@ def write_metrics_json(path, pantographs, acceptance, run, windows=None) -> None
     ``pantographs``: sequence of mappings with exactly ``name`` and the eight figures
     (:data:`cosim.assess.figures.FIGURES`). ``acceptance``: ``None`` (key omitted) or the mapping
     ``{"standard", "speed_kmh", "passed", "rows": [{"figure", "value", "low", "high",
-    "passed"}]}`` (:func:`cosim.assess.standards.evaluate_acceptance`), with a criteria set
-    (:func:`cosim.assess.criteria.evaluate_criteria`) also ``kind``, ``parameters``, ``file`` and per
-    row ``criterion``, ``label``, ``pantograph``, ``applicable``, ``strict_low``,
-    ``strict_high``, ``source``, ``confirmed`` (low/high null where unbounded). ``run``: mapping written as given
+    "passed"}]}`` (:func:`cosim.assess.standards.evaluate_acceptance`), extended by ``kind``,
+    ``verdict``, ``parameters``, ``file`` and per row ``criterion``, ``label``, ``pantograph``,
+    ``applicable``, ``strict_low``, ``strict_high``, ``source``, ``confirmed``, ``placeholder``,
+    ``expected_deviation``, ``deviation_reason`` (:func:`cosim.assess.criteria.evaluate_criteria`;
+    low/high null where unbounded). ``run``: mapping written as given
     (``wall_s``, ``simulated_s``, ``real_time_factor``, ``macro_step_s``, ``macro_steps``,
     ``modes_contact_wire``, ``modes_messenger``, ``master``). numpy scalars are converted;
     missing/unknown keys or non-finite numbers raise ValueError before anything is written.
