@@ -227,3 +227,40 @@ def test_run_strict_exits_3_and_keeps_the_results(tmp_path):
     (tmp_path / "n.toml").write_text(no_std)
     r = modalcat("run", str(tmp_path / "n.toml"), "--monolithic", "--strict", cwd=tmp_path)
     assert r.returncode == 2 and "acceptance.standard" in r.stderr
+
+
+# ------------------------------------------------------------------ report.png
+
+def test_report_sheet_covers_the_run_with_a_panel_per_window():
+    from cosim.output.report import ReportSheet, report_figure
+    x1 = np.linspace(1000.0, 2440.0, 2000)                 # what each pantograph ran
+    x2 = x1 - 200.0
+    pants = [{"name": n, "x_m": x, "F_N": 115 + 30 * np.sin(x / 7.0),
+              "F_filtered_N": 115 + 30 * np.sin(x / 7.0), "figures": dict(FIGS_250, name=n)}
+             for n, x in (("leading", x1), ("trailing", x2))]
+    windows = [("overlap A-B", 1020.0, 1200.0), ("section B", 1200.0, 2040.0),
+               ("overlap B-C", 2040.0, 2220.0)]
+    fig = report_figure(ReportSheet(pants, window_m=(1020.0, 2220.0), windows=windows,
+                                    section_ends_m=[0.0, 1200.0, 1020.0, 3240.0],
+                                    overlaps_m=[(1020.0, 1200.0), (2040.0, 2220.0)]))
+    force = [ax for ax in fig.axes if ax.get_ylabel() == "contact force [N]"]
+    for ax, x in zip(force, (x1, x2)):
+        lo, hi = ax.get_xlim()        # the run, with a 2 % margin, not the 0-3240 m line
+        assert x.min() - 0.03 * np.ptp(x) < lo < x.min() and x.max() < hi < x.max() + 0.03 * np.ptp(x)
+    panels = [ax for ax in fig.axes if ax.get_title().startswith(("overlap", "section"))]
+    assert len(panels) == 2 * len(windows)
+    assert sorted(ax.get_xlim() for ax in panels) == sorted(2 * [(a, b) for _, a, b in windows])
+
+
+def test_report_table_marks_the_expected_deviation():
+    from cosim.output.report import ReportSheet, report_figure
+    x = np.linspace(0.0, 600.0, 3000)
+    acc = evaluate_acceptance(FIGS_250, "EN 50318:2002", 250)
+    fig = report_figure(ReportSheet([{"name": "P1", "x_m": x, "F_N": 115 + 0 * x,
+                                      "figures": FIGS_250}], window_m=(240.0, 360.0),
+                                    acceptance=acc))
+    texts = [t.get_text() for ax in fig.axes for tab in ax.tables
+             for t in (c.get_text() for c in tab.get_celld().values())]
+    assert texts.count("FAIL, expected") == 1 and texts.count("OK") == 7
+    notes = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
+    assert "as documented and expected" in notes and "monolithic reference" in notes

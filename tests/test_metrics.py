@@ -14,7 +14,7 @@ from cosim.assess.standards import acceptance_rows, evaluate_acceptance
 from cosim.assess.figures import FIGURES, contact_figures, lowpass_filter, uplift_max_mm
 from cosim.assess.tables import format_table
 from cosim.output.files import write_metrics_json, write_timeseries_csv
-from cosim.output.report import write_report_png
+from cosim.output.report import ReportSheet, write_report_png
 
 FS = 1000.0                      # 1 kHz sampling
 V = 250 / 3.6                    # m/s
@@ -291,13 +291,13 @@ def test_report_png(tmp_path):
     acc = evaluate_acceptance(figs, "EN 50318:2002", 250)
     uplift = 0.02 * np.exp(-((X[:, None] - np.array([240.0, 300.0])) / 20.0) ** 2)
     path = tmp_path / "report.png"
-    write_report_png(path, [{"name": "pantograph 1", "x_m": X, "F_N": F,
-                             "F_filtered_N": lowpass_filter(T, F), "w_m": 0.0005 * np.sin(X / 9.5),
-                             "figures": figs}],
-                     support_x=np.arange(0, 700, 60.0),
-                     dropper_x=np.concatenate([s + np.array([4, 10.5, 17, 23.5, 30, 36.5, 43,
-                                                             49.5, 56]) for s in range(0, 660, 60)]),
-                     window_m=(START, END), uplift_m=uplift, acceptance=acc, title="test")
+    write_report_png(path, ReportSheet(
+        [{"name": "pantograph 1", "x_m": X, "F_N": F, "F_filtered_N": lowpass_filter(T, F),
+          "w_m": 0.0005 * np.sin(X / 9.5), "figures": figs}],
+        support_x=np.arange(0, 700, 60.0),
+        dropper_x=np.concatenate([s + np.array([4, 10.5, 17, 23.5, 30, 36.5, 43, 49.5, 56])
+                                  for s in range(0, 660, 60)]),
+        window_m=(START, END), uplift_m=uplift, acceptance=acc, title="test"))
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(data) > 1000

@@ -11,7 +11,7 @@ from fmu_catenary.line import Line
 
 from cosim.assess.figures import lowpass_filter
 from cosim.output.files import write_metrics_json, write_timeseries_csv
-from cosim.output.report import write_report_png
+from cosim.output.report import ReportSheet, write_report_png
 from cosim.process import tempdirs
 from cosim.process.signals import raise_if_interrupted
 
@@ -43,12 +43,13 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
                      for k, n in enumerate(result.names)]
             sx, dx = ((catenary.support_x, catenary.dropper_x) if catenary is not None
                       else (result.support_x, result.dropper_x))
-            write_report_png(tmp / "report.png", pants, support_x=sx,
-                                    dropper_x=dx, window_m=(a.start_m, a.end_m),
-                                    uplift_m=_window_uplift(result, a), acceptance=acceptance,
-                                    title=f"{scenario.path.name}: {result.run.get('master')}",
-                                    parameters=run_parameters(scenario, result),
-                                    **_line_marks(catenary))
+            write_report_png(tmp / "report.png", ReportSheet(
+                pants, window_m=(a.start_m, a.end_m), uplift_m=_window_uplift(result, a),
+                support_x=sx, dropper_x=dx, acceptance=acceptance,
+                title=f"{scenario.path.name}: {result.run.get('master')}",
+                parameters=run_parameters(scenario, result),
+                windows=[(w["name"], w["start_m"], w["end_m"]) for w in windows or ()],
+                **_line_marks(catenary)))
         raise_if_interrupted()
         tempdirs.replace_dir(tmp, out_dir)
     except BaseException:
