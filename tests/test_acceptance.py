@@ -264,3 +264,61 @@ def test_report_table_marks_the_expected_deviation():
     assert texts.count("FAIL, expected") == 1 and texts.count("OK") == 7
     notes = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
     assert "as documented and expected" in notes and "monolithic reference" in notes
+
+
+# ------------------------------------------------------------------ study table and study.png
+
+def sweep_doc(standard="TSI ENE AC", parameters=None):
+    """A speed-sweep study document: Fm 110 N, sigma grows past 0.3 Fm = 33 N above 280 km/h,
+    Fm - 3 sigma (given) below 0 at 320 km/h."""
+    from types import SimpleNamespace
+    variants = []
+    for i, v in enumerate(range(200, 330, 10)):
+        figs = dict(FIGS_250, mean_N=110.0, std_N=25.0 + 0.1 * (v - 200),
+                    stat_min_N=40.0 - 0.35 * (v - 200), uplift_max_mm=30 + 0.25 * (v - 200))
+        variants.append({"id": f"v{i}", "values": {"simulation.speed_kmh": float(v)},
+                         "sample": None, "seed": None, "status": "ok", "error": None,
+                         "figures": [figs], "wall_s": 1.0, "run": {},
+                         "acceptance": evaluate_acceptance([figs], standard, v, parameters)})
+    study = SimpleNamespace(name="sweep", kind="speed_sweep", keys=["simulation.speed_kmh"],
+                            standard=standard, monte_carlo=None, variants=variants)
+    doc = {"variants": variants, "summary": {"ok": len(variants), "failed": 0,
+                                            "passed": sum(r["acceptance"]["passed"] for r in variants)}}
+    return study, doc
+
+
+def test_study_table_and_csv_name_the_failed_criterion():
+    from cosim.study.runner import csv_rows, format_summary
+    study, doc = sweep_doc()
+    text = format_summary(study, doc)
+    fails = [ln for ln in text.splitlines() if " FAIL " in ln]
+    assert [ln.split()[0] for ln in fails] == ["290", "300", "310", "320"]
+    assert fails[0].endswith("FAIL std_max") and fails[3].endswith("FAIL std_max,stat_min_positive")
+    header, rows = csv_rows(study, doc)
+    failed = [r[header.index("failed")] for r in rows]
+    assert failed[-4:] == ["std_max", "std_max", "std_max", "std_max stat_min_positive"]
+    assert failed[0] == "" and rows[0][header.index("verdict")] == "passed"
+
+
+def test_study_png_draws_the_placeholder_limit_as_such(tmp_path):
+    from cosim.output import study_plot
+    drawn = {}
+    for given in (None, {"steady_arm_free_space_mm": 100.0}):
+        study, doc = sweep_doc(parameters=given)
+        fig_axes = []
+        orig = study_plot._speed_sweep
+        study_plot._speed_sweep = lambda fig, s, d: (orig(fig, s, d), fig_axes.extend(fig.axes))
+        try:
+            study_plot.write_study_png(tmp_path / "study.png", study, doc)
+        finally:
+            study_plot._speed_sweep = orig
+        uplift = next(ax for ax in fig_axes if ax.get_ylabel() == "uplift [mm]")
+        drawn[given is None] = {ln.get_label(): ln.get_linestyle() for ln in uplift.get_lines()}
+        texts = [t.get_text() for t in fig_axes[0].texts]
+        if given is None:    # the bands at 290-320 km/h named by what failed there
+            assert texts == 3 * ["std_max"] + ["std_max\nstat_min_positive"]
+    placeholder = [k for k in drawn[True] if "PLACEHOLDER" in k]
+    assert len(placeholder) == 1 and drawn[True][placeholder[0]] == "--"
+    assert "steady_arm_free_space_mm = 120" in placeholder[0]
+    assert not any("PLACEHOLDER" in k for k in drawn[False])      # the line's value: a limit
+    assert drawn[False]["limit (free space / 2)"] == ":"

@@ -169,3 +169,29 @@ def _fmt_speed(v) -> str:
         return f"{float(v):g}"
     except (TypeError, ValueError):
         return str(v)
+
+
+def failed_criteria(acceptance, expected: bool = False) -> list[str]:
+    """The criteria an acceptance misses (``pantograph:criterion`` where there are several
+    pantographs): those that fail --strict, or with ``expected`` the documented, expected
+    deviations only."""
+    if not acceptance:
+        return []
+    rows = acceptance["rows"]
+    several = len({r.get("pantograph") for r in rows}) > 1
+    return list(dict.fromkeys(
+        (f"{r['pantograph']}:" if several else "") + str(r.get("criterion", r["figure"]))
+        for r in rows if r.get("applicable", True) and not r["passed"]
+        and bool(r.get("expected_deviation")) == expected))
+
+
+def verdict_cell(acceptance) -> str:
+    """Short verdict naming what failed: ``PASS``, ``FAIL std_max,loss_of_contact``,
+    ``XFAIL min_N`` (only documented, expected deviations outside), ``-`` (no standard)."""
+    if not acceptance:
+        return "-"
+    failed = failed_criteria(acceptance)
+    if failed:
+        return "FAIL " + ",".join(failed)
+    expected = failed_criteria(acceptance, expected=True)
+    return "XFAIL " + ",".join(expected) if expected else "PASS"

@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from cosim.assess.tables import failed_criteria, verdict_cell
 from cosim.process.files import atomic_write_bytes as _atomic_write_bytes
 
 __all__ = ["write_study_png"]
@@ -24,16 +25,45 @@ def _fig(key, rows):
 
 
 def _limit(rows, figure, side):
-    """Per-row limit of the first applicable criterion on ``figure`` (NaN where none)."""
-    out = []
+    """Per-row limit of the first applicable criterion on ``figure`` (NaN where none), and
+    whether any of them comes from a placeholder value."""
+    out, placeholder = [], False
     for r in rows:
         acc, v = r["acceptance"], np.nan
         for row in (acc or {}).get("rows", []):
             if row["figure"] == figure and row.get("applicable", True) and row.get(side) is not None:
                 v = float(row[side])
+                placeholder |= bool(row.get("placeholder"))
                 break
         out.append(v)
-    return np.array(out)
+    return np.array(out), placeholder
+
+
+def _draw_limit(ax, v, rows, figure, label, side="high"):
+    """A limit line: dotted black, or dashed grey and labelled where it is a placeholder."""
+    lim, placeholder = _limit(rows, figure, side)
+    if not np.any(np.isfinite(lim)):
+        return
+    if placeholder:
+        params = next(r["acceptance"].get("parameters", {}) for r in rows if r["acceptance"])
+        values = ", ".join(f"{k} = {val:g}" for k, val in params.items())
+        ax.plot(v, lim, "--", color="0.45", lw=1.5,
+                label=f"{label}\nPLACEHOLDER ({values}):\nnot the line's value")
+    else:
+        ax.plot(v, lim, "k:", lw=1.5, label=label)
+
+
+def _failure_bands(axes, rows, speeds):
+    """Red bands at the speeds whose assessment fails, named by the failed criteria."""
+    for r, v in zip(rows, speeds):
+        failed = failed_criteria(r["acceptance"])
+        if not failed:
+            continue
+        for ax in axes:
+            ax.axvline(v, color="tab:red", alpha=0.12, lw=6)
+        axes[0].text(v, 0.98, "\n".join(failed), rotation=90, va="top", ha="center", fontsize=6,
+                     color="tab:red", transform=axes[0].get_xaxis_transform(),
+                     bbox=dict(facecolor="white", alpha=0.8, lw=0, pad=1.0))
 
 
 def _speed_sweep(fig, study, doc):
@@ -46,33 +76,26 @@ def _speed_sweep(fig, study, doc):
     ax1.plot(v, mean, "o-", color="navy", label="mean Fm")
     ax1.plot(v, mean - 3 * std, "--", color="tab:green", label="Fm − 3σ")
     ax1.plot(v, _fig("min_N", rows), "v-", color="tab:green", label="actual min")
-    fm_max = _limit(rows, "mean_N", "high")
-    if np.any(np.isfinite(fm_max)):
-        ax1.plot(v, fm_max, "k:", lw=1.5, label="limit on Fm")
+    _draw_limit(ax1, v, rows, "mean_N", "limit on Fm")
     ax1.axhline(0.0, color="k", lw=0.8)
     ax1.set_ylabel("contact force [N]")
     ax1.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     ax2.plot(v, std, "o-", color="tab:purple", label="σ")
-    s_max = _limit(rows, "std_N", "high")
-    if np.any(np.isfinite(s_max)):
-        ax2.plot(v, s_max, "k:", lw=1.5, label="limit σ ≤ 0.3 Fm")
+    _draw_limit(ax2, v, rows, "std_N", "limit σ ≤ 0.3 Fm")
     ax2.set_ylabel("standard deviation σ [N]")
     ax2.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     ax3.plot(v, _fig("uplift_max_mm", rows), "o-", color="tab:orange",
              label="max uplift at the\nsteady arms in the window")
-    u_max = _limit(rows, "uplift_max_mm", "high")
-    if np.any(np.isfinite(u_max)):
-        ax3.plot(v, u_max, "k:", lw=1.5, label="limit (free space / 2)")
+    _draw_limit(ax3, v, rows, "uplift_max_mm", "limit (free space / 2)")
     ax3.set_ylabel("uplift [mm]")
     ax3.set_xlabel("train speed [km/h]")
     ax3.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     for ax in (ax1, ax2, ax3):
         ax.grid(alpha=0.25)
-        failed = [r for r in rows if r["acceptance"] and not r["acceptance"]["passed"]]
-        for r in failed:
-            ax.axvline(r["values"]["simulation.speed_kmh"], color="tab:red", alpha=0.12, lw=6)
-    ax1.set_title("speed sweep" + (f": {study.standard} (red bands: assessment failed)"
-                                    if study.standard else ""), fontsize=10)
+    _failure_bands((ax1, ax2, ax3), rows, v)
+    ax1.set_title("speed sweep" + (f": {study.standard} (red bands: assessment failed, "
+                                    "named by the failed criteria)" if study.standard else ""),
+                  fontsize=10)
 
 
 def _monte_carlo(fig, study, doc):
@@ -94,7 +117,12 @@ def _monte_carlo(fig, study, doc):
     mc = study.monte_carlo or {}
     what = (f"σ_height = {mc['height_sigma_mm']:g} mm at every dropper, seed {mc['seed']}"
             if "height_sigma_mm" in mc else "measured height profile")
-    axes[0].set_title(f"Monte Carlo: {what}", fontsize=10)
+    counts = {}
+    for r in rows:
+        for c in failed_criteria(r["acceptance"]):
+            counts[c] = counts.get(c, 0) + 1
+    fails = ("; failed: " + ", ".join(f"{c} in {n}" for c, n in counts.items())) if counts else ""
+    axes[0].set_title(f"Monte Carlo: {what}{fails}", fontsize=10)
 
 
 _CHANGE_FIGS = (("mean_N", "Fm"), ("std_N", "σ"), ("stat_max_N", "Fm+3σ"),
@@ -118,6 +146,8 @@ def _parameters(fig, study, doc):
             vals = [f[k] - (base["figures"][0][k] if base else 0.0) for k, _ in _CHANGE_FIGS]
             label = r["values"][key]
             label = json.dumps(label)[:28] if isinstance(label, list) else f"{label:g}"
+            if r["acceptance"]:
+                label += f" ({verdict_cell(r['acceptance'])})"
             ax.bar(pos + (i - (len(sel) - 1) / 2) * width, vals, width, label=label)
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_xticks(pos, [lbl for _, lbl in _CHANGE_FIGS], fontsize=8)

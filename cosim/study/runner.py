@@ -57,6 +57,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 from cosim.errors import InputError
 from cosim.assess.figures import FIGURES
+from cosim.assess.tables import failed_criteria, verdict_cell
 from cosim.inputs.tomlwrite import toml_dumps
 from cosim.study.variants import Study
 from cosim.process.files import atomic_write_text
@@ -428,7 +429,8 @@ def csv_rows(study: Study, doc: dict) -> tuple[list, list]:
         for c in _pass_columns(r["acceptance"]):
             if c not in pass_cols:
                 pass_cols.append(c)
-    header = ["id", *study.keys, "sample", "seed", "status", "error", *fig_cols, *pass_cols, "wall_s"]
+    header = ["id", *study.keys, "sample", "seed", "status", "error", *fig_cols, *pass_cols, "wall_s",
+              "verdict", "failed"]
     out = []
     for r in doc["variants"]:
         row = {"id": r["id"], "sample": r["sample"], "seed": r["seed"], "status": r["status"],
@@ -439,6 +441,9 @@ def csv_rows(study: Study, doc: dict) -> tuple[list, list]:
                 for f in FIGURES:
                     row[f if len(names) == 1 else f"{p['name']}.{f}"] = p[f]
         row.update(_pass_columns(r["acceptance"]))
+        if r["acceptance"]:
+            row["verdict"] = r["acceptance"].get("verdict")
+            row["failed"] = " ".join(failed_criteria(r["acceptance"]))
         out.append(["" if row.get(c) is None else row[c] for c in header])
     return header, out
 
@@ -473,8 +478,7 @@ def format_summary(study: Study, doc: dict) -> str:
         if r["figures"]:
             f = r["figures"][0]
             line += "".join(f" {f[k]:8.2f}" for k, _ in cols)
-            acc = r["acceptance"]
-            line += "  " + ("-" if acc is None else ("PASS" if acc["passed"] else "FAIL"))
+            line += "  " + verdict_cell(r["acceptance"])
         else:
             line += f"  {r['status']}: {r['error']}"
         lines.append(line)
@@ -482,8 +486,20 @@ def format_summary(study: Study, doc: dict) -> str:
         lines.append(f"... {len(doc['variants']) - len(show)} more in study.csv")
     s = doc["summary"]
     lines.append("-" * len(head))
+    n_xfail = sum(1 for r in doc["variants"] if r["acceptance"]
+                  and r["acceptance"].get("verdict") == "expected deviations only")
     lines.append(f"{s['ok']} done, {s['failed']} failed"
-                 + (f", {s['passed']} of {s['ok']} pass {study.standard}" if study.standard else ""))
+                 + (f", {s['passed']} of {s['ok']} pass {study.standard}" if study.standard else "")
+                 + (f" ({n_xfail} more miss only documented, expected deviations: XFAIL)"
+                    if n_xfail else ""))
+    if any(r["acceptance"] for r in doc["variants"]):
+        lines.append("FAIL / XFAIL name the criteria outside their limits (study.csv: failed)")
+    held = {f"{k} = {v:g}" for r in doc["variants"] if r["acceptance"]
+            for k, v in r["acceptance"].get("parameters", {}).items()
+            if any(row.get("placeholder") for row in r["acceptance"]["rows"])}
+    if held:
+        lines.append("limits from placeholder values, not the line's: " + ", ".join(sorted(held))
+                     + " (give the line's value in [acceptance])")
     return "\n".join(lines)
 
 
