@@ -16,7 +16,8 @@ import pytest
 from scipy import signal
 
 from conftest import ROOT, scenario_toml, short_catenary_dict, write_toml
-from cosim.assess.standards import evaluate_acceptance, strict_failure
+from cosim.assess.standards import acceptance_rows, evaluate_acceptance, strict_failure
+from cosim.assess.figures import FIGURES
 from cosim.assess.tables import format_table
 
 TABLE_3 = {250: {"mean_N": (110, 120), "std_N": (26, 31), "stat_max_N": (190, 210),
@@ -134,6 +135,19 @@ def test_tsi_ene_acceptance_of_a_recorded_series(recorded, standard, fm_max):
         assert {k: rows[k]["passed"] for k in expect} == expect
         assert acc["passed"] is all(expect.values())
         assert not any(r["expected_deviation"] for r in acc["rows"])
+
+
+# ------------------------------------------------------------------ the data files
+
+def test_en50318_ranges_are_data_and_hold_seed_table_3():
+    from cosim.assess.criteria import DIRECTORY, find_set
+    cset = find_set("EN 50318:2002")
+    assert Path(cset.file) == DIRECTORY / "en50318_2002.toml"
+    assert cset.kind == "ranges" and cset.speeds_kmh == (250.0, 300.0) and cset.n_pantographs == 1
+    for speed, ranges in TABLE_3.items():
+        rows = acceptance_rows(FIGS_250, "EN 50318:2002", speed)
+        assert [r["figure"] for r in rows] == list(FIGURES)
+        assert {r["figure"]: (r["low"], r["high"]) for r in rows} == ranges
 
 
 # ------------------------------------------------------------------ the expected deviation

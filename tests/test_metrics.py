@@ -4,7 +4,6 @@ import csv
 import json
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,26 +155,6 @@ def test_uplift_max_mm():
 
 
 # ----------------------------------------------------------------------------- acceptance
-
-#: seed Table 3, typed again here: the data file must hold exactly these ranges
-TABLE_3 = {250: {"mean_N": (110, 120), "std_N": (26, 31), "stat_max_N": (190, 210),
-                 "stat_min_N": (20, 40), "max_N": (175, 210), "min_N": (50, 70),
-                 "uplift_max_mm": (40, 55), "loss_of_contact_pct": (0, 0)},
-           300: {"mean_N": (110, 120), "std_N": (32, 40), "stat_max_N": (210, 230),
-                 "stat_min_N": (-5, 20), "max_N": (190, 225), "min_N": (30, 55),
-                 "uplift_max_mm": (55, 65), "loss_of_contact_pct": (0, 0)}}
-
-
-def test_en50318_ranges_are_data_and_hold_seed_table_3():
-    from cosim.assess.criteria import DIRECTORY, find_set
-    cset = find_set("EN 50318:2002")
-    assert Path(cset.file) == DIRECTORY / "en50318_2002.toml"
-    assert cset.kind == "ranges" and cset.speeds_kmh == (250.0, 300.0) and cset.n_pantographs == 1
-    for speed, ranges in TABLE_3.items():
-        rows = acceptance_rows(CATANA_250, "EN 50318:2002", speed)
-        assert [r["figure"] for r in rows] == list(FIGURES)
-        assert {r["figure"]: (r["low"], r["high"]) for r in rows} == ranges
-
 
 def test_catana_250_all_pass():
     rows = acceptance_rows(CATANA_250, "EN 50318:2002", 250)

@@ -17,7 +17,6 @@ Definitions used here (and relied on by ``metrics.json``, see docs/architecture.
   sample percentage, which equals the time percentage on the uniform grid required here.
 * Uplift at the support is the maximum over time and over the given supports of the
   registration-arm uplift ``w(t) − w_static``, in mm.
-* A figure passes when ``low <= value <= high`` (inclusive, no rounding; NaN fails).
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ __all__ = [
     "lowpass_filter",
     "contact_figures",
     "uplift_max_mm",
-    "in_range",
 ]
 
 #: The eight figures of a pantograph, in reporting order (keys of ``metrics.json``).
@@ -225,14 +223,3 @@ def uplift_max_mm(uplift_m, *, support_x=None, start_m=None, end_m=None, time_ma
     if not np.all(np.isfinite(u)):
         raise ValueError("uplift_m holds non-finite values")
     return float(np.max(u) * 1000.0)
-
-
-def in_range(value, low: float, high: float) -> bool:
-    """``low <= value <= high`` for a finite value (NaN/inf and non-numbers fail)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return False
-    return math.isfinite(v) and low <= v <= high
-
-

@@ -220,7 +220,7 @@ def _window_panels(fig, cell, p: Mapping, sheet: ReportSheet) -> None:
             ax.axhline(float(np.mean(Ff[inside])), color="k", lw=0.9)
             stats = f"\nFm {np.mean(Ff[inside]):.1f} N, σ {np.std(Ff[inside]):.1f} N"
         ax.set_title(f"{wname}: {lo:g}-{hi:g} m{stats}", fontsize=7)
-        ax.xaxis.set_major_locator(MaxNLocator(3))
+        ax.xaxis.set_major_locator(MaxNLocator(3, prune="both"))
         ax.tick_params(labelsize=6)
         if i:
             ax.tick_params(labelleft=False)
