@@ -173,6 +173,7 @@ def _evaluate(args) -> int:
     from cosim.assess.tables import format_table
     if args.strict:
         _check_strict(args.standard, "<command line>", "--standard")
+    params = _standard_parameters(args.standard, args.param)
     series = read_series_csv(args.timeseries)
     inferred = series.speed_kmh()
     speed = inferred if args.speed_kmh is None else args.speed_kmh
@@ -183,7 +184,7 @@ def _evaluate(args) -> int:
         figures, acceptance = evaluate_series(
             series.t, series.x, series.F, series.uplift, start_m=args.start_m,
             end_m=args.end_m, lowpass_hz=args.lowpass_hz, standard=args.standard,
-            speed_kmh=speed, names=series.names)
+            speed_kmh=speed, names=series.names, parameters=params)
     except ValueError as exc:
         raise InputError.at(args.timeseries, None, reason=str(exc)) from None
     if args.json:
@@ -197,6 +198,33 @@ def _evaluate(args) -> int:
                                                    "; no uplift column"))
         print(format_table(figures, acceptance))
     return _strict_status(acceptance) if args.strict else 0
+
+
+def _standard_parameters(standard, items) -> dict:
+    """--standard and its --param NAME=VALUE overrides, checked against the standard's file."""
+    from cosim.assess.criteria import find_set
+    from cosim.assess.standards import standard_names
+    if not standard:
+        if items:
+            raise InputError.at("<command line>", "--param", items[0], "needs a --standard")
+        return {}
+    cset = find_set(standard)
+    if cset is None:
+        raise InputError.at("<command line>", "--standard", standard, "unknown standard (known: "
+                            + ", ".join(f'"{s}"' for s in standard_names()) + ")")
+    params = {}
+    for item in items or ():
+        name, _, text = item.partition("=")
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if name not in cset.parameters or not value > 0 or value == float("inf"):
+            raise InputError.at("<command line>", "--param", item, "must be NAME=VALUE with "
+                                "NAME one of " + (", ".join(cset.parameters) or "(none)")
+                                + f" of {cset.name} and VALUE > 0")
+        params[name] = value
+    return params
 
 
 def _add_evaluate_parser(sub) -> None:
@@ -216,6 +244,9 @@ def _add_evaluate_parser(sub) -> None:
                    help=f"analysis window end [m] (default {DEFAULT_ANALYSIS_END_M:g})")
     v.add_argument("--lowpass-hz", type=float, default=DEFAULT_LOWPASS_HZ,
                    help=f"low-pass cut-off [Hz] (default {DEFAULT_LOWPASS_HZ:g})")
+    v.add_argument("--param", action="append", metavar="NAME=VALUE", help="a parameter of the "
+                   "standard's set, as in a scenario's [acceptance] (e.g. "
+                   "steady_arm_free_space_mm=150); repeatable")
     v.add_argument("--json", action="store_true", help="print the figures and acceptance as JSON")
     _add_strict(v)
     v.set_defaults(func=_evaluate)

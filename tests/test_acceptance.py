@@ -223,6 +223,13 @@ def test_evaluate_strict_exit_codes(tmp_path):
     assert r.returncode == 2 and "bad.csv" in r.stderr and "F" in r.stderr
     r = modalcat("evaluate", str(tmp_path / "missing.csv"))
     assert r.returncode == 2 and "missing.csv" in r.stderr
+    r = modalcat("evaluate", str(csv_path), "--standard", "EN 50318:2018")
+    assert r.returncode == 2 and "--standard" in r.stderr and "TSI ENE AC" in r.stderr
+    r = modalcat("evaluate", str(csv_path), "--standard", "TSI ENE AC", "--param", "free=3")
+    assert r.returncode == 2 and "steady_arm_free_space_mm" in r.stderr
+    doc = evaluate_json(csv_path, "--standard", "TSI ENE AC", "--param",
+                        "steady_arm_free_space_mm=150")
+    assert doc["acceptance"]["parameters"]["steady_arm_free_space_mm"] == 150.0
 
 
 def test_run_strict_exits_3_and_keeps_the_results(tmp_path):

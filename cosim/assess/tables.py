@@ -62,7 +62,7 @@ def figure_marks(rows, name: str, figs: Mapping) -> dict:
     order = {"OK": 0, "XFAIL": 1, "FAIL": 2}
     out = {}
     for r in _rows_of(rows, name):
-        own = r.get("pantograph") == name
+        own = r.get("pantograph") == name or figs.get(r["figure"]) == r["value"]
         mark = row_mark(r) if own else row_mark(r, figs.get(r["figure"]))
         if order[mark] >= order.get(out.get(r["figure"]), -1):
             out[r["figure"]] = mark
