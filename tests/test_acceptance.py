@@ -6,10 +6,11 @@ EN 50318:2002 scenarios run through the FMUs) with ``modalcat evaluate`` and che
 against figures recomputed here with plain numpy/scipy from the CSV, and against limits typed
 here from their sources (seed Table 3; the TSI ENE formulas).
 """
+import contextlib
+import io
 import json
-import subprocess
-import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -32,9 +33,13 @@ FIGS_250 = {"name": "P1", "mean_N": 115.96, "std_N": 30.34, "stat_max_N": 206.97
             "loss_of_contact_pct": 0.0}
 
 
-def modalcat(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=600)
+def modalcat(*args):
+    """``modalcat ARGS`` in this process: (returncode, stdout, stderr)."""
+    from cosim.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(list(args))
+    return SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def independent_figures(csv_path, start_m=240.0, end_m=360.0, fc=20.0, open_ends=()):
@@ -58,13 +63,12 @@ def independent_figures(csv_path, start_m=240.0, end_m=360.0, fc=20.0, open_ends
 def recorded(tmp_path_factory):
     """{speed: (results dir, exit status)} of ``modalcat run --strict`` on the shipped EN 50318
     scenarios (through the FMUs, in this process)."""
-    from cosim.cli import main
     out = {}
     for speed in (250, 300):
         d = tmp_path_factory.mktemp(f"en{speed}") / "out"
-        rc = main(["run", str(ROOT / "scenarios" / f"en50318_2002_{speed}.toml"), "--out", str(d),
-                   "--no-plot", "--strict"])
-        out[speed] = (d, rc)
+        r = modalcat("run", str(ROOT / "scenarios" / f"en50318_2002_{speed}.toml"), "--out",
+                     str(d), "--no-plot", "--strict")
+        out[speed] = (d, r.returncode)
     return out
 
 
@@ -238,15 +242,14 @@ def test_run_strict_exits_3_and_keeps_the_results(tmp_path):
     text = scenario_toml(output_dir=str(out)) + '[acceptance]\nstandard = "TSI ENE AC"\n' \
         + "steady_arm_free_space_mm = 1.0\n"                     # 0.5 mm: the uplift misses it
     (tmp_path / "s.toml").write_text(text)
-    r = modalcat("run", str(tmp_path / "s.toml"), "--monolithic", "--no-plot", "--strict",
-                 cwd=tmp_path)
+    r = modalcat("run", str(tmp_path / "s.toml"), "--monolithic", "--no-plot", "--strict")
     assert r.returncode == 3, r.stderr
     assert "2 S0 <= steady-arm free space" in r.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["acceptance"]["verdict"] == "failed"
     no_std = scenario_toml(output_dir=str(out))
     (tmp_path / "n.toml").write_text(no_std)
-    r = modalcat("run", str(tmp_path / "n.toml"), "--monolithic", "--strict", cwd=tmp_path)
+    r = modalcat("run", str(tmp_path / "n.toml"), "--monolithic", "--strict")
     assert r.returncode == 2 and "acceptance.standard" in r.stderr
 
 
@@ -292,7 +295,6 @@ def test_report_table_marks_the_expected_deviation():
 def sweep_doc(standard="TSI ENE AC", parameters=None):
     """A speed-sweep study document: Fm 110 N, sigma grows past 0.3 Fm = 33 N above 280 km/h,
     Fm - 3 sigma (given) below 0 at 320 km/h."""
-    from types import SimpleNamespace
     variants = []
     for i, v in enumerate(range(200, 330, 10)):
         figs = dict(FIGS_250, mean_N=110.0, std_N=25.0 + 0.1 * (v - 200),
