@@ -28,7 +28,7 @@ from pathlib import Path
 from cosim.assess.figures import FIGURE_LABELS, FIGURES
 
 __all__ = ["CriteriaSet", "criteria_sets", "find_set", "evaluate_criteria", "bound_value",
-           "case_error", "VERDICTS"]
+           "case_error", "verdict", "within", "limit_text", "VERDICTS"]
 
 DIRECTORY = Path(__file__).parent / "data"   # the shipped sets
 _BOUND_KEYS = {"poly", "figure", "parameter", "factor", "value", "strict"}

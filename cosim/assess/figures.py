@@ -25,14 +25,8 @@ import math
 
 import numpy as np
 
-__all__ = [
-    "FIGURES",
-    "FIGURE_LABELS",
-    "FIGURE_UNITS",
-    "lowpass_filter",
-    "contact_figures",
-    "uplift_max_mm",
-]
+__all__ = ["FIGURES", "FIGURE_LABELS", "FIGURE_UNITS", "lowpass_filter", "contact_figures",
+           "uplift_max_mm"]
 
 #: The eight figures of a pantograph, in reporting order (keys of ``metrics.json``).
 FIGURES: tuple[str, ...] = (
