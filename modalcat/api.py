@@ -123,7 +123,7 @@ class Result:
         """The report sheet of report.png as a matplotlib ``Figure`` (force, wire height and
         uplift against position, the figures against their ranges)."""
         return run_report(self.series, self.scenario, self.figures, self.acceptance,
-                          self.catenary)
+                          self.catenary, self.windows)
 
     def write(self, out_dir, *, plot: bool = True) -> Path:
         """Write metrics.json, timeseries.csv and (``plot``) report.png into ``out_dir``,

@@ -12,7 +12,7 @@ from fmu_catenary.line import Line
 
 from cosim.assess.figures import lowpass_filter
 from cosim.output.files import write_metrics_json, write_timeseries_csv
-from cosim.output.report import report_figure, write_report_png
+from cosim.output.report import ReportSheet, report_figure, write_report_png
 from cosim.process import tempdirs
 from cosim.process.signals import raise_if_interrupted
 from cosim.version import installed_version
@@ -38,8 +38,8 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
         cols["n_slack"] = result.n_slack.astype(float)
         write_timeseries_csv(tmp / "timeseries.csv", cols)
         if plot:
-            write_report_png(tmp / "report.png",
-                             **_report_arguments(result, scenario, figures, acceptance, catenary))
+            write_report_png(tmp / "report.png", _report_sheet(result, scenario, figures, acceptance,
+                                                             catenary, windows))
         raise_if_interrupted()
         tempdirs.replace_dir(tmp, out_dir)
     except BaseException:
@@ -48,13 +48,13 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
     return out_dir
 
 
-def run_report(result, scenario, figures, acceptance, catenary=None):
+def run_report(result, scenario, figures, acceptance, catenary=None, windows=None):
     """The figure of report.png (a matplotlib ``Figure``); arguments as :func:`write_outputs`."""
-    return report_figure(**_report_arguments(result, scenario, figures, acceptance, catenary))
+    return report_figure(_report_sheet(result, scenario, figures, acceptance, catenary, windows))
 
 
-def _report_arguments(result, scenario, figures, acceptance, catenary) -> dict:
-    """The arguments of :func:`cosim.output.report.report_figure` for a run."""
+def _report_sheet(result, scenario, figures, acceptance, catenary, windows) -> ReportSheet:
+    """What the report sheet of a run shows (cosim.output.report.ReportSheet)."""
     a = scenario.analysis
     pants = [{"name": n, "x_m": result.x[:, k], "F_N": result.F[:, k],
               "F_filtered_N": lowpass_filter(result.t, result.F[:, k], a.lowpass_hz),
@@ -62,10 +62,12 @@ def _report_arguments(result, scenario, figures, acceptance, catenary) -> dict:
              for k, n in enumerate(result.names)]
     sx, dx = ((catenary.support_x, catenary.dropper_x) if catenary is not None
               else (result.support_x, result.dropper_x))
-    return dict(pantographs=pants, support_x=sx, dropper_x=dx, window_m=(a.start_m, a.end_m),
-                uplift_m=_window_uplift(result, a), acceptance=acceptance,
-                title=f"{scenario.path.name}: {result.run.get('master')}",
-                parameters=run_parameters(scenario, result), **_line_marks(catenary))
+    return ReportSheet(pants, window_m=(a.start_m, a.end_m), uplift_m=_window_uplift(result, a),
+                       support_x=sx, dropper_x=dx, acceptance=acceptance,
+                       title=f"{scenario.path.name}: {result.run.get('master')}",
+                       parameters=run_parameters(scenario, result),
+                       windows=[(w["name"], w["start_m"], w["end_m"]) for w in windows or ()],
+                       **_line_marks(catenary))
 
 
 def _window_uplift(result, analysis):
