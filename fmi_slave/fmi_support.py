@@ -54,7 +54,7 @@ import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 EXIT_HOOKED: set = set()  # binaries whose exit hook is registered (per process)
@@ -80,18 +80,24 @@ def hook_exit(model_identifier: str) -> None:
     __cxa_atexit, once per copy; pin the copy (RTLD_NODELETE) so the hook stays valid."""
     if not sys.platform.startswith("linux"):
         return
-    suffix = f"/{model_identifier}.so"
+    # pythonfmu's binary: <id>.so, or <id>_pythonfmu.so behind the native loader (which has
+    # no finalizePythonInterpreter)
+    suffixes = (f"/{model_identifier}.so", f"/{model_identifier}_pythonfmu.so")
     try:
         with open("/proc/self/maps") as fh:
-            paths = {line.split(None, 5)[-1].strip() for line in fh if line.rstrip().endswith(suffix)}
+            paths = {line.split(None, 5)[-1].strip() for line in fh
+                     if line.rstrip().endswith(suffixes)}
         libc = ctypes.CDLL(None)
-        for path in sorted(paths - EXIT_HOOKED):
+    except OSError:
+        return
+    for path in sorted(paths - EXIT_HOOKED):
+        try:
             lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY)
             hook = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p)
-            libc.__cxa_atexit(hook, None, None)
-            EXIT_HOOKED.add(path)
-    except (OSError, AttributeError):
-        pass  # not the pythonfmu 0.7 binary layout: nothing to hook
+        except (OSError, AttributeError):
+            continue  # the loader, or not the pythonfmu 0.7 binary layout: nothing to hook
+        libc.__cxa_atexit(hook, None, None)
+        EXIT_HOOKED.add(path)
 
 
 def entry(slave_class: type, namespace: dict) -> None:
@@ -186,6 +192,17 @@ class SlaveSupport(Fmi2Slave):
         self._tables: dict = {}
         self._set_early: set = set()   # value references set before exitInitializationMode
         self._time = self._t_start = 0.0
+        self.n_errors = 0              # calls refused since fmi2Instantiate (output n_errors)
+
+    def register_status(self) -> None:
+        """Register the output ``n_errors``; the slaves call it after their last variable, so
+        that the value references registered before it stay."""
+        self.register_variable(Integer(
+            "n_errors", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+            variability=Fmi2Variability.discrete,
+            description="number of calls this instance refused since fmi2Instantiate (a step "
+                        "refused or failed, a bad parameter, a call out of order), each logged; "
+                        "for masters that carry on after a failed fmi2DoStep [-]"))
 
     def register_variable(self, var, nested: bool = True):
         """Fmi2Slave.register_variable with getter and setter holding a weak reference to the
@@ -281,6 +298,8 @@ class SlaveSupport(Fmi2Slave):
 
     # --- errors -------------------------------------------------------------------------------
     def _log_error(self, msg: str) -> None:
+        """Log a refusal (status error) and count it in n_errors."""
+        self.n_errors += 1
         # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format
         self.log(msg.replace("%", "%%"), Fmi2Status.error)
 
@@ -355,7 +374,9 @@ class SlaveSupport(Fmi2Slave):
                     and extra.get("mode") in (INSTANTIATED, INITIALIZATION, INITIALIZED,
                                               TERMINATED)):
                 raise ValueError(f"not a {type(self).__name__} state")
+            n_errors = self.n_errors   # a count of this instance's refusals: not rolled back
             super()._set_fmu_state(state)
+            self.n_errors = n_errors
             self._restore_core(extra["core"])
             self._set_mode(extra["mode"])
         except Exception as exc:

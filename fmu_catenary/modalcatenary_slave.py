@@ -202,6 +202,7 @@ class ModalCatenary(SlaveSupport):
                         "step as y_k + h (y_k - y_k_prev) / h_prev, extrapolated from the last two "
                         "inputs (for a master that gives y_k of the step's start, with no vy_k "
                         "connection); false (default) takes y_k + vy_k h [-]"))
+        self.register_status()       # registered last: the earlier references stay
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------

@@ -119,6 +119,7 @@ class LumpedPantograph(SlaveSupport):
             description="F_contact extrapolated to the end of the next step, max(0, 2 F(t) - "
                         "F(t - h)): the catenary's F_k input for a Jacobi master, which steps "
                         "the catenary from t to t + h with the values of t [N]"))
+        self.register_status()       # registered last: the earlier references stay
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
