@@ -8,6 +8,7 @@
  *   -f NAME DIR GUID      an FMU unpacked in DIR (model identifier NAME), the next index
  *   -p I T VR VALUE       set a parameter of FMU I before initialisation; T = R|I|B|S
  *   -c I VR J VR          connection (Real): output VR of FMU I -> input VR of FMU J
+ *   -u I VR VALUE         hold Real input VR of FMU I at VALUE, set before every step
  *   -o I VR               record Real VR of FMU I after every step
  *   -s STEP -n STEPS      communication step [s] and number of steps
  *   -w OUT.csv            where the recorded series go (t first)
@@ -119,7 +120,8 @@ static int set_value(Fmu *f, char type, fmi2ValueReference vr, const char *text)
 int main(int argc, char **argv) {
     struct { int from, to; fmi2ValueReference out, in; } links[MAX];
     struct { int fmu; fmi2ValueReference vr; } rec[MAX];
-    int n_links = 0, n_rec = 0, abuse = -1, show = -1, rc = 0;
+    struct { int fmu; fmi2ValueReference vr; double value; } held[MAX];
+    int n_links = 0, n_rec = 0, n_held = 0, abuse = -1, show = -1, rc = 0;
     fmi2ValueReference abuse_vr = 0, show_vr = 0;
     double h = 1e-3;
     long n = 0;
@@ -153,6 +155,13 @@ int main(int argc, char **argv) {
             if (links[n_links].from >= n_fmus || links[n_links].to >= n_fmus) FAIL("-c: no FMU");
             n_links++;
             a += 4;
+        } else if (strcmp(o, "-u") == 0 && a + 3 < argc && n_held < MAX) {
+            held[n_held].fmu = atoi(argv[a + 1]);
+            held[n_held].vr = (fmi2ValueReference)atol(argv[a + 2]);
+            held[n_held].value = atof(argv[a + 3]);
+            if (held[n_held].fmu >= n_fmus) FAIL("-u: no FMU");
+            n_held++;
+            a += 3;
         } else if (strcmp(o, "-o") == 0 && a + 2 < argc && n_rec < MAX) {
             rec[n_rec].fmu = atoi(argv[a + 1]);
             rec[n_rec].vr = (fmi2ValueReference)atol(argv[a + 2]);
@@ -192,6 +201,9 @@ int main(int argc, char **argv) {
                 FAIL("get failed at step %ld", k);
         for (int l = 0; l < n_links; l++)
             if (fmus[links[l].to].set_real(fmus[links[l].to].c, &links[l].in, 1, &v[l]))
+                FAIL("set failed at step %ld", k);
+        for (int u = 0; u < n_held; u++)
+            if (fmus[held[u].fmu].set_real(fmus[held[u].fmu].c, &held[u].vr, 1, &held[u].value))
                 FAIL("set failed at step %ld", k);
         for (int i = 0; i < n_fmus; i++)
             if (fmus[i].do_step(fmus[i].c, k * h, h, 1) != fmi2OK)
