@@ -1,157 +1,80 @@
-"""ModalCatenary.fmu in a non-Python host: a minimal C program (gcc) that dlopens the FMU binary
-and runs fmi2Instantiate / SetupExperiment / Enter- and ExitInitializationMode / DoStep for 1 s
-with a constant F_1 = 100 N, printing w_1.  It needs only LD_PRELOAD=<libpython> and PYTHONPATH to
-the site-packages holding numpy and scipy (docs/fmu_host.md).  Skipped without gcc.
+"""The FMUs in a native host that sets nothing up: tests/c_host.c, a plain C master (no FMI
+headers, no Python, only dlopen), compiled with the system C compiler and run with nothing but
+PATH=/usr/bin:/bin, HOME and LANG in its environment, as a desktop tool is started.
+
+The FMUs' native loader (cosim/fmus/loader.c, docs/fmu_host.md) finds the Python recorded at
+build time (or the one MODALCAT_PYTHON names), so the catenary steps exactly as the Python core
+does; without a usable Python, or with damaged resources, fmi2Instantiate returns NULL with one
+message saying what was looked for; a refused call returns fmi2Error / fmi2Discard and the host
+then terminates and frees the instance. Both FMUs coupled in this host against `modalcat run`:
+tests/test_foreign_masters.py (master ``c-host``). Skipped without a C compiler.
 """
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 import sys
-import sysconfig
 import zipfile
 from pathlib import Path
 
 import pytest
-from fmpy import read_model_description
 
-from cosim.fmus.build import build_fmus
+from cosim.fmus import build
+from cosim.fmus.build import build_fmus, c_compiler
 from fmu_catenary import CatenaryModel, load_catenary
+from native_host import HostRun, bare_env, compile_host, read_csv
 
-HOST_C = r"""
-/* Minimal FMI 2.0 co-simulation host: no FMI headers, no Python, only dlopen. */
-#include <dlfcn.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-
-typedef void *fmi2Component;
-typedef void *fmi2ComponentEnvironment;
-typedef unsigned int fmi2ValueReference;
-typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
-typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
-typedef struct {
-    void (*logger)(fmi2ComponentEnvironment, const char *, fmi2Status, const char *,
-                   const char *, ...);
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
-    fmi2ComponentEnvironment componentEnvironment;
-} fmi2CallbackFunctions;
-
-static void logger(fmi2ComponentEnvironment env, const char *name, fmi2Status status,
-                   const char *category, const char *message, ...) {
-    va_list args;
-    va_start(args, message);
-    fprintf(stderr, "[%s status %d] ", name, (int)status);
-    vfprintf(stderr, message, args);
-    fputc('\n', stderr);
-    va_end(args);
-}
-
-#define LOAD(fn) fn##_t fn = (fn##_t)dlsym(lib, #fn); \
-    if (!fn) { fprintf(stderr, "missing %s\n", #fn); return 2; }
-#define CHECK(call) if ((call) != fmi2OK) { fprintf(stderr, "%s failed\n", #call); return 3; }
-
-typedef fmi2Component (*fmi2Instantiate_t)(const char *, fmi2Type, const char *, const char *,
-                                           const fmi2CallbackFunctions *, int, int);
-typedef fmi2Status (*fmi2SetupExperiment_t)(fmi2Component, int, double, double, int, double);
-typedef fmi2Status (*fmi2EnterInitializationMode_t)(fmi2Component);
-typedef fmi2Status (*fmi2ExitInitializationMode_t)(fmi2Component);
-typedef fmi2Status (*fmi2SetReal_t)(fmi2Component, const fmi2ValueReference *, size_t,
-                                    const double *);
-typedef fmi2Status (*fmi2GetReal_t)(fmi2Component, const fmi2ValueReference *, size_t, double *);
-typedef fmi2Status (*fmi2SetString_t)(fmi2Component, const fmi2ValueReference *, size_t,
-                                      const char *const *);
-typedef fmi2Status (*fmi2DoStep_t)(fmi2Component, double, double, int);
-typedef fmi2Status (*fmi2Terminate_t)(fmi2Component);
-typedef void (*fmi2FreeInstance_t)(fmi2Component);
-
-/* usage: host LIBRARY RESOURCE_URI GUID CATENARY_FILE vr_file vr_fcut vr_x1 vr_F1 vr_w1 */
-int main(int argc, char **argv) {
-    if (argc != 10) { fprintf(stderr, "usage: see source\n"); return 1; }
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 2; }
-    LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
-    LOAD(fmi2ExitInitializationMode) LOAD(fmi2SetReal) LOAD(fmi2GetReal) LOAD(fmi2SetString)
-    LOAD(fmi2DoStep) LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
-    fmi2ValueReference vr_file = atoi(argv[5]), vr_fcut = atoi(argv[6]), vr_x1 = atoi(argv[7]),
-                       vr_F1 = atoi(argv[8]), vr_w1 = atoi(argv[9]);
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("cat", fmi2CoSimulation, argv[3], argv[2], &cb, 0, 1);
-    if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 3; }
-    const char *file = argv[4];
-    double fcut = 20.0, x1 = 90.0, F0 = 0.0, F1 = 100.0, w1 = 0.0, h = 1e-3;
-    CHECK(fmi2SetString(c, &vr_file, 1, &file))
-    CHECK(fmi2SetReal(c, &vr_fcut, 1, &fcut))
-    CHECK(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0))
-    CHECK(fmi2EnterInitializationMode(c))
-    CHECK(fmi2SetReal(c, &vr_x1, 1, &x1))
-    CHECK(fmi2SetReal(c, &vr_F1, 1, &F0))      /* static dead-load start */
-    CHECK(fmi2ExitInitializationMode(c))
-    for (int i = 0; i < 1000; i++) {           /* 1 s with F_1 = 100 N */
-        CHECK(fmi2SetReal(c, &vr_F1, 1, &F1))
-        CHECK(fmi2DoStep(c, i * h, h, 1))
-    }
-    CHECK(fmi2GetReal(c, &vr_w1, 1, &w1))
-    printf("w_1 = %.17g\n", w1);
-    CHECK(fmi2Terminate(c))
-    fmi2FreeInstance(c);
-    return 0;
-}
-"""
+CC = c_compiler()
+pytestmark = [pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc, clang)"),
+              pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 only")]
 
 
-def libpython() -> Path:
-    """The shared libpython of the running interpreter (what a C host must LD_PRELOAD)."""
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    return Path(libdir) / soname
-
-
-def host_environment() -> dict[str, str]:
-    """The environment docs/fmu_host.md tells a non-Python host to set."""
-    site = [p for p in sys.path if p.rstrip("/").endswith("site-packages")]
-    return {"LD_PRELOAD": str(libpython()),         # the Py* symbols the FMU binary needs
-            "PYTHONHOME": sys.base_prefix,          # where that Python's standard library is
-            "PYTHONPATH": os.pathsep.join(site),    # numpy, scipy
-            "LANG": "C.UTF-8"}                      # files are read with the locale encoding
-
-
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 binary only")
-def test_catenary_fmu_in_a_c_host(tmp_path):
-    lib_python = libpython()
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not lib_python.is_file():
-        pytest.skip(f"no shared libpython ({lib_python}): Python built without --enable-shared")
-    exe = tmp_path / "host"
-    (tmp_path / "host.c").write_text(HOST_C)
-    subprocess.run(["gcc", "-O1", "-Wall", "-o", str(exe), str(tmp_path / "host.c"), "-ldl"],
-                   check=True, capture_output=True, text=True)
-
-    fmu = build_fmus(tmp_path / "fmus", ["ModalCatenary"])["ModalCatenary"]
-    unzipped = tmp_path / "ModalCatenary"
-    with zipfile.ZipFile(fmu) as z:
-        z.extractall(unzipped)
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
+@pytest.fixture(scope="module")
+def case(tmp_path_factory):
+    """The C host, ModalCatenary.fmu built here and a 3-span catenary file."""
+    d = tmp_path_factory.mktemp("c_host")
+    fmu = build_fmus(d / "fmus", ["ModalCatenary"])["ModalCatenary"]
     src = Path(load_catenary(None).source)
-    cat_file = tmp_path / "three_spans.toml"
+    cat_file = d / "three_spans.toml"
     cat_file.write_text(src.read_text().replace("n_spans = 10 ", "n_spans = 3 ", 1))
     assert "n_spans = 3 " in cat_file.read_text()
+    return {"dir": d, "fmu": fmu, "exe": compile_host(CC, d / "c_host"), "cat_file": cat_file}
 
-    env = host_environment()
-    env.update(PATH="/usr/bin:/bin", HOME=str(tmp_path))   # nothing of this process leaks in
-    args = [str(exe), str(unzipped / "binaries" / "linux64" / "ModalCatenary.so"),
-            (unzipped / "resources").as_uri(), md.guid, str(cat_file),
-            *(str(vr[n]) for n in ("catenary_file", "f_cutoff_hz", "x_1", "F_1", "w_1"))]
-    proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300,
-                          cwd=tmp_path)
+
+def _catenary_run(case, unpack: Path, *, f_cut=20.0) -> HostRun:
+    """The catenary alone: x_1 = 90 m, dead-load start, then F_1 = 100 N held for every step."""
+    run = HostRun(case["exe"])
+    i = run.add_fmu(case["fmu"], unpack)
+    run.param(i, "catenary_file", case["cat_file"])
+    run.param(i, "f_cutoff_hz", f_cut)
+    run.param(i, "x_1", 90.0)
+    run.param(i, "F_1", 0.0)
+    run.hold(i, "F_1", 100.0)
+    run.record(i, "w_1")
+    return run
+
+
+def _libpython_env() -> dict[str, str]:
+    """The environment FMUs without the loader need (docs/fmu_host.md, "Without the loader")."""
+    rec = dict(line.split("=", 1) for line in build.python_record().splitlines()
+               if "=" in line and not line.startswith("#"))
+    return {"LD_PRELOAD": rec["libpython"], "PYTHONHOME": rec["home"],
+            "PYTHONPATH": rec["path"]}
+
+
+@pytest.mark.parametrize("how", ["nothing", "MODALCAT_PYTHON", "LD_PRELOAD"])
+def test_catenary_in_a_c_host_with_no_set_up(case, tmp_path, how):
+    """1 s at 1 ms under 100 N: w_1 equals the Python core stepped the same way (to 1e-12),
+    the host started with nothing but PATH, HOME and LANG; the same with MODALCAT_PYTHON naming
+    this Python, and with the old LD_PRELOAD / PYTHONHOME / PYTHONPATH recipe. Exit status 0."""
+    extra = {"nothing": {}, "MODALCAT_PYTHON": {"MODALCAT_PYTHON": sys.executable},
+             "LD_PRELOAD": _libpython_env()}[how]
+    run = _catenary_run(case, tmp_path / "cat")
+    proc = run.run(1e-3, 1000, bare_env(tmp_path, **extra), tmp_path / "w.csv")
     assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr[-3000:])
     assert "corrupted" not in proc.stderr and "double free" not in proc.stderr
-    w1 = float(proc.stdout.split("w_1 =")[1])
+    w1 = read_csv(tmp_path / "w.csv")[-1, 1]
 
-    model = CatenaryModel(load_catenary(cat_file), 20.0, 1)   # the same run, core only
+    model = CatenaryModel(load_catenary(case["cat_file"]), 20.0, 1)   # the same run, core only
     model.set_static_contact([90.0], [0.0])
     for _ in range(1000):
         model.step(1e-3, [90.0], [100.0])
@@ -160,3 +83,112 @@ def test_catenary_fmu_in_a_c_host(tmp_path):
     uplift = w1 - model.static_height(90.0)
     static = float(model.static_response([90.0], [100.0])[0])
     assert 0.2 * static < uplift < 2.0 * static     # it oscillates about the static uplift
+
+
+def _bare_python(d: Path) -> Path:
+    """A Python with no numpy: a fresh virtual environment without site packages."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(d)], check=True)
+    return d / "bin" / "python"
+
+
+def _unusable(case, tmp_path, what):
+    """(environment additions, words the message must hold) after damaging what."""
+    unpack = tmp_path / "cat"
+    record = unpack / "resources" / "modalcat_python.txt"
+    if what == "no such MODALCAT_PYTHON":
+        return {"MODALCAT_PYTHON": str(tmp_path / "nowhere" / "python")}, \
+            ["MODALCAT_PYTHON=", "no such executable"]
+    if what == "MODALCAT_PYTHON without numpy":
+        return {"MODALCAT_PYTHON": str(_bare_python(tmp_path / "bare"))}, \
+            ["MODALCAT_PYTHON=", "cannot import numpy", "set MODALCAT_PYTHON"]
+    if what == "recorded Python gone":
+        text = record.read_text().replace("libpython=", f"libpython={tmp_path}/gone/", 1)
+        record.write_text(text)
+        return {}, ["modalcat_python.txt", f"{tmp_path}/gone/", "set MODALCAT_PYTHON"]
+    if what == "record missing":
+        record.unlink()
+        return {}, ["modalcat_python.txt", "unpack it again"]
+    if what == "slavemodule.txt missing":
+        (unpack / "resources" / "slavemodule.txt").unlink()
+        return {}, ["slavemodule.txt", "unpack it again"]
+    if what == "slave module missing":
+        (unpack / "resources" / "modalcatenary_slave.py").unlink()
+        return {}, ["modalcatenary_slave.py", "not found"]
+    raise AssertionError(what)
+
+
+@pytest.mark.parametrize("what", ["no such MODALCAT_PYTHON", "MODALCAT_PYTHON without numpy",
+                                  "recorded Python gone", "record missing",
+                                  "slavemodule.txt missing", "slave module missing"])
+def test_no_usable_python_or_damaged_resources(case, tmp_path, what):
+    """fmi2Instantiate returns NULL with exactly one message (status error) naming what was
+    looked for and the fix; no crash, no unresolved symbol: the host exits normally."""
+    run = _catenary_run(case, tmp_path / "cat")
+    extra, words = _unusable(case, tmp_path, what)
+    proc = run.run(1e-3, 10, bare_env(tmp_path, **extra))
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr[-3000:])
+    assert "fmi2Instantiate returned NULL" in proc.stderr
+    messages = [line for line in proc.stderr.splitlines() if line.startswith("[")]
+    assert len(messages) == 1 and messages[0].startswith("[ModalCatenary status 3]"), messages
+    for word in words:
+        assert word in messages[0], (word, messages[0])
+    assert "undefined symbol" not in proc.stderr
+
+
+def test_refused_calls_then_teardown(case, tmp_path):
+    """After 10 good steps: a fixed parameter set after initialisation returns fmi2Error (3),
+    a step at a communication point that is not the FMU's time fmi2Discard (2), each with one
+    message; n_errors counts both; fmi2Terminate returns OK, fmi2FreeInstance frees it, the
+    host exits with status 0."""
+    run = _catenary_run(case, tmp_path / "cat")
+    run.args += ["-a", "0", run.vr(0, "f_cutoff_hz"), "-e", "0", run.vr(0, "n_errors")]
+    proc = run.run(1e-3, 10, bare_env(tmp_path))
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr[-3000:])
+    out = proc.stdout.splitlines()
+    assert "refused set: status 3" in out and "refused step: status 2" in out, out
+    assert f"integer {run.vr(0, 'n_errors')} = 2" in out
+    assert "ModalCatenary: terminate status 0" in out
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("[ModalCatenary")]
+    assert len(errors) == 2 and all(" status 3]" in line for line in errors), errors
+    assert "f_cutoff_hz" in errors[0] and "communication point" in errors[1]
+
+
+def test_fmus_declare_only_this_platform(case):
+    """binaries/ holds linux64 only (the platform built and run here): the loader, pythonfmu's
+    binary beside it, and the Python record and probe in resources/."""
+    names = zipfile.ZipFile(case["fmu"]).namelist()
+    assert sorted(n for n in names if n.startswith("binaries/")) == [
+        "binaries/linux64/ModalCatenary.so", "binaries/linux64/ModalCatenary_pythonfmu.so"]
+    assert "resources/modalcat_python.txt" in names
+    assert "resources/modalcat_python_probe.py" in names
+
+
+def test_build_without_a_c_compiler(tmp_path, monkeypatch, capsys):
+    """No C compiler: one line says so, and the FMU is today's (pythonfmu's binary as
+    <Model>.so, no loader, no record); the cache key differs from a build with the loader."""
+    with_cc = build.source_hash()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.delenv("CC", raising=False)
+    assert build.c_compiler() is None
+    assert build.source_hash() != with_cc
+    fmu = build_fmus(tmp_path / "out", ["LumpedPantograph"])["LumpedPantograph"]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no C compiler" in err[0], err
+    names = zipfile.ZipFile(fmu).namelist()
+    assert sorted(n for n in names if n.startswith("binaries/")) == [
+        "binaries/linux64/LumpedPantograph.so"]
+    assert "resources/modalcat_python.txt" not in names
+
+
+def test_cache_key_covers_loader_and_recorded_python(tmp_path, monkeypatch):
+    """source_hash changes with the loader's source and with the recorded Python."""
+    base = build.source_hash()
+    monkeypatch.setattr(build, "python_record", lambda: "home=/another/python\n")
+    assert build.source_hash() != base
+    monkeypatch.undo()
+    loader = tmp_path / "loader.c"
+    loader.write_text(build.LOADER_C.read_text() + "\n/* changed */\n")
+    monkeypatch.setattr(build, "LOADER_C", loader)
+    assert build.source_hash() != base

@@ -8,12 +8,21 @@ at the top of ``resources/`` that pythonfmu loads (see ``fmi_support.entry``), p
 one process share one interpreter and one ``sys.modules``, so every shipped module name is unique
 across the two FMUs (the embedded ``pythonfmu`` is the same file in both).
 
+With a system C compiler (``$CC``, else cc, gcc or clang) each FMU's ``binaries/linux64/<name>.so``
+is the native loader ``loader.c`` (docs/fmu_host.md): it finds a Python itself (the one running
+this build, recorded in ``resources/modalcat_python.txt`` by ``python_probe``, or the one
+``MODALCAT_PYTHON`` names), so a native host needs no set-up; pythonfmu's binary sits beside it
+as ``<name>_pythonfmu.so``.  Without a compiler the build says so in one line and the FMUs keep
+pythonfmu's binary as ``<name>.so``.  Only this platform's binaries are kept (pythonfmu also
+packs a win64 DLL that nothing here builds or runs).
+
 The builder runs in a subprocess: it imports the slave module and puts its folder on ``sys.path``,
 which must not leak into a process that loads the FMUs afterwards (pythonfmu would then find the
 build-time module in ``sys.modules`` instead of the FMU's own).
 
 ``cached_fmus()`` builds on first use into ``~/.cache/modalcat/fmus/<hash>`` (``$XDG_CACHE_HOME`` is
-honoured), keyed by a hash of the shipped sources, this file and the pythonfmu version, and reuses
+honoured), keyed by a hash of the shipped sources, this file, the pythonfmu version, the loader's
+source, the C compiler found and the recorded Python, and reuses
 that directory afterwards.  It builds into a temporary sibling directory and renames it into place
 (atomic), so concurrent runs never see half-written FMUs.  After a build it removes all but the
 ``KEEP_BUILDS`` most recently used builds (each about 1.4 MB), so upgrades do not pile up.
@@ -25,6 +34,7 @@ with a one-line note.
 from __future__ import annotations
 
 import atexit
+import functools
 import hashlib
 import importlib.machinery
 import importlib.metadata
@@ -35,11 +45,13 @@ import subprocess
 import sys
 import tempfile
 import threading
+import zipfile
 from pathlib import Path
 
 from cosim.process import tempdirs
 
-__all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError"]
+__all__ = ["FMUS", "build_fmus", "cached_fmus", "source_hash", "default_cache_dir", "BuildError",
+           "c_compiler", "python_record", "platform_folder"]
 
 #: FMU name -> (core package shipped inside, slave module file inside that package)
 SUPPORT = "fmi_support.py"  # shared slave plumbing, in fmi_slave; copied into every FMU's package
@@ -63,6 +75,81 @@ for job in jobs:
 
 class BuildError(RuntimeError):
     """The FMU build failed; the message carries the builder's own error output."""
+
+
+#: the native loader (docs/fmu_host.md) and the probe it runs for MODALCAT_PYTHON
+LOADER_C = Path(__file__).with_name("loader.c")
+PROBE = Path(__file__).with_name("python_probe.py")
+PROBE_IN_FMU = "resources/modalcat_python_probe.py"
+RECORD_IN_FMU = "resources/modalcat_python.txt"
+_RECORD_HEAD = ("# The Python this FMU starts in a host that has none (docs/fmu_host.md), written "
+                "by `modalcat build`;\n# the environment variable MODALCAT_PYTHON (a python "
+                "executable) overrides it.\n")
+
+
+def c_compiler() -> str | None:
+    """The system C compiler that builds the loader: ``$CC`` if set, else cc, gcc or clang on
+    PATH; None if there is none."""
+    names = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+    for name in names:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def _loader_compiler() -> str | None:
+    """The compiler for the loader: c_compiler() on Linux (the loader is Linux-only C)."""
+    return c_compiler() if sys.platform.startswith("linux") else None
+
+
+def platform_folder() -> str:
+    """The FMI binaries folder of this machine: the only platform a build here can be run on."""
+    bits = "64" if sys.maxsize > 2 ** 32 else "32"
+    system = {"win32": "win", "darwin": "darwin"}.get(sys.platform, "linux")
+    return f"{system}{bits}"
+
+
+@functools.cache
+def python_record() -> str:
+    """The text of resources/modalcat_python.txt: this interpreter's libpython, home and the
+    folders holding numpy and scipy (cosim.fmus.python_probe)."""
+    from . import python_probe
+    return _RECORD_HEAD + python_probe.record(imports=False)
+
+
+def _compile_loader(cc: str, out: Path) -> Path:
+    """Compile loader.c into the shared object out; BuildError with the compiler's output."""
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-o", str(out), str(LOADER_C),
+           "-ldl", "-lpthread"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 or not out.is_file():
+        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-10:])
+        raise BuildError(f"{cc} failed to compile the FMU loader {LOADER_C}:\n{tail}")
+    return out
+
+
+def _finish(fmu: Path, name: str, loader: Path | None) -> None:
+    """Rewrite the FMU pythonfmu wrote: only this platform's binaries; with a loader, the loader
+    as <name>.so, pythonfmu's binary beside it as <name>_pythonfmu.so, and the Python record and
+    the probe in resources/."""
+    keep = f"binaries/{platform_folder()}/"
+    tmp = fmu.with_name(fmu.name + ".tmp")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if info.filename.startswith("binaries/") and not info.filename.startswith(keep):
+                continue        # platforms not built and run here are not declared
+            data = src.read(info)
+            if loader is not None and info.filename == f"{keep}{name}.so":
+                info.filename = f"{keep}{name}_pythonfmu.so"
+                dst.writestr(info, data)
+                dst.write(loader, f"{keep}{name}.so")
+                continue
+            dst.writestr(info, data)
+        if loader is not None:
+            dst.writestr(RECORD_IN_FMU, python_record())
+            dst.write(PROBE, PROBE_IN_FMU)
+    os.replace(tmp, fmu)
 
 
 def _package_dir(package: str) -> Path:
@@ -99,6 +186,12 @@ def source_hash() -> str:
     h.update(f"pythonfmu {_pythonfmu_version()}\n".encode())
     h.update(Path(__file__).read_bytes())
     h.update((_package_dir("fmi_slave") / SUPPORT).read_bytes())
+    cc = _loader_compiler()
+    h.update(f"\ncompiler {cc}\n".encode())
+    if cc is not None:
+        h.update(LOADER_C.read_bytes())
+        h.update(PROBE.read_bytes())
+        h.update(python_record().encode())
     for name, (package, _slave) in sorted(FMUS.items()):
         root = _package_dir(package)
         for rel in _shipped_files(package):
@@ -165,10 +258,17 @@ def build_fmus(out_dir: str | os.PathLike, names: list[str] | None = None) -> di
         if proc.returncode != 0:
             tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
             raise BuildError(f"pythonfmu failed to build {', '.join(names)}:\n{tail}")
+        cc = _loader_compiler()
+        if cc is None and sys.platform.startswith("linux"):
+            print("modalcat: note: no C compiler (cc, gcc, clang; or set CC): the FMUs are built "
+                  "without the native loader, so a non-Python host must preload libpython and "
+                  "set PYTHONHOME and PYTHONPATH (docs/fmu_host.md)", file=sys.stderr)
+        loader = None if cc is None else _compile_loader(cc, tmp / "loader.so")
         result = {}
         for name in names:
             if not partial[name].is_file():
                 raise BuildError(f"pythonfmu did not write {partial[name]}")
+            _finish(partial[name], name, loader)
             result[name] = out / f"{name}.fmu"
             os.chmod(partial[name], tempdirs.file_mode())
             os.replace(partial[name], result[name])   # readers never see a half-written FMU
