@@ -13,9 +13,17 @@ MASTER:
   cat.w_1 → pant.w_wire.
   ``fmpy-loop`` is the plainest master: set parameters, enter and exit initialization mode
   without exchanging values, then get → set → doStep (Jacobi).
+* ``c-host``: tests/c_host.c, a plain Jacobi master in C (compiled here with the system C
+  compiler), run with nothing but PATH=/usr/bin:/bin, HOME and LANG in its environment; the
+  same parameters and connections.
 * ``ecospy-ssp``, ``libcosim-ssp``, ``fmpy-ssp``: the package written by ``modalcat export-ssp``
   (``--ssp``), run by Ecos (parameter set ``initialValues``), libcosim and fmpy's simulate_ssp
   (cosim.ssp.runners.run_with_fmpy).
+
+``--abuse`` (libcosim, ecospy, fmpy-loop, c-host): after the steps, set the catenary's fixed
+parameter ``f_cutoff_hz`` (FMI 2.0 refuses it after initialisation), take one more step, print
+``n_errors=N`` (the catenary's count of refused calls) where the master can still read it, then
+terminate and free as the master does; no series is written.
 
 OUT.npz holds ``t`` [s], ``x`` [m], ``F`` [N], ``uplift_max`` [m] after every step (t = h..n·h).
 One master per process: libcosimpy and ecospy loaded into one process crash, and pythonfmu
@@ -109,7 +117,7 @@ def _ecospy(args, fmus, n, ssp=None):
     return out
 
 
-def _fmpy_loop(args, fmus, n):
+def _fmpy_loop(args, fmus, n, keep_open=False):
     from cosim.engine.fmu_slave import FmuSlave
     slaves = {"catenary": FmuSlave(fmus["ModalCatenary"], "catenary"),
               "P1": FmuSlave(fmus["LumpedPantograph"], "P1")}
@@ -130,9 +138,114 @@ def _fmpy_loop(args, fmus, n):
         out["t"][i] = (i + 1) * args.step
         for key, (c, v) in SIGNALS.items():
             out[key][i] = slaves[c].get(v)
+    if keep_open:
+        return {"slaves": slaves}
     for s in slaves.values():
         s.close()
     return out
+
+
+def _c_host(args, fmus, n, abuse=False):
+    import shutil
+    import tempfile
+
+    from native_host import HostRun, bare_env, compile_host, read_csv
+
+    from cosim.fmus.build import c_compiler
+    tmp = Path(tempfile.mkdtemp(prefix="modalcat-c-host-"))
+    try:
+        run = HostRun(compile_host(c_compiler(), tmp / "c_host"))
+        idx = {"catenary": run.add_fmu(Path(fmus["ModalCatenary"]), tmp / "catenary"),
+               "P1": run.add_fmu(Path(fmus["LumpedPantograph"]), tmp / "P1")}
+        for (c, v), value in _parameters(args).items():
+            run.param(idx[c], v, value)
+        for src, svar, dst, dvar in CONNECTIONS:
+            run.connect(idx[src], svar, idx[dst], dvar)
+        for c, v in SIGNALS.values():
+            run.record(idx[c], v)
+        cat = idx["catenary"]
+        extra = ["-a", str(cat), run.vr(cat, "f_cutoff_hz"), "-e", str(cat),
+                 run.vr(cat, "n_errors")] if abuse else []
+        proc = run.run(args.step, n, bare_env(tmp), tmp / "series.csv", *extra)
+        sys.stderr.write(proc.stderr)
+        if proc.returncode != 0:
+            raise RuntimeError(f"c_host exited with status {proc.returncode}")
+        if abuse:
+            line = [x for x in proc.stdout.splitlines() if x.startswith("integer ")][0]
+            print(f"n_errors={line.split('=')[1].strip()}")
+            return None
+        data = read_csv(tmp / "series.csv")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"t": data[:, 0], **{key: data[:, j + 1] for j, key in enumerate(SIGNALS)}}
+
+
+def _libcosim_abuse(args, fmus, n):
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.WARNING)   # the FMUs' error messages, not every FMIL call
+    ex = CosimExecution.from_step_size(int(round(args.step * 1e9)))
+    local = {"catenary": CosimLocalSlave(str(fmus["ModalCatenary"]), "catenary"),
+             "P1": CosimLocalSlave(str(fmus["LumpedPantograph"]), "P1")}
+    idx = {c: ex.add_local_slave(s) for c, s in local.items()}
+    refs = {c: {v.name.decode(): (v.reference, v.type) for v in ex.slave_variables(i)}
+            for c, i in idx.items()}
+    setters = {CosimVariableType.REAL: ex.real_initial_value,
+               CosimVariableType.INTEGER: ex.integer_initial_value,
+               CosimVariableType.BOOLEAN: ex.boolean_initial_value,
+               CosimVariableType.STRING: ex.string_initial_value}
+    for (c, v), value in _parameters(args).items():
+        ref, vtype = refs[c][v]
+        setters[CosimVariableType(vtype)](idx[c], ref, value)
+    for src, svar, dst, dvar in CONNECTIONS:
+        ex.connect_real_variables(idx[src], refs[src][svar][0], idx[dst], refs[dst][dvar][0])
+    manipulator = CosimManipulator.create_override()
+    ex.add_manipulator(manipulator)
+    if not ex.step(n):
+        raise RuntimeError("libcosim failed before the refused call")
+    manipulator.slave_real_values(idx["catenary"], [refs["catenary"]["f_cutoff_hz"][0]], [30.0])
+    print(f"step after the refused set: {ex.step(1)}")   # libcosim stops: the set failed
+    del ex, manipulator, local
+
+
+def _ecospy_abuse(args, fmus, n):
+    from ecospy import EcosSimulation, EcosSimulationStructure
+    structure = EcosSimulationStructure()
+    structure.add_model("catenary", str(fmus["ModalCatenary"]))
+    structure.add_model("P1", str(fmus["LumpedPantograph"]))
+    for src, svar, dst, dvar in CONNECTIONS:
+        structure.make_real_connection(f"{src}::{svar}", f"{dst}::{dvar}")
+    structure.add_parameter_set("physical", {f"{c}::{v}": value for (c, v), value in
+                                             _parameters(args).items()})
+    sim = EcosSimulation(step_size=args.step, structure=structure)
+    sim.init(parameter_set="physical")
+    for _ in range(n):
+        sim.step()
+    sim.set_real("catenary::f_cutoff_hz", 30.0)   # Ecos applies it before its next step
+    sim.step()
+    print(f"n_errors={sim.get_integer('catenary::n_errors')}")
+    sim.terminate()
+    sim.free()
+
+
+def _fmpy_abuse(args, fmus, n):
+    from cosim.engine.fmu_slave import FmuError
+    out = _fmpy_loop(args, fmus, n, keep_open=True)
+    cat = out["slaves"]["catenary"]
+    try:
+        cat.set("f_cutoff_hz", 30.0)
+    except FmuError as exc:
+        print(f"refused: status {exc.status}: {exc}")
+    print(f"n_errors={cat.get('n_errors')}")
+    for s in out["slaves"].values():
+        s.close()                   # fmi2Terminate (if healthy) and fmi2FreeInstance
+
+
+ABUSE = {"libcosim": _libcosim_abuse, "ecospy": _ecospy_abuse, "fmpy-loop": _fmpy_abuse,
+         "c-host": lambda args, fmus, n: _c_host(args, fmus, n, abuse=True)}
 
 
 def _ssp_runner(tool):
@@ -145,7 +258,7 @@ def _ssp_runner(tool):
     return run
 
 
-MASTERS = {"libcosim": _libcosim, "ecospy": _ecospy, "fmpy-loop": _fmpy_loop,
+MASTERS = {"libcosim": _libcosim, "ecospy": _ecospy, "fmpy-loop": _fmpy_loop, "c-host": _c_host,
            "ecospy-ssp": lambda args, fmus, n: _ecospy(args, fmus, n, ssp=args.ssp),
            "libcosim-ssp": _ssp_runner("libcosim"), "fmpy-ssp": _ssp_runner("fmpy")}
 
@@ -163,10 +276,16 @@ def main(argv=None) -> int:
                         help="the pantograph's static law for the catenary's F_static_1 [N], "
                              "k_static_1 [N/m] (default: F_static_1 = 120 N only)")
     parser.add_argument("--ssp", help="the exported package (the *-ssp masters)")
+    parser.add_argument("--abuse", action="store_true",
+                        help="a refused call after the steps, then teardown (no series)")
     args = parser.parse_args(argv)
     fmus = {name: str(Path(args.fmu_dir) / f"{name}.fmu")
             for name in ("ModalCatenary", "LumpedPantograph")}
     n = int(math.floor(args.duration / args.step + 1e-9))
+    if args.abuse:
+        ABUSE[args.master](args, fmus, n)
+        print(f"{args.master}: teardown done")
+        return 0
     series = MASTERS[args.master](args, fmus, n)
     np.savez(args.out, **series)
     print(f"{args.master}: {n} steps, F at the end {series['F'][-1]:.9g} N")

@@ -160,7 +160,7 @@ def test_fmus_declare_only_this_platform(case):
     assert sorted(n for n in names if n.startswith("binaries/")) == [
         "binaries/linux64/ModalCatenary.so", "binaries/linux64/ModalCatenary_pythonfmu.so"]
     assert "resources/modalcat_python.txt" in names
-    assert "resources/modalcat_python_probe.py" in names
+    assert "resources/modalcat-python-probe.py" in names
 
 
 def test_build_without_a_c_compiler(tmp_path, monkeypatch, capsys):

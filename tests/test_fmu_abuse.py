@@ -3,9 +3,10 @@ refusal is an error status with the FMU's own message, and a refused call leaves
 was.  Each case runs in a child process (a crash must not take pytest with it) that prints one
 JSON line; the parent asserts the facts.
 
-pythonfmu 0.7.0's binary answers every Python exception with fmi2Fatal (fmpy raises), a refused
-step with fmi2Discard (fmpy raises too); the FMU logs the reason with status error first and
-stays usable, which the cases check by carrying on with the same instance.
+A refused call returns fmi2Error (pythonfmu 0.7.0's binary answers every Python exception with
+fmi2Fatal; the FMUs' native loader turns that into fmi2Error after the FMU logged its refusal),
+a refused step fmi2Discard (fmpy raises for both); the FMU logs the reason with status error first
+and stays usable, which the cases check by carrying on with the same instance.
 """
 from __future__ import annotations
 

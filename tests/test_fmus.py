@@ -25,7 +25,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu
 
-from cosim.fmus.build import FMUS, build_fmus, cached_fmus, source_hash
+from cosim.fmus.build import FMUS, PROBE_IN_FMU, build_fmus, cached_fmus, source_hash
 from fmu_catenary import BUILTIN_CATENARY, CatenaryModel, load_catenary
 from fmu_pantograph import LumpedPantograph as PantographCore
 from fmu_pantograph import load_pantograph
@@ -34,7 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 F_CUT = 20.0      # Hz: modes kept in the fast tests
 DT = 1e-3         # s: communication step
 V = 250 / 3.6     # m/s
-FMI_DISCARD, FMI_FATAL = 2, 4
+PROBE_IN_RESOURCES = PROBE_IN_FMU.removeprefix("resources/")
+FMI_DISCARD, FMI_ERROR = 2, 3   # a refused call: fmi2Error (the loader's answer), never fatal
 
 
 # --------------------------------------------------------------------------- helpers
@@ -228,9 +229,12 @@ def test_fmu_contents_self_contained_and_unique(built):
             entry = z.read(f"resources/{slave}").decode()
             assert f"from {package}.{slave[:-3]} import {name}" in entry and len(
                 entry.splitlines()) <= 6
-            pyfmu = {f: z.read("resources/" + f) for f in res if f.startswith("pythonfmu/")}
+            # shared, byte-identical in both: pythonfmu and the loader's probe (a script that
+            # its name keeps from being imported)
+            shared = [f for f in res if f.startswith("pythonfmu/") or f == PROBE_IN_RESOURCES]
+            pyfmu = {f: z.read("resources/" + f) for f in shared}
             names[name] = ({f[:-3].replace("/", ".") for f in res
-                            if f.endswith(".py") and not f.startswith("pythonfmu/")}, pyfmu)
+                            if f.endswith(".py") and f not in shared}, pyfmu)
         md = read_model_description(str(path))
         assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
         for v in md.modelVariables:
@@ -621,7 +625,7 @@ def _init_error(slave):
 ])
 def test_catenary_bad_parameter(cat_fmu, params, expect):
     s = Slave(cat_fmu, "cat", params=params)
-    assert _init_error(s) == FMI_FATAL
+    assert _init_error(s) == FMI_ERROR
     for text in expect:
         assert text in s.errors(), s.messages
     s.free()
@@ -631,12 +635,12 @@ def test_catenary_malformed_file(cat_fmu, tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[section]\nn_spans = = 3\n")
     s = Slave(cat_fmu, "cat", params={"catenary_file": str(bad)})
-    assert _init_error(s) == FMI_FATAL
+    assert _init_error(s) == FMI_ERROR
     assert "catenary_file" in s.errors() and str(bad) in s.errors() and "TOML" in s.errors()
     s.free()
     wrong = write_catenary(tmp_path / "wrong.toml", **{"contact_wire.tension_N": -5.0})
     s = Slave(cat_fmu, "cat", params={"catenary_file": str(wrong)})
-    assert _init_error(s) == FMI_FATAL
+    assert _init_error(s) == FMI_ERROR
     assert "tension_N" in s.errors() and "-5.0" in s.errors()
     s.free()
 
@@ -649,7 +653,7 @@ def test_catenary_malformed_file(cat_fmu, tmp_path):
 ])
 def test_pantograph_bad_parameter(pan_fmu, params, expect):
     s = Slave(pan_fmu, "pan", params=params)
-    assert _init_error(s) == FMI_FATAL
+    assert _init_error(s) == FMI_ERROR
     assert expect in s.errors(), s.messages
     s.free()
 
@@ -689,16 +693,16 @@ def test_step_errors_are_reported_and_recoverable(cat_fmu, pan_fmu, short_cat):
 
 
 def test_failed_instance_can_be_freed_and_process_survives(pan_fmu, cat_fmu):
-    """After a fatal initialisation error many times over, freeing works, other instances work
+    """After a refused initialisation (fmi2Error) many times over, freeing works, other instances work
     and the interpreter is intact (the binary's double release is compensated)."""
     import gc
     for i in range(30):
         s = Slave(pan_fmu, f"bad{i}", params={"m2": -1.0})
-        assert _init_error(s) == FMI_FATAL
+        assert _init_error(s) == FMI_ERROR
         s.free()
         gc.collect()
     c = Slave(cat_fmu, "badcat", params={"n_pantographs": 9})
-    assert _init_error(c) == FMI_FATAL
+    assert _init_error(c) == FMI_ERROR
     c.free()
     gc.collect()
     ok = Slave(pan_fmu, "ok", params={"internal_contact": True}).init()
@@ -712,7 +716,7 @@ def test_wrong_type_value_reference_is_an_error_not_a_crash(cat_fmu):
     vr_file = cat_fmu.vars["catenary_file"].valueReference
     with pytest.raises(FMICallException) as info:
         s.s.getReal([vr_file])                      # a String asked for as Real
-    assert info.value.status == FMI_FATAL
+    assert info.value.status == FMI_ERROR
     assert "get_real" in s.errors() and "not of type Real" in s.errors()
     s.free()
 
@@ -861,7 +865,8 @@ def test_exit_hook_registered_and_guard_finds_binaries(pan_fmu, tmp_path):
     assert out.returncode == 0 and "reset 2" in out.stdout, (out.stdout, out.stderr[-1000:])
     p = Slave(pan_fmu, "hooked").init()          # in this process: the slave hooked its binary
     hooked = sys.modules["fmu_pantograph.fmi_support"].EXIT_HOOKED
-    lib = os.path.realpath(Path(pan_fmu.dir) / "binaries" / "linux64" / "LumpedPantograph.so")
+    lib = os.path.realpath(Path(pan_fmu.dir) / "binaries" / "linux64"
+                           / "LumpedPantograph_pythonfmu.so")    # behind the native loader
     assert lib in {os.path.realpath(h) for h in hooked}
     p.free()
 

@@ -4,6 +4,8 @@ Masters (tests/foreign_masters.py, each in its own process):
 
 * given only the physical parameters and the three plain connections: libcosim, ecospy (Ecos),
   and the plainest fmpy loop, which exchanges nothing during initialization mode;
+* a plain Jacobi master in C (tests/c_host.c) started with nothing but PATH, HOME and LANG: the
+  FMUs' native loader finds their Python (docs/fmu_host.md);
 * given the package of `modalcat export-ssp`: ecospy (parameter set ``initialValues``),
   libcosim and fmpy's simulate_ssp (cosim.ssp.runners.run_with_fmpy).
 
@@ -33,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from cosim.fmus.build import c_compiler
 
 from conftest import pantograph_static_law, scenario_toml, short_catenary_dict, write_toml
 
@@ -64,11 +68,14 @@ def _needs(master: str):
         marks.append(pytest.mark.skip(reason="libcosimpy is not installed"))
     if master.startswith("ecospy") and ECOSPY_PROBLEM:
         marks.append(pytest.mark.skip(reason=ECOSPY_PROBLEM))
+    if master == "c-host" and (c_compiler() is None or not sys.platform.startswith("linux")):
+        marks.append(pytest.mark.skip(reason="no C compiler (cc, gcc, clang) or not Linux"))
     return marks
 
 
 MASTERS = [pytest.param(m, marks=_needs(m)) for m in
-           ("libcosim", "ecospy", "fmpy-loop", "ecospy-ssp", "libcosim-ssp", "fmpy-ssp")]
+           ("libcosim", "ecospy", "fmpy-loop", "c-host", "ecospy-ssp", "libcosim-ssp",
+            "fmpy-ssp")]
 
 
 def _env():
@@ -174,3 +181,31 @@ def test_en50318_figures_as_modalcat_run(en50318_case, master, tmp_path):
                                      for k, v in worst.items()))
     bad = {k: v for k, v in worst.items() if v > 0.01}
     assert not bad, f"{master}: figures off by more than 1 %: {bad}"
+
+
+# --------------------------------------------------------------------------- refused calls
+
+@pytest.mark.parametrize("master", [pytest.param(m, marks=_needs(m)) for m in
+                                    ("libcosim", "ecospy", "fmpy-loop", "c-host")])
+def test_refused_call_then_teardown(short_case, master, tmp_path):
+    """After 20 steps the master sets the catenary's fixed parameter f_cutoff_hz (FMI 2.0
+    refuses that after initialisation): the FMU answers fmi2Error with one message, never
+    fmi2Fatal; n_errors counts the refusal (also in Ecos, which says nothing and goes on); the
+    master then terminates and frees both FMUs and the process exits with status 0."""
+    proc = subprocess.run([sys.executable, str(SCRIPT), master, str(tmp_path / "unused.npz"),
+                           "--step", "1e-3", "--duration", "0.02", "--f-cutoff", "20",
+                           "--catenary-file", str(short_case["catenary_file"]),
+                           "--fmu-dir", str(short_case["fmu_dir"]), "--abuse"],
+                          capture_output=True, text=True, env=_env(), timeout=600)
+    out, err = proc.stdout, proc.stderr
+    assert proc.returncode == 0 and f"{master}: teardown done" in out, (out, err[-3000:])
+    assert "corrupted" not in err and "Fatal py exception" not in err
+    assert "status=fatal" not in err and "status 4" not in err
+    if master == "libcosim":      # libcosim stops the run; its log shows the FMU's refusal
+        assert "[FMI status=error" in err and "f_cutoff_hz is a fixed parameter" in err, err
+        assert "step after the refused set: False" in out
+        return
+    if master == "fmpy-loop":
+        assert "refused: status 3:" in out and "f_cutoff_hz is a fixed parameter" in out, out
+    # the C host also takes a step at a wrong communication point (fmi2Discard)
+    assert f"n_errors={2 if master == 'c-host' else 1}" in out, out

@@ -6,8 +6,10 @@ a start-position parameter, a position output), on a 3-span catenary with modes 
 """
 from __future__ import annotations
 
+import io
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -158,3 +160,67 @@ dir = "{env / 'out_window'}"
     _refused(capsys, ["run", str(path)], "[[pantograph]][2].x0_m", "'trail'",
              "reaches only x = 120 m", "analysis.end_m = 170.0")
     assert not (env / "out_window").exists()
+
+
+def _damaged_copy(env: Path, d: Path, drop: str) -> Path:
+    """ThreeStagePanto.fmu without *drop* ("slavemodule.txt" or "module"), and the catenary,
+    in folder d."""
+    d.mkdir()
+    (d / "cat3.toml").write_text((env / "cat3.toml").read_text())
+    with zipfile.ZipFile(env / "ThreeStagePanto.fmu") as src, \
+            zipfile.ZipFile(d / "ThreeStagePanto.fmu", "w") as dst:
+        module = src.read("resources/slavemodule.txt").decode().strip()
+        gone = "resources/slavemodule.txt" if drop == "slavemodule.txt" else f"resources/{module}.py"
+        for info in src.infolist():
+            if info.filename != gone:
+                dst.writestr(info, src.read(info))
+    return d
+
+
+@pytest.mark.parametrize("drop", ["slavemodule.txt", "module"])
+@pytest.mark.parametrize("command", ["run", "export-ssp", "study"])
+def test_damaged_pythonfmu_fmu_is_one_line_exit_2(env, tmp_path, drop, command):
+    """A third-party pythonfmu FMU whose resources lack slavemodule.txt or the module it names
+    would crash the process when loaded (pythonfmu 0.7): `modalcat run`, `export-ssp` and
+    `study` look first and stop with one line naming the FMU and what is missing, exit 2, no
+    output (each in its own process: on a crash only that process dies)."""
+    d = _damaged_copy(env, tmp_path / "damaged", drop)
+    scenario = _scenario(d, "damaged", GOOD)
+    argv = {"run": ["run", str(scenario), "--no-plot"],
+            "export-ssp": ["export-ssp", str(scenario), str(d / "out.ssp")],
+            "study": ["study", str(d / "study.toml"), "--out", str(d / "study_out")]}[command]
+    (d / "study.toml").write_text(f'[study]\nscenario = "{scenario.name}"\n\n[[vary]]\n'
+                                  'key = "simulation.speed_kmh"\nvalues = [250.0]\n')
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", *argv], capture_output=True,
+                          text=True, cwd=d, timeout=600)
+    err = proc.stderr
+    assert proc.returncode == 2, (proc.returncode, err[-2000:])
+    assert err.count("\n") == 1 and err.startswith("modalcat: error: "), err
+    assert "ThreeStagePanto.fmu" in err and "slavemodule.txt" in err, err
+    assert not (d / "out_damaged").exists() and not (d / "out.ssp").exists()
+    assert not (d / "study_out").exists()
+
+
+@pytest.mark.parametrize("tool", ["fmpy", "libcosim"])
+def test_ssp_runners_refuse_a_damaged_pythonfmu_fmu(env, tmp_path, tool):
+    """The SSP runners (python -m cosim.ssp) look into the package's FMUs first: a pythonfmu
+    FMU without resources/slavemodule.txt is one line naming the package and the FMU, exit 2."""
+    good = tmp_path / "good.ssp"
+    assert cli.main(["export-ssp", str(_scenario(env, "ssp", GOOD)), str(good)]) == 0
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename.endswith("ThreeStagePanto.fmu"):   # slavemodule.txt taken out
+                buffer = io.BytesIO()
+                with zipfile.ZipFile(io.BytesIO(data)) as z, zipfile.ZipFile(buffer, "w") as out:
+                    for i in z.infolist():
+                        if i.filename != "resources/slavemodule.txt":
+                            out.writestr(i, z.read(i))
+                data = buffer.getvalue()
+            dst.writestr(info, data)
+    proc = subprocess.run([sys.executable, "-m", "cosim.ssp", tool, str(bad)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
+    assert proc.stderr.count("\n") == 1 and "slavemodule.txt" in proc.stderr, proc.stderr
+    assert str(bad) in proc.stderr and "ThreeStagePanto.fmu" in proc.stderr

@@ -60,6 +60,7 @@ import shutil
 import tempfile
 import threading
 import weakref
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -70,6 +71,7 @@ from cosim.process import tempdirs
 from cosim.process.exit_guard import install_exit_guard
 
 __all__ = ["FmuError", "Variable", "RealRefs", "IntRefs", "FmuSlave", "cleanup_extracted",
+           "pythonfmu_resources_problem",
            "CAUSALITIES", "uri_safe"]
 
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local", "independent")
@@ -328,6 +330,22 @@ def _clean_log(message: str) -> str:
     return " ".join(message.split())
 
 
+def pythonfmu_resources_problem(fmu: zipfile.ZipFile) -> str | None:
+    """None, or what the resources of the pythonfmu FMU *fmu* lack.  pythonfmu 0.7's binary
+    crashes the host process, before any message, when ``resources/slavemodule.txt`` or the
+    slave module it names is missing; so look before loading one."""
+    names = set(fmu.namelist())
+    fix = "its binary would crash this process; rebuild the FMU (pythonfmu build)"
+    if "resources/slavemodule.txt" not in names:
+        return f"a pythonfmu FMU without resources/slavemodule.txt: {fix}"
+    lines = fmu.read("resources/slavemodule.txt").decode("utf-8", "replace").splitlines()
+    module = lines[0].strip() if lines else ""
+    if not module or f"resources/{module}.py" not in names:
+        return (f"resources/slavemodule.txt names the slave module {module!r}, but "
+                f"resources/{module}.py is not in the FMU: {fix}")
+    return None
+
+
 class FmuSlave:
     """One instance of an FMI 2.0 co-simulation FMU (see the module docstring).
 
@@ -362,6 +380,11 @@ class FmuSlave:
                            "only FMI 2.0 is supported", slave=label)
         if md.coSimulation is None:
             raise FmuError(f"{label} ({self.path}): not a co-simulation FMU", slave=label)
+        if str(md.generationTool or "").startswith("PythonFMU"):
+            with zipfile.ZipFile(self.path) as z:
+                problem = pythonfmu_resources_problem(z)
+            if problem is not None:
+                raise FmuError(f"{label} ({self.path}): {problem}", slave=label)
         self.model_description = md
         self.model_identifier = md.coSimulation.modelIdentifier
         self.name = name or self.model_identifier

@@ -80,7 +80,7 @@ class BuildError(RuntimeError):
 #: the native loader (docs/fmu_host.md) and the probe it runs for MODALCAT_PYTHON
 LOADER_C = Path(__file__).with_name("loader.c")
 PROBE = Path(__file__).with_name("python_probe.py")
-PROBE_IN_FMU = "resources/modalcat_python_probe.py"
+PROBE_IN_FMU = "resources/modalcat-python-probe.py"
 RECORD_IN_FMU = "resources/modalcat_python.txt"
 _RECORD_HEAD = ("# The Python this FMU starts in a host that has none (docs/fmu_host.md), written "
                 "by `modalcat build`;\n# the environment variable MODALCAT_PYTHON (a python "
@@ -114,7 +114,7 @@ def platform_folder() -> str:
 def python_record() -> str:
     """The text of resources/modalcat_python.txt: this interpreter's libpython, home and the
     folders holding numpy and scipy (cosim.fmus.python_probe)."""
-    from . import python_probe
+    from cosim.fmus import python_probe
     return _RECORD_HEAD + python_probe.record(imports=False)
 
 

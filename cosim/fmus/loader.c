@@ -9,7 +9,7 @@
  *   2. otherwise reads resources/modalcat_python.txt (written by `modalcat build`: the libpython,
  *      home and module search path of the Python that ran the build), or, when the environment
  *      variable MODALCAT_PYTHON names a Python executable, asks that Python the same questions
- *      (it runs resources/modalcat_python_probe.py), checks that the standard library, numpy
+ *      (it runs resources/modalcat-python-probe.py), checks that the standard library, numpy
  *      and scipy are there, loads libpython with RTLD_GLOBAL and sets PYTHONHOME and
  *      PYTHONPATH for the interpreter's start only (the host's environment is restored after);
  *   3. loads <Model>_pythonfmu.so and forwards every fmi2 function to it.
@@ -68,7 +68,7 @@ typedef struct {
 
 #define EXPORT __attribute__((visibility("default")))
 #define CONFIG_FILE "modalcat_python.txt"
-#define PROBE_FILE "modalcat_python_probe.py"
+#define PROBE_FILE "modalcat-python-probe.py"
 #define ENV_PYTHON "MODALCAT_PYTHON"
 #define HELP "docs/fmu_host.md"
 #define MSG_MAX 4096

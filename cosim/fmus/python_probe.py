@@ -5,7 +5,7 @@ Printed as ``key=value`` lines: ``executable``, ``version``, ``libpython`` (the 
 folders, and the folder of each where it lies elsewhere), or ``error=...`` when this Python cannot
 serve.  ``modalcat build`` stores the lines of the building Python as
 ``resources/modalcat_python.txt``; the FMU carries this file as
-``resources/modalcat_python_probe.py`` and its loader runs it with the python executable that
+``resources/modalcat-python-probe.py`` and its loader runs it with the python executable that
 ``MODALCAT_PYTHON`` names (docs/fmu_host.md).  Standard library only: it must run in any Python.
 """
 import importlib.util

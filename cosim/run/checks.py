@@ -22,6 +22,25 @@ from cosim.run.results import n_steps_for
 from cosim.inputs.scenario import check_against_catenary
 
 
+def _check_pythonfmu_resources(file: str, k: int, fmu: str) -> None:
+    """InputError if pantograph k's FMU is a pythonfmu FMU whose resources lack the slave
+    module: loading it would crash the process (cosim.engine.fmu_slave)."""
+    import zipfile
+
+    from cosim.engine.fmu_slave import pythonfmu_resources_problem
+    from cosim.inputs.scenario import BUILTIN
+    if fmu == BUILTIN:
+        return
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            md = z.read("modelDescription.xml") if "modelDescription.xml" in z.namelist() else b""
+            problem = pythonfmu_resources_problem(z) if b'generationTool="PythonFMU' in md else None
+    except (OSError, zipfile.BadZipFile):
+        return                      # not readable as an FMU: FmuSlave says so when it loads
+    if problem is not None:
+        raise InputError.at(file, f"[[pantograph]][{k}].fmu", reason=f"{fmu}: {problem}")
+
+
 def check_scenario(scenario):
     """Every check before the run that needs more than the scenario file: wave speed, section
     bounds and duration, the built-in pantograph parameters, and the estimated memory
@@ -35,6 +54,7 @@ def check_scenario(scenario):
                            section_start_m=start, section_end_m=end)
     from cosim.run.monolithic import builtin_pantograph
     for k, p in enumerate(scenario.pantographs, start=1):
+        _check_pythonfmu_resources(file, k, p.fmu)
         if p.mapping is None:
             try:
                 builtin_pantograph(p.params, scenario.simulation.speed_kmh)

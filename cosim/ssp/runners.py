@@ -66,6 +66,27 @@ def fmpy_parameter_set(ssp_path: str | os.PathLike):
     return ps
 
 
+def check_package_fmus(ssp_path: str | os.PathLike) -> None:
+    """Raise InputError naming the package and the FMU when a pythonfmu FMU in it lacks
+    resources/slavemodule.txt or the module it names (its binary would crash the process)."""
+    import io
+    import re
+
+    from cosim.engine.fmu_slave import pythonfmu_resources_problem
+    from cosim.errors import InputError
+    with zipfile.ZipFile(ssp_path) as zf:
+        for entry in zf.namelist():
+            if not entry.endswith(".fmu"):
+                continue
+            with zipfile.ZipFile(io.BytesIO(zf.read(entry))) as fmu:
+                md = (fmu.read("modelDescription.xml")
+                      if "modelDescription.xml" in fmu.namelist() else b"")
+                problem = (pythonfmu_resources_problem(fmu)
+                           if re.search(rb'generationTool\s*=\s*"PythonFMU', md) else None)
+            if problem is not None:
+                raise InputError.at(ssp_path, entry, reason=problem)
+
+
 def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
                   zero_start: bool = False) -> dict:
     """Run the package with ``fmpy.ssp.simulation.simulate_ssp``; return
@@ -75,6 +96,7 @@ def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
     adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
     connectors unless ``zero_start``, an exact step count)."""
     import fmpy.ssp.simulation as fsim
+    check_package_fmus(ssp_path)
     info = read_ssd_parameters(ssp_path)
     starts = {(comp, name): value for comp, c in info["components"].items()
               for name, value in c["parameters"].items()
@@ -131,6 +153,7 @@ def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *
     from libcosimpy._internal import get_last_error_message
 
     log_output_level(CosimLogLevel.WARNING)
+    check_package_fmus(ssp_path)
     info = read_ssd_parameters(ssp_path)
     h = info["step"]
     if n_steps is None:
