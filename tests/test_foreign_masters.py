@@ -199,10 +199,11 @@ def test_refused_call_then_teardown(short_case, master, tmp_path):
                           capture_output=True, text=True, env=_env(), timeout=600)
     out, err = proc.stdout, proc.stderr
     assert proc.returncode == 0 and f"{master}: teardown done" in out, (out, err[-3000:])
-    assert "corrupted" not in err and "Fatal py exception" not in err
-    assert "status=fatal" not in err and "status 4" not in err
-    if master == "libcosim":      # libcosim stops the run; its log shows the FMU's refusal
-        assert "[FMI status=error" in err and "f_cutoff_hz is a fixed parameter" in err, err
+    both = out + err
+    assert "corrupted" not in both and "Fatal py exception" not in both
+    assert "status=fatal" not in both and "status 4" not in both
+    if master == "libcosim":      # libcosim stops the run; its log (stdout) shows the refusal
+        assert "[FMI status=error" in out and "f_cutoff_hz is a fixed parameter" in out, out
         assert "step after the refused set: False" in out
         return
     if master == "fmpy-loop":
