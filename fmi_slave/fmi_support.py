@@ -38,8 +38,10 @@ is refused.
 
 Errors the FMI way (what pythonfmu 0.7.0 can signal without corrupting the instance): a bad
 parameter at exit_initialization_mode, a call out of order or a value the FMU cannot take is
-logged with status error and raised (the host sees fmi2Fatal, the instance stays usable); a bad
-input or step is logged and do_step returns False (fmi2Discard), the state unchanged.
+logged with status error and raised (pythonfmu answers fmi2Fatal; the FMUs' native loader,
+cosim/fmus/loader.c, turns that into fmi2Error; the instance stays usable); a bad input or step
+is logged and do_step returns False (fmi2Discard), the state unchanged. Every refusal adds one
+to the output ``n_errors`` (:meth:`SlaveSupport.register_status`).
 """
 from __future__ import annotations
 
