@@ -5,21 +5,27 @@
  * load it ("undefined symbol: _Py_NoneStruct").  This loader, on the first fmi2Instantiate:
  *
  *   1. if the process already runs a Python (a Python host: fmpy, libcosimpy, ...) or has a
- *      libpython loaded, uses it as it is;
+ *      libpython loaded, uses it as it is (a preloaded, not yet started libpython with no
+ *      PYTHONHOME set gets the settings of step 2 if it is the same library);
  *   2. otherwise reads resources/modalcat_python.txt (written by `modalcat build`: the libpython,
  *      home and module search path of the Python that ran the build), or, when the environment
  *      variable MODALCAT_PYTHON names a Python executable, asks that Python the same questions
  *      (it runs resources/modalcat-python-probe.py), checks that the standard library, numpy
  *      and scipy are there, loads libpython with RTLD_GLOBAL and sets PYTHONHOME and
  *      PYTHONPATH for the interpreter's start only (the host's environment is restored after);
- *   3. loads <Model>_pythonfmu.so and forwards every fmi2 function to it.
+ *   3. checks resources/ (slavemodule.txt and the module it names: pythonfmu crashes
+ *      without them) and hands pythonfmu a plain path (it decodes only %20 of a URI);
+ *   4. loads <Model>_pythonfmu.so and forwards every fmi2 function to it.
  *
  * On any failure fmi2Instantiate logs one message (what was looked for, how to fix it) and
  * returns NULL.  Each instance gets its own logger relay: a call during which the model logged
  * a refusal (status fmi2Error) and which pythonfmu then answers with fmi2Fatal (it turns every
  * Python exception into fatal) returns fmi2Error instead, pythonfmu's second, generic message
- * is dropped, and the instance can be reset or freed (the model keeps it valid).
- * Built by `modalcat build` with the system C compiler: cc -shared -fPIC -O2 loader.c -ldl.
+ * is dropped, and the instance can be reset or freed (the model keeps it valid).  pythonfmu
+ * drops all messages when logging is off, so the model always logs and the relay applies the
+ * host's loggingOn / fmi2SetDebugLogging to the debug messages (errors always pass).
+ * Built by `modalcat build` with the system C compiler:
+ *   cc -shared -fPIC -O2 -fvisibility=hidden loader.c -ldl -lpthread
  * See docs/fmu_host.md.
  */
 #define _GNU_SOURCE
@@ -173,7 +179,8 @@ static void host_log(const fmi2CallbackFunctions *cb, fmi2String name, fmi2Statu
         return;
     }
     escape_percent(text, escaped, sizeof escaped);
-    cb->logger(cb->componentEnvironment, name ? name : "", status, category, escaped);
+    cb->logger(cb->componentEnvironment, name ? name : "", status, category ? category : "",
+               escaped);   /* never a NULL string: hosts print them */
 }
 
 /* the folder of this shared object: .../<fmu>/binaries/linux64 */
