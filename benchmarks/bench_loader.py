@@ -3,13 +3,14 @@
     python benchmarks/bench_loader.py [--repeat 5] [--steps 4000]
 
 The same ModalCatenary.fmu (3-span catenary, modes to 20 Hz) stepped by a plain fmpy loop
-(set x_1 and F_1, fmi2DoStep, get w_1: three FMI calls per step) two ways, interleaved, best of
+(set x_1 = 90 m and a varying F_1, fmi2DoStep, get w_1: three FMI calls per step) two ways, interleaved, best of
 --repeat each: through the loader (binaries/linux64/ModalCatenary.so, as built) and through
 pythonfmu's binary directly (an unpacked copy whose ModalCatenary_pythonfmu.so takes the
 loader's place; this process is a Python host, so that copy runs too). Prints the time per step
 of each and the difference per FMI call.
 """
 import argparse
+import math
 import shutil
 import sys
 import tempfile
@@ -39,7 +40,7 @@ def _run(unpacked: Path, name: str, cat_file: str, steps: int) -> float:
     s = FMU2Slave(guid=md.guid, unzipDirectory=str(unpacked), modelIdentifier="ModalCatenary",
                   instanceName=name)
     s.instantiate(loggingOn=False)
-    s.setString([vr["catenary_file"]], [cat_file.encode()])
+    s.setString([vr["catenary_file"]], [cat_file])
     s.setReal([vr["f_cutoff_hz"]], [20.0])
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
@@ -48,7 +49,7 @@ def _run(unpacked: Path, name: str, cat_file: str, steps: int) -> float:
     h = 1e-3
     t0 = time.perf_counter()
     for i in range(steps):
-        s.setReal(ins, [40.0 + 69.4 * i * h, 100.0])
+        s.setReal(ins, [90.0, 100.0 + 20.0 * math.sin(40.0 * i * h)])
         s.doStep(i * h, h)
         s.getReal(out)
     dt = (time.perf_counter() - t0) / steps
