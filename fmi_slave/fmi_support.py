@@ -38,8 +38,10 @@ is refused.
 
 Errors the FMI way (what pythonfmu 0.7.0 can signal without corrupting the instance): a bad
 parameter at exit_initialization_mode, a call out of order or a value the FMU cannot take is
-logged with status error and raised (the host sees fmi2Fatal, the instance stays usable); a bad
-input or step is logged and do_step returns False (fmi2Discard), the state unchanged.
+logged with status error and raised (pythonfmu answers fmi2Fatal; the FMUs' native loader,
+cosim/fmus/loader.c, turns that into fmi2Error; the instance stays usable); a bad input or step
+is logged and do_step returns False (fmi2Discard), the state unchanged. Every refusal adds one
+to the output ``n_errors`` (the last row of each contract table).
 """
 from __future__ import annotations
 
@@ -81,18 +83,24 @@ def hook_exit(model_identifier: str) -> None:
     __cxa_atexit, once per copy; pin the copy (RTLD_NODELETE) so the hook stays valid."""
     if not sys.platform.startswith("linux"):
         return
-    suffix = f"/{model_identifier}.so"
+    # pythonfmu's binary: <id>.so, or <id>_pythonfmu.so behind the native loader (which has
+    # no finalizePythonInterpreter)
+    suffixes = (f"/{model_identifier}.so", f"/{model_identifier}_pythonfmu.so")
     try:
         with open("/proc/self/maps") as fh:
-            paths = {line.split(None, 5)[-1].strip() for line in fh if line.rstrip().endswith(suffix)}
+            paths = {line.split(None, 5)[-1].strip() for line in fh
+                     if line.rstrip().endswith(suffixes)}
         libc = ctypes.CDLL(None)
-        for path in sorted(paths - EXIT_HOOKED):
+    except OSError:
+        return
+    for path in sorted(paths - EXIT_HOOKED):
+        try:
             lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY)
             hook = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p)
-            libc.__cxa_atexit(hook, None, None)
-            EXIT_HOOKED.add(path)
-    except (OSError, AttributeError):
-        pass  # not the pythonfmu 0.7 binary layout: nothing to hook
+        except (OSError, AttributeError):
+            continue  # the loader, or not the pythonfmu 0.7 binary layout: nothing to hook
+        libc.__cxa_atexit(hook, None, None)
+        EXIT_HOOKED.add(path)
 
 
 def entry(slave_class: type, namespace: dict) -> None:
@@ -187,6 +195,7 @@ class SlaveSupport(Fmi2Slave):
         self._tables: dict = {}
         self._set_early: set = set()   # value references set before exitInitializationMode
         self._time = self._t_start = 0.0
+        self.n_errors = 0              # calls refused since fmi2Instantiate (output n_errors)
 
     def register_variable(self, var, nested: bool = True):
         """Fmi2Slave.register_variable with getter and setter holding a weak reference to the
@@ -298,6 +307,8 @@ class SlaveSupport(Fmi2Slave):
 
     # --- errors -------------------------------------------------------------------------------
     def _log_error(self, msg: str) -> None:
+        """Log a refusal (status error) and count it in n_errors."""
+        self.n_errors += 1
         # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format
         self.log(msg.replace("%", "%%"), Fmi2Status.error)
 
@@ -372,7 +383,9 @@ class SlaveSupport(Fmi2Slave):
                     and extra.get("mode") in (INSTANTIATED, INITIALIZATION, INITIALIZED,
                                               TERMINATED)):
                 raise ValueError(f"not a {type(self).__name__} state")
+            n_errors = self.n_errors   # a count of this instance's refusals: not rolled back
             super()._set_fmu_state(state)
+            self.n_errors = n_errors
             self._restore_core(extra["core"])
             self._set_mode(extra["mode"])
         except Exception as exc:

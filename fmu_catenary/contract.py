@@ -175,6 +175,10 @@ TABLE = (
      "with contact_on_catenary: true takes the head height at the end of the step as y_k + h "
      "(y_k - y_k_prev) / h_prev, extrapolated from the last two inputs (for a master that gives "
      "y_k of the step's start, with no vy_k connection); false (default) takes y_k + vy_k h"),
+    ("n_errors", "output", "discrete", "Integer", "-", 0,
+     "number of calls this instance refused since fmi2Instantiate (a step refused or failed, a "
+     "bad parameter, a call out of order), each logged; for masters that carry on after a "
+     "failed fmi2DoStep"),
 )
 
 

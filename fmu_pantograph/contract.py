@@ -94,6 +94,10 @@ TABLE = (
      "F_contact extrapolated to the end of the next step, max(0, 2 F(t) - F(t - h)): the "
      "catenary's F_k input for a Jacobi master, which steps the catenary from t to t + h with "
      "the values of t"),
+    ("n_errors", "output", "discrete", "Integer", "-", 0,
+     "number of calls this instance refused since fmi2Instantiate (a step refused or failed, a "
+     "bad parameter, a call out of order), each logged; for masters that carry on after a "
+     "failed fmi2DoStep"),
 )
 
 
