@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
+import shutil
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
 from fmu_catenary import CatenaryInputError
@@ -12,14 +15,25 @@ from fmu_catenary.resources import MEMORY_LIMIT_ENV
 from fmu_pantograph import PantographInputError
 
 from cosim.errors import InputError, OperationError
+from cosim.engine.fmu_slave import cleanup_extracted
+from cosim.fmus.build import build_fmus, source_hash
+from cosim.inputs.overrides import overridden, parse_assignment
+from cosim.output.animation import write_animation
+from cosim.process import tempdirs
+from cosim.process.signals import handle_signals, received_signal
+from cosim.run.checks import check_output, check_scenario
+from cosim.run.monolithic import check_monolithic
+from cosim.ssp.export import export_ssp, jacobi_step
+from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
+from cosim.study.variants import load_study
+from cosim.version import installed_version
+from modalcat.api import run_loaded
 
 #: The bad-input errors, exit status 2 (the exceptions and exit statuses: cosim/errors.py).
 BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 
 def _run(args) -> int:
-    from cosim.inputs.overrides import overridden
-    from cosim.process import tempdirs
 
     if args.memory_limit_gb is not None:     # read by every model set-up of this process
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
@@ -29,11 +43,8 @@ def _run(args) -> int:
 
 
 def _run_scenario(args, scenario) -> int:
-    from cosim.process import tempdirs
-    from cosim.run.checks import check_output, check_scenario
     cat = check_scenario(scenario)
     if args.monolithic or args.compare_monolithic:
-        from cosim.run.monolithic import check_monolithic
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
     key, file = ("--out", "<command line>") if args.out else ("output.dir", str(scenario.path))
     value = args.out or scenario.output.dir
@@ -50,18 +61,13 @@ def _run_scenario(args, scenario) -> int:
 
 def _settings(args) -> dict:
     """The ``--set KEY=VALUE`` options as {dotted key: value} (the last of a key wins)."""
-    from cosim.inputs.overrides import parse_assignment
     return dict(parse_assignment(text) for text in args.set or ())
 
 
 def _matplotlib_config_dir() -> None:
     """A temporary MPLCONFIGDIR (removed at exit) when matplotlib's default configuration or
     cache directory is not writable (read-only HOME or cache), instead of its two-line warning."""
-    import atexit
-    import shutil
-    import tempfile
 
-    from cosim.process import tempdirs
     if os.environ.get("MPLCONFIGDIR"):
         return
     home = Path.home()
@@ -80,20 +86,17 @@ def _matplotlib_config_dir() -> None:
 
 
 def _run_checked(args, scenario, cat, out) -> int:
-    from modalcat.api import run_loaded
     result = run_loaded(scenario, monolithic=args.monolithic,
                         compare_monolithic=args.compare_monolithic, master=args.master,
                         catenary=cat)
     result.write(out, plot=not args.no_plot)
     if args.animate:
-        from cosim.output.animation import write_animation
         write_animation(out / "animation.gif", scenario)
     print(f"{result.summary()}; results in {out}")
     return 0
 
 
 def _build(args) -> int:
-    from cosim.fmus.build import build_fmus
     try:
         paths = build_fmus(Path(args.out))
     except OSError as exc:
@@ -105,8 +108,6 @@ def _build(args) -> int:
 
 
 def _export_ssp(args) -> int:
-    from cosim.inputs.overrides import overridden
-    from cosim.ssp.export import export_ssp, jacobi_step
     with overridden(args.scenario, _settings(args)) as scenario:
         path = export_ssp(scenario, args.out)
     _step, warning = jacobi_step(scenario)
@@ -120,9 +121,6 @@ def _export_ssp(args) -> int:
 
 
 def _study(args) -> int:
-    from cosim.process import tempdirs
-    from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
-    from cosim.study.variants import load_study
     if not args.scheduler:
         start_fork_server()         # the local workers' imports, while the study is read
     tempdirs.clean_temp_leftovers()
@@ -174,8 +172,6 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from cosim.fmus.build import source_hash
-        from cosim.version import installed_version
         print(f"modalcat {installed_version()} (FMU sources {source_hash()})")
         parser.exit()
 
@@ -237,8 +233,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    from cosim.engine.fmu_slave import cleanup_extracted
-    from cosim.process.signals import handle_signals, received_signal
     owns_process = argv is None     # the program itself, not a call from Python code
     previous = handle_signals()
     try:
@@ -262,7 +256,6 @@ def main(argv=None) -> int:
 
 def _failure(exc) -> int:
     """One line on stderr and the exit status for an exception that ends a command."""
-    from cosim.process.signals import received_signal
     signum = received_signal()
     if signum is not None:    # whatever it became on its way (an FMU reports a failed call)
         print(f"modalcat: interrupted by {signal.Signals(signum).name}; no results written, "
