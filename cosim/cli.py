@@ -21,6 +21,7 @@ def _run(args) -> int:
     from cosim.process import tempdirs
     from cosim.run.checks import check_output, check_scenario
     from cosim.inputs.scenario import load_scenario
+    from cosim.output.results_dir import check_owned
 
     if args.memory_limit_gb is not None:     # read by every model set-up of this process
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
@@ -30,9 +31,13 @@ def _run(args) -> int:
     if args.monolithic or args.compare_monolithic:
         from cosim.run.monolithic import check_monolithic
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
+    if args.animate:
+        from cosim.run.checks import check_animation
+        check_animation(scenario, cat)  # one catenary, built-in pantographs: before the run
     key, file = ("--out", "<command line>") if args.out else ("output.dir", str(scenario.path))
     value = args.out or scenario.output.dir
     out = check_output(value, file, key)
+    check_owned(out, file, key, value)      # ModalCat replaces only its own results
     try:
         lock = tempdirs.OutputLock(out).acquire()
     except OSError as exc:
@@ -121,11 +126,14 @@ def _run_checked(args, scenario, cat, out) -> int:
         main.run["compare_monolithic"] = rows
         main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
     windows = window_figures(main, scenario, cat)
-    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat,
-                  windows=windows)
+    animation = None
     if args.animate:
         from cosim.output.animation import write_animation
-        write_animation(out / "animation.gif", scenario)
+
+        def animation(path):
+            write_animation(path, scenario)
+    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat,
+                  windows=windows, animation=animation)
     print(format_table(figures, acceptance))
     for w in windows or ():
         print(f"\n{w['name']}: {w['start_m']:g} - {w['end_m']:g} m")

@@ -1,7 +1,18 @@
-"""The results directory of a run: metrics.json, timeseries.csv and report.png, replacing the
-output directory atomically (cosim.process.tempdirs)."""
+"""The results directory of a run: metrics.json, timeseries.csv, report.png (and animation.gif)
+with a manifest of them, ``.modalcat-results.json``, replacing the output directory atomically
+(cosim.process.tempdirs).
+
+Ownership: ModalCat replaces a results directory only if everything in it is its own: the files
+its manifest lists (with their sizes), or, without a manifest (older versions, a kill during an
+in-place update), regular files named as its results (RESULT_FILES).  A directory holding
+anything else is refused before the run (:func:`check_owned`) and again just before the results
+are put in place.  A directory that cannot be renamed (a mount point, EBUSY) or is the working
+directory is updated in place, file by file, each atomically, the manifest written last.
+"""
 from __future__ import annotations
 
+import errno
+import json
 import os
 import shutil
 from pathlib import Path
@@ -14,17 +25,74 @@ from cosim.output.files import write_metrics_json, write_timeseries_csv
 from cosim.output.report import write_report_png
 from cosim.process import tempdirs
 from cosim.process.signals import raise_if_interrupted
+from cosim.errors import InputError
+
+#: the files a run writes into its results directory
+RESULT_FILES = ("metrics.json", "timeseries.csv", "report.png", "animation.gif")
+#: the manifest of a results directory: {"written_by": "modalcat run", "files": {name: bytes}}
+MANIFEST = ".modalcat-results.json"
+
+
+def _listed(out: Path) -> dict | None:
+    """{name: size} of the manifest in ``out``, or None without a readable one."""
+    try:
+        files = json.loads((out / MANIFEST).read_text(encoding="utf-8"))["files"]
+        return {str(k): int(v) for k, v in files.items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def foreign_entries(out) -> list[str]:
+    """Names of the entries of the directory ``out`` that ModalCat did not write (sorted; none
+    if ``out`` does not exist): anything but its results (the manifest's files with their sizes,
+    or without a manifest the RESULT_FILES names as regular files), its manifest, lock and
+    temporary parts."""
+    out = Path(out)
+    listed = _listed(out)
+    foreign = []
+    try:
+        entries = list(os.scandir(out))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    for entry in entries:
+        name = entry.name
+        if name in (MANIFEST, tempdirs.OutputLock.INSIDE) or name.startswith(tempdirs.PART_PREFIX):
+            continue
+        ours = name in RESULT_FILES and entry.is_file(follow_symlinks=False)
+        if ours and listed is not None:
+            ours = listed.get(name) == entry.stat(follow_symlinks=False).st_size
+        if not ours:
+            foreign.append(name)
+    return sorted(foreign)
+
+
+def check_owned(out, file: str, key: str, value) -> None:
+    """Before the run: InputError "FILE: KEY = VALUE: reason" if the existing directory ``out``
+    holds anything ModalCat did not write (it would be lost when the results replace it)."""
+    foreign = foreign_entries(out)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3
+                                          else "")
+        raise InputError.at(file, key, str(value),
+                            f"holds files that are not ModalCat results ({shown}); ModalCat "
+                            "replaces only its own results directories: give a new or empty "
+                            "directory")
 
 
 def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, catenary=None,
-                  windows=None):
-    """metrics.json, timeseries.csv and report.png, replacing ``out_dir`` atomically.
+                  windows=None, animation=None):
+    """metrics.json, timeseries.csv and report.png, replacing ``out_dir`` atomically (see the
+    module docstring for what may be replaced).
     ``catenary`` (the loaded description) gives the support and dropper lines of the plot; by
     default they are the result's own (the co-simulation knows only the uplift it observed); a
-    line also gives its section ends and overlaps. ``windows``: window_figures() or None."""
+    line also gives its section ends and overlaps. ``windows``: window_figures() or None.
+    ``animation(path)``: writes animation.gif with the other files (None: no animation).
+    Raises InputError if ``out_dir`` holds something else than ModalCat's results."""
     out_dir = Path(os.path.abspath(out_dir))
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tempdirs.make_dir(out_dir.parent, f".{out_dir.name}.tmp-")
+    inside = out_dir.is_dir() and tempdirs.is_mount(out_dir)   # the parent may not be ours
+    tmp = (tempdirs.make_dir(out_dir, tempdirs.PART_PREFIX) if inside
+           else tempdirs.make_dir(out_dir.parent, f".{out_dir.name}.tmp-"))
     try:
         write_metrics_json(tmp / "metrics.json", figures, acceptance, result.run, windows)
         cols = {"t_s": result.t}
@@ -49,12 +117,42 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
                                     title=f"{scenario.path.name}: {result.run.get('master')}",
                                     parameters=run_parameters(scenario, result),
                                     **_line_marks(catenary))
+        if animation is not None:
+            animation(tmp / "animation.gif")
+        files = {p.name: p.stat().st_size for p in sorted(tmp.iterdir())}
+        (tmp / MANIFEST).write_text(json.dumps({"written_by": "modalcat run", "files": files},
+                                               indent=1) + "\n", encoding="utf-8")
+        os.chmod(tmp / MANIFEST, tempdirs.file_mode())
         raise_if_interrupted()
-        tempdirs.replace_dir(tmp, out_dir)
+        _publish(tmp, out_dir, in_place=inside or _is_cwd(out_dir))
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
+
+
+def _is_cwd(path: Path) -> bool:
+    try:
+        return os.path.samefile(path, os.getcwd())
+    except OSError:
+        return False
+
+
+def _publish(tmp: Path, out: Path, in_place: bool) -> None:
+    """Put the complete results ``tmp`` at ``out``: one atomic exchange of the directories, or,
+    where ``out`` cannot be renamed (``in_place``, or EBUSY: a mount point), file by file."""
+    foreign = foreign_entries(out)
+    if foreign:          # written into while the run went on: keep the user's files
+        raise InputError(f"{out}: {', '.join(foreign[:3])} appeared in the output directory "
+                         "during the run; it is not replaced and the results are not written")
+    if not in_place:
+        try:
+            tempdirs.replace_dir(tmp, out)
+            return
+        except OSError as exc:
+            if exc.errno != errno.EBUSY:
+                raise
+    tempdirs.replace_in_place(tmp, out, MANIFEST, stale=RESULT_FILES)
 
 
 def _window_uplift(result, analysis):

@@ -14,6 +14,12 @@ falls back to two renames, and a run killed between them is repaired by the next
 directory, kept under ``.NAME.old-<owner>``, is renamed back).  :class:`OutputLock` keeps a
 second writer away from an output directory while a run writes it (``flock`` on
 ``.NAME.lock`` next to it: released by the kernel when its owner dies, however it dies).
+
+A directory that cannot be renamed (a mount point: ``rename`` gives EBUSY) is updated in place
+by :func:`replace_in_place`: file by file, each one atomically, the file named last (a manifest)
+removed first and written last, so that its presence marks a complete set.  Its temporary
+entries inside the directory are named ``PART_PREFIX<pid>.<host>-<random>`` and cleaned by
+:func:`repair_dir` like the others.
 """
 from __future__ import annotations
 
@@ -30,11 +36,14 @@ import threading
 from pathlib import Path
 
 __all__ = ["owner_tag", "make_dir", "remove_dead", "file_mode", "replace_dir", "repair_dir", "OutputLock",
-           "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES"]
+           "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES", "PART_PREFIX", "replace_in_place",
+           "is_mount"]
 
 #: prefixes of our temporary directories in $TMPDIR (extracted FMUs, FMU builds, matplotlib
 #: configuration when HOME is read-only, study workers)
 TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-", "modalcat-mpl-", "modalcat-worker-")
+#: prefix of our temporary entries inside a directory updated in place (replace_in_place)
+PART_PREFIX = ".modalcat-part-"
 _umask_lock = threading.Lock()
 
 
@@ -174,7 +183,11 @@ def replace_dir(new: Path, dst: Path) -> None:
             _remove(new)                   # the old results, now under the temporary name
             return
         old = make_dir(dst.parent, _old_name(dst))
-        os.replace(dst, old / dst.name)    # fallback: a kill from here ...
+        try:
+            os.replace(dst, old / dst.name)    # fallback: a kill from here ...
+        except OSError:
+            old.rmdir()                    # nothing moved (EBUSY: dst is a mount point)
+            raise
         os.replace(new, dst)               # ... to here is repaired by repair_dir
         _remove(old)
         return
@@ -192,6 +205,58 @@ def repair_dir(dst: Path) -> None:
         return False
     remove_dead(dst.parent, f".{dst.name}.tmp-")
     remove_dead(dst.parent, _old_name(dst), keep=restore)
+    if dst.is_dir():
+        remove_dead(dst, PART_PREFIX)
+
+
+def is_mount(path: Path) -> bool:
+    """True if ``path`` is a mount point (its parent is on another device, or it is /)."""
+    try:
+        return os.path.ismount(path)
+    except OSError:
+        return False
+
+
+def replace_in_place(new: Path, dst: Path, last: str, stale=()) -> None:
+    """Update the existing directory ``dst`` from the files of ``new`` without renaming ``dst``
+    (a mount point): every file of ``new`` is renamed over its namesake in ``dst`` (copied to a
+    ``PART_PREFIX`` sibling first when ``new`` is on another mount: EXDEV), each atomically; the
+    file ``last`` is removed first and put last, so it is present only over a complete set.
+    ``stale``: names of older files of ours to remove when they are not in the new set.
+    ``new`` is removed at the end."""
+    names = sorted(p.name for p in new.iterdir() if p.name != last)
+    try:
+        os.unlink(dst / last)
+    except FileNotFoundError:
+        pass
+
+    def put(name):
+        try:
+            os.replace(new / name, dst / name)
+            return
+        except OSError as exc:      # another mount, even of the same file system
+            if exc.errno != errno.EXDEV:
+                raise
+        part = dst / f"{PART_PREFIX}{owner_tag()}-{secrets.token_hex(4)}"
+        try:
+            shutil.copyfile(new / name, part)
+            with open(part, "rb") as fh:
+                os.fsync(fh.fileno())
+            os.replace(part, dst / name)
+        except BaseException:
+            _remove(part)
+            raise
+
+    for name in names:
+        put(name)
+    for name in set(stale) - set(names) - {last}:
+        try:
+            os.unlink(dst / name)
+        except FileNotFoundError:
+            pass
+    if (new / last).exists():
+        put(last)
+    _remove(new)
 
 
 # --------------------------------------------------------------------------- one writer
@@ -204,9 +269,13 @@ class OutputLock:
     """Exclusive, non-blocking lock on ``dst`` (file ``.NAME.lock`` beside it, removed on
     release).  ``acquire()`` raises OutputBusy if another process holds it."""
 
+    #: the lock file inside a directory that is a mount point (its parent may not be ours)
+    INSIDE = ".modalcat.lock"
+
     def __init__(self, dst: str | os.PathLike):
         self.dst = Path(dst)
-        self.path = self.dst.parent / f".{self.dst.name}.lock"
+        self.path = (self.dst / self.INSIDE if is_mount(self.dst)
+                     else self.dst.parent / f".{self.dst.name}.lock")
         self._fd = None
 
     def acquire(self) -> "OutputLock":

@@ -54,17 +54,19 @@ def check_scenario(scenario):
 
 
 def check_output(out_dir, file, key):
-    """Before the run: ``out_dir`` must be a directory or creatable, in a writable directory.
-    Creates its parents, removes the leftovers of dead runs beside it (tempdirs.repair_dir) and
-    returns the absolute path.  Raises InputError "FILE: KEY = VALUE: reason"."""
-    out = Path(os.path.abspath(Path(out_dir).expanduser()))
+    """Before the run: ``out_dir`` must be a directory or creatable, in a writable directory
+    (a mount point: writable itself).  Creates its parents, removes the leftovers of dead runs
+    beside it (tempdirs.repair_dir) and returns the absolute path, symbolic links resolved (the
+    results replace the directory, never the user's link).  Raises InputError "FILE: KEY =
+    VALUE: reason"."""
+    out = Path(os.path.realpath(Path(out_dir).expanduser()))
 
     def bad(reason):
         return InputError.at(file, key, str(out_dir), reason)
 
     if os.path.lexists(out) and not out.is_dir():
         raise bad("exists and is not a directory")
-    up = out.parent
+    up = out if out.is_dir() and tempdirs.is_mount(out) else out.parent
     while not os.path.lexists(up):
         up = up.parent
     if not up.is_dir():
@@ -78,3 +80,20 @@ def check_output(out_dir, file, key):
     return out
 
 
+
+
+def check_animation(scenario, cat) -> None:
+    """Before the run: ``--animate`` draws the frames of a monolithic run of one catenary
+    (cosim.output.animation), so a line of tension sections or a pantograph FMU is an
+    InputError naming it."""
+    file = str(scenario.path)
+    if isinstance(cat, Line):
+        raise InputError.at(file, "catenary.file", str(scenario.catenary_file),
+                            "--animate draws one catenary section; this is a line of "
+                            f"{len(cat.sections)} tension sections (run without --animate)")
+    for k, p in enumerate(scenario.pantographs, start=1):
+        if not p.is_builtin:
+            raise InputError.at(file, f"[[pantograph]][{k}].fmu", p.fmu,
+                                f"pantograph {p.name!r}: --animate draws a monolithic run, "
+                                "which steps only the built-in pantograph, not an FMU (run "
+                                "without --animate)")
