@@ -118,7 +118,9 @@ def test_ssd_connections_parameters_and_experiment(short):
     assert pan["source"] == "resources/LumpedPantograph.fmu"
     copy = short["ssp"].with_name("short_catenary.toml")
     assert cat["parameters"]["catenary_file"] == str(copy)
-    assert copy.read_bytes() == (short["dir"] / "cat3.toml").read_bytes()
+    mark, text = copy.read_text().split("\n", 1)     # marked as the export's own (issue 18)
+    assert mark.startswith("# written by modalcat export-ssp for short.ssp")
+    assert text == (short["dir"] / "cat3.toml").read_text()
     assert cat["parameters"]["f_cutoff_hz"] == 20.0
     assert cat["parameters"]["n_pantographs"] == 1
     starts = {"w_wire"}                       # start values of the coupling inputs (below)

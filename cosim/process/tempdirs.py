@@ -36,7 +36,7 @@ import threading
 from pathlib import Path
 
 __all__ = ["owner_tag", "make_dir", "remove_dead", "file_mode", "replace_dir", "repair_dir", "OutputLock",
-           "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES", "PART_PREFIX", "replace_in_place",
+           "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES", "PART_PREFIX", "make_file", "replace_in_place",
            "is_mount"]
 
 #: prefixes of our temporary directories in $TMPDIR (extracted FMUs, FMU builds, matplotlib
@@ -75,6 +75,18 @@ def make_dir(parent: str | os.PathLike, prefix: str) -> Path:
         path = Path(parent) / f"{prefix}{owner_tag()}-{secrets.token_hex(4)}"
         try:
             os.mkdir(path, 0o777)
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temporary name", str(Path(parent) / prefix))
+
+
+def make_file(parent: str | os.PathLike, prefix: str) -> Path:
+    """A new empty file ``parent/PREFIX<pid>.<host>-<random>``, mode 0o666 less the umask."""
+    for _ in range(100):
+        path = Path(parent) / f"{prefix}{owner_tag()}-{secrets.token_hex(4)}"
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
             return path
         except FileExistsError:
             continue

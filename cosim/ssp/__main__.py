@@ -3,8 +3,10 @@ either tool and print the final values of every output connector."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
+from cosim.errors import InputError
 from cosim.ssp.runners import run_with_fmpy, run_with_libcosim
 
 
@@ -23,10 +25,14 @@ def _main(argv=None) -> int:
     args = parser.parse_args(argv)
     from cosim.process.exit_guard import install_exit_guard
     install_exit_guard()
-    if args.tool == "fmpy":
-        series = run_with_fmpy(args.ssp, args.steps, zero_start=args.zero_start)
-    else:
-        series = run_with_libcosim(args.ssp, args.steps, fmpy_start=args.fmpy_start)
+    try:
+        if args.tool == "fmpy":
+            series = run_with_fmpy(args.ssp, args.steps, zero_start=args.zero_start)
+        else:
+            series = run_with_libcosim(args.ssp, args.steps, fmpy_start=args.fmpy_start)
+    except InputError as exc:           # a package refused before the tool saw it
+        print(f"python -m cosim.ssp: error: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         Path(args.json).write_text(json.dumps(series))
     print(f"{args.tool}: {len(series['t'])} steps to t = {series['t'][-1]:.6g} s")
@@ -38,5 +44,4 @@ def _main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
     sys.exit(_main())

@@ -33,7 +33,11 @@ Choices (documented in docs/use_in_your_tool.md):
 * **Catenary file.** The FMU takes a *path* (relative paths resolve against the host's working
   directory, which is not the unpacked SSP).  The file is therefore copied next to the package,
   as ``OUT_catenary.toml``, and ``catenary_file`` is its absolute path: move both together and
-  edit the path, or re-export.  The built-in catenary needs nothing (no ``catenary_file``
+  edit the path, or re-export.  The copy's first line is :data:`COPY_MARK`; an existing
+  ``OUT_catenary.toml`` without it (the user's own file) is never replaced: the export is
+  refused.  Package and copy are written to owner-tagged temporaries
+  (``.NAME.tmp-<pid>.<host>-*``, those of killed exports removed by the next one) and renamed
+  into place together, the copy first.  The built-in catenary needs nothing (no ``catenary_file``
   parameter is written, its start value "" applies).
 * **Pantographs.** Built-in ones and FMUs following the LumpedPantograph.fmu contract export as
   above.  A third-party FMU with ``mode = "displacement_in"`` *and* a ``position`` output needs
@@ -62,7 +66,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
-import tempfile
 import tomllib
 import zipfile
 from pathlib import Path
@@ -196,12 +199,9 @@ def export_ssp(scenario, out_path: str | os.PathLike,
     :func:`jacobi_step`'s (the caller shows its warning).
 
     Raises InputError (one line naming file, key, value) for a bad scenario, an output path that
-    is not a writable ``.ssp`` file, and a pantograph that cannot be exported.
+    is not a writable ``.ssp`` file (tried before any work), a catenary copy in the way that the
+    export did not write, and a pantograph that cannot be exported.
     """
-    from cosim.run.results import n_steps_for
-    from cosim.run.checks import check_scenario
-    from cosim.system.wiring import computed_by_master, open_system
-
     scenario = _load(scenario)
     out = Path(out_path).expanduser().absolute()
     if out.suffix.lower() != ".ssp":
@@ -211,6 +211,63 @@ def export_ssp(scenario, out_path: str | os.PathLike,
         raise InputError.at(str(out_path), reason="is a directory, not an .ssp file")
     if not out.parent.is_dir():
         raise InputError.at(str(out_path), reason=f"directory {out.parent} does not exist")
+    catenary_copy = out.with_name(out.stem + "_catenary.toml") if scenario.catenary_file else None
+    _check_copy_is_ours(catenary_copy, out_path)
+    temps = _reserve(out, catenary_copy, out_path)      # writable: tried before any work
+    try:
+        _export(scenario, out, catenary_copy, fmus, temps)
+    finally:
+        for tmp in temps:
+            if os.path.lexists(tmp):
+                tmp.unlink()
+    return out
+
+
+#: first line of every catenary copy written by the export (a file without it is not replaced)
+COPY_MARK = "# written by modalcat export-ssp"
+
+
+def _check_copy_is_ours(copy: Path | None, out_path) -> None:
+    """InputError if ``copy`` exists and is not a catenary copy written by the export (the
+    user's own file: never replaced)."""
+    if copy is None or not os.path.lexists(copy):
+        return
+    try:
+        with open(copy, "rb") as fh:
+            ours = copy.is_file() and not copy.is_symlink() and fh.readline().startswith(
+                COPY_MARK.encode())
+    except OSError:
+        ours = False
+    if not ours:
+        raise InputError.at(str(out_path), reason=f"{copy} exists and was not written by "
+                            "modalcat export-ssp (the package's catenary copy goes there and "
+                            "would replace it): move it or give the package another name")
+
+
+def _reserve(out: Path, copy: Path | None, out_path) -> list[Path]:
+    """The temporary files of the package and of the catenary copy beside them
+    (``.NAME.tmp-<pid>.<host>-*``, those of killed exports removed first); InputError if the
+    directory cannot be written."""
+    temps = []
+    try:
+        for target in (out, copy) if copy is not None else (out,):
+            tempdirs.remove_dead(out.parent, f".{target.name}.tmp-")
+            temps.append(tempdirs.make_file(out.parent, f".{target.name}.tmp-"))
+    except OSError as exc:
+        for tmp in temps:
+            tmp.unlink()
+        raise InputError.at(str(out_path), reason=f"cannot write in {out.parent}: "
+                            f"{exc.strerror or exc}") from None
+    return temps
+
+
+def _export(scenario, out: Path, catenary_copy: Path | None, fmus, temps: list[Path]) -> None:
+    """Build the package into ``temps[0]`` (and the catenary copy into ``temps[1]``), then put
+    both in place, the copy first: a package is never seen without its catenary."""
+    from cosim.run.results import n_steps_for
+    from cosim.run.checks import check_scenario
+    from cosim.system.wiring import computed_by_master, open_system
+
     cat_desc = check_scenario(scenario)         # wave speed, window inside the section
     file = str(scenario.path)
     for k, p in enumerate(scenario.pantographs, start=1):
@@ -226,8 +283,6 @@ def export_ssp(scenario, out_path: str | os.PathLike,
 
     system = open_system(scenario, fmus, ordering="jacobi")
     try:
-        catenary_copy = (out.with_name(out.stem + "_catenary.toml") if scenario.catenary_file
-                         else None)
         components, resources = _components(system, catenary_copy)
         for (comp, var), value in system.static_start().items():
             components[comp].parameter(var, value)
@@ -235,36 +290,31 @@ def export_ssp(scenario, out_path: str | os.PathLike,
         system.close()
 
     ssd = _ssd_text(scenario, list(components.values()), system.connections, stop, h)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    tmp = Path(tmp)
     try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        with zipfile.ZipFile(temps[0], "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("SystemStructure.ssd", ssd)
             for name, path in resources.items():
                 zf.write(path, "resources/" + name, compress_type=zipfile.ZIP_STORED)
         if catenary_copy is not None:
-            _write_catenary_copy(Path(scenario.catenary_file), catenary_copy)
-        os.chmod(tmp, tempdirs.file_mode())     # mkstemp gives 0600: the user's umask instead
-        os.replace(tmp, out)
+            temps[1].write_text(_catenary_copy_text(Path(scenario.catenary_file), out),
+                                encoding="utf-8")
+            _check_copy_is_ours(catenary_copy, out)    # not made by the user meanwhile
+            os.replace(temps[1], catenary_copy)
+        os.replace(temps[0], out)
     except OSError as exc:
-        raise InputError.at(str(out_path), reason=f"cannot write the package: "
+        raise InputError.at(str(out), reason=f"cannot write the package: "
                             f"{exc.strerror or exc}") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return out
 
 
-def _write_catenary_copy(src: Path, dst: Path) -> None:
-    """Copy the scenario's catenary file next to the package. A line file is made
-    self-contained: every section's ``file`` (relative to the line file, so no longer found from
-    the copy's directory) becomes its catenary tables inline (``[tension_section.catenary]``)."""
+def _catenary_copy_text(src: Path, out: Path) -> str:
+    """The scenario's catenary file as copied next to the package, marked by COPY_MARK. A line
+    file is made self-contained: every section's ``file`` (relative to the line file, so no
+    longer found from the copy's directory) becomes its catenary tables inline
+    (``[tension_section.catenary]``)."""
     text = src.read_text(encoding="utf-8")
     data = tomllib.loads(text)
     if not is_line(data):
-        dst.write_text(text, encoding="utf-8")
-        return
+        return f"{COPY_MARK} for {out.name} from {src.name}; the next export replaces it\n" + text
     from cosim.inputs.tomlwrite import toml_dumps
     for section in data["tension_section"]:
         f = section.get("file")
@@ -273,8 +323,8 @@ def _write_catenary_copy(src: Path, dst: Path) -> None:
             path = path if path.is_absolute() else src.parent / path
             section["catenary"] = tomllib.loads(path.read_text(encoding="utf-8"))
             del section["file"]
-    dst.write_text(f"# {src.name} exported by modalcat export-ssp, section files inline\n"
-                   + toml_dumps(data), encoding="utf-8")
+    return (f"{COPY_MARK} for {out.name} from {src.name}, section files inline; the next "
+            "export replaces it\n" + toml_dumps(data))
 
 
 def _components(system, catenary_copy: Path | None) -> tuple[dict, dict]:

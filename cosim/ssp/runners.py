@@ -1,13 +1,48 @@
-"""Run an exported SSP package in another master: fmpy's SSP runner or libcosim."""
+"""Run an exported SSP package in another master: fmpy's SSP runner or libcosim.
+
+Both tools unpack the package and the FMUs in it; libcosim (0.0.6) writes a member named
+``../x`` outside its folder.  :func:`check_members` refuses, before either tool sees the
+package, a member name that is absolute or climbs with ``..``, in the package and in every FMU
+it holds.
+"""
 from __future__ import annotations
 
+import io
 import os
+import re
 import zipfile
 from typing import Any
+
+from cosim.errors import InputError
 from cosim.ssp.export import SSD_NAMESPACES
 
 
+def _unsafe(name: str) -> bool:
+    """True for a zip member name that would be unpacked outside the target folder."""
+    parts = re.split(r"[/\\]", name)
+    return (name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", name) is not None
+            or ".." in parts or "\0" in name)
 
+
+def check_members(ssp_path: str | os.PathLike) -> None:
+    """InputError naming the package and the member if a member of the package, or of an FMU
+    in it, has an absolute name or one with a ``..`` component (or the file is no zip)."""
+    where = str(ssp_path)
+    try:
+        with zipfile.ZipFile(ssp_path) as zf:
+            for info in zf.infolist():
+                if _unsafe(info.filename):
+                    raise InputError.at(where, reason=f"member {info.filename!r} would be "
+                                        "unpacked outside the package's folder: refused")
+                if info.filename.lower().endswith(".fmu") and not info.is_dir():
+                    with zf.open(info) as fh, zipfile.ZipFile(io.BytesIO(fh.read())) as fmu:
+                        bad = [n for n in fmu.namelist() if _unsafe(n)]
+                    if bad:
+                        raise InputError.at(where, reason=f"{info.filename}: member {bad[0]!r} "
+                                            "would be unpacked outside the FMU's folder: "
+                                            "refused")
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise InputError.at(where, reason=f"not a readable SSP package (zip): {exc}") from None
 
 
 def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
@@ -75,6 +110,7 @@ def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
     adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
     connectors unless ``zero_start``, an exact step count)."""
     import fmpy.ssp.simulation as fsim
+    check_members(ssp_path)
     info = read_ssd_parameters(ssp_path)
     starts = {(comp, name): value for comp, c in info["components"].items()
               for name, value in c["parameters"].items()
@@ -131,6 +167,7 @@ def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *
     from libcosimpy._internal import get_last_error_message
 
     log_output_level(CosimLogLevel.WARNING)
+    check_members(ssp_path)
     info = read_ssd_parameters(ssp_path)
     h = info["step"]
     if n_steps is None:
