@@ -34,7 +34,7 @@ pythonfmu 0.7.0 binary (pythonfmu-export, PySlaveInstance.cpp and fmi2.cpp):
 The FMI 2.0 state machine is enforced here: fmi2SetupExperiment and
 fmi2EnterInitializationMode only once, before initialisation; after
 fmi2ExitInitializationMode only inputs may be set. A step size outside [STEP_MIN_S, STEP_MAX_S]
-is refused.
+and a step past the stopTime given to fmi2SetupExperiment are refused.
 
 Errors the FMI way (what pythonfmu 0.7.0 can signal without corrupting the instance): a bad
 parameter at exit_initialization_mode, a call out of order or a value the FMU cannot take is
@@ -186,6 +186,7 @@ class SlaveSupport(Fmi2Slave):
         self._tables: dict = {}
         self._set_early: set = set()   # value references set before exitInitializationMode
         self._time = self._t_start = 0.0
+        self._t_stop = math.inf    # stopTime of fmi2SetupExperiment, with the time tolerance
 
     def register_variable(self, var, nested: bool = True):
         """Fmi2Slave.register_variable with getter and setter holding a weak reference to the
@@ -242,9 +243,13 @@ class SlaveSupport(Fmi2Slave):
     def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
         self._require(INSTANTIATED, "fmi2SetupExperiment")
         msg = check_value("argument", "startTime", start_time, -1e12, 1e12, "s")
+        if msg is None and stop_time is not None:
+            msg = check_value("argument", "stopTime", stop_time, float(start_time), 1e12, "s")
         if msg is not None:
             self._raise_to_host(f"fmi2SetupExperiment: {msg}")
         self._t_start = self._time = float(start_time)
+        if stop_time is not None:
+            self._t_stop = float(stop_time) + 1e-9 * max(1.0, abs(float(stop_time)))
 
     def enter_initialization_mode(self):
         self._require(INSTANTIATED, "fmi2EnterInitializationMode")
@@ -324,7 +329,7 @@ class SlaveSupport(Fmi2Slave):
         """None, or why a do_step(t, dt) cannot be taken."""
         now = self._time
         if (STEP_MIN_S <= dt <= STEP_MAX_S and abs(t - now) <= 1e-9 * max(1.0, abs(now))
-                and self._mode == INITIALIZED and self._ready()):
+                and t + dt <= self._t_stop and self._mode == INITIALIZED and self._ready()):
             return None                     # the usual case, in one test (NaN fails it too)
         if self._mode != INITIALIZED or not self._ready():
             return f"do_step called with the instance {self._mode}: only after " \
@@ -336,6 +341,9 @@ class SlaveSupport(Fmi2Slave):
         if not (math.isfinite(t) and abs(t - self._time) <= tol):
             return (f"communication point currentCommunicationPoint = {t!r} s does not match "
                     f"the FMU time {self._time!r} s")
+        if not t + dt <= self._t_stop:
+            return (f"a step from t = {t!r} s by {dt!r} s ends past the stopTime given to "
+                    "fmi2SetupExperiment")
         return None
 
     # --- FMU state ----------------------------------------------------------------------------
