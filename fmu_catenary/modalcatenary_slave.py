@@ -382,7 +382,30 @@ class ModalCatenary(SlaveSupport):
         return {"core": None if self._model is None else self._model.get_state(), "time": self._time,
                 "F_prev": self._F_prev, "y_hist": self._y_hist}
 
+    def _set_fmu_state(self, state):
+        """Restore a state, refusing one of an instance with other parameters (another
+        catenary, cutoff, pantograph count ...) once this one is initialised: its modal
+        coordinates belong to another model. The instance then goes on unchanged."""
+        msg = self._foreign_state(state)
+        if msg is not None:
+            self._raise_to_host(f"fmi2SetFMUstate: {msg}")
+        super()._set_fmu_state(state)
+
+    def _foreign_state(self, state) -> str | None:
+        """None, or why ``state`` cannot be restored into this initialised instance."""
+        if self._model is None or not isinstance(state, dict):
+            return None                   # not built yet: the state brings its parameters
+        for var in self.vars.values():
+            if var.causality == Fmi2Causality.parameter and var.name in state:
+                mine, theirs = getattr(self, var.name), state[var.name]
+                if mine != theirs:
+                    return (f"the state is of an instance with parameter {var.name} = "
+                            f"{theirs!r}, this one has {mine!r}: a state can be restored only "
+                            "into an instance of the same parameters; state not restored")
+        return None
+
     def _restore_core(self, extra: dict) -> None:
+        self._arms = None                 # the uplift arms of the restored model
         self._time = float(extra["time"])
         self._F_prev = extra.get("F_prev")
         hist = extra.get("y_hist")
