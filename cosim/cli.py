@@ -144,6 +144,11 @@ def _run_checked(args, scenario, cat, out) -> int:
     print(f"{r['master']}: {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
           f"({r['real_time_factor']:.1f}x real time), {r['macro_steps']} steps of "
           f"{r['macro_step_s'] * 1e3:g} ms; results in {out}")
+    from cosim.run.checks import LOST_CONTACT_EXIT, lost_contact
+    why = lost_contact(figures, scenario)
+    if why is not None:            # written for inspection, not reported as a normal result
+        print(f"modalcat: implausible run: {why}", file=sys.stderr)
+        return LOST_CONTACT_EXIT
     return 0
 
 
@@ -251,6 +256,8 @@ def main(argv=None) -> int:
     e.set_defaults(func=_export_ssp)
     args = parser.parse_args(argv)
     from cosim.engine.fmu_slave import cleanup_extracted
+    from cosim.process.tempdirs import multiprocessing_tempdir
+    multiprocessing_tempdir()        # no pymp-* left behind by a killed run
     from cosim.process.signals import handle_signals, received_signal
     owns_process = argv is None     # the program itself, not a call from Python code
     previous = handle_signals()

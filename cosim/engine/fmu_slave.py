@@ -188,16 +188,99 @@ def _extract_root() -> str:
                    f"resource path, and /tmp, /var/tmp are not writable; set TMPDIR to a plain path")
 
 
-def _extract(path: str) -> tuple[tuple[str, int, int], str]:
-    """Extracted directory for the FMU file *path* (cached); counts one more user."""
-    from fmpy import extract
+#: at most this many bytes unpacked from one FMU (its members' sizes summed) [B]
+FMU_MAX_BYTES = 2 << 30
+#: environment variable overriding FMU_MAX_BYTES, in MB
+FMU_MAX_MB_ENV = "MODALCAT_FMU_MAX_MB"
+#: at most this many members in one FMU, and this many bytes of modelDescription.xml
+FMU_MAX_MEMBERS = 20_000
+MODEL_DESCRIPTION_MAX_BYTES = 64 << 20
 
+
+def fmu_max_bytes() -> int:
+    """FMU_MAX_BYTES, or $MODALCAT_FMU_MAX_MB megabytes."""
+    text = os.environ.get(FMU_MAX_MB_ENV, "")
+    try:
+        value = float(text)
+    except ValueError:
+        return FMU_MAX_BYTES
+    return int(value * 1e6) if 0 < value < 1e12 else FMU_MAX_BYTES
+
+
+def check_archive(path: str) -> str | None:
+    """None, or why the FMU file cannot be read or unpacked safely, from its zip directory
+    alone (nothing is decompressed): not a zip, more than FMU_MAX_MEMBERS members, a member
+    name that is absolute or climbs with ``..``, more than fmu_max_bytes() unpacked, or a
+    modelDescription.xml above MODEL_DESCRIPTION_MAX_BYTES."""
+    import zipfile
+
+    from cosim.process.files import unsafe_member
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        return f"not an FMU (a zip archive): {exc}"
+    if len(infos) > FMU_MAX_MEMBERS:
+        return f"{len(infos)} members, more than the limit of {FMU_MAX_MEMBERS}"
+    limit, total = fmu_max_bytes(), 0
+    for info in infos:
+        if unsafe_member(info.filename):
+            return f"member {info.filename!r} would be unpacked outside the FMU's folder"
+        if info.filename == "modelDescription.xml" and info.file_size > MODEL_DESCRIPTION_MAX_BYTES:
+            return (f"modelDescription.xml of {info.file_size / 1e6:.0f} MB, more than "
+                    f"{MODEL_DESCRIPTION_MAX_BYTES / 1e6:.0f} MB")
+        total += info.file_size
+    if total > limit:
+        return (f"unpacks to {total / 1e6:.0f} MB, more than the limit of {limit / 1e6:.0f} MB "
+                f"(${FMU_MAX_MB_ENV})")
+    return None
+
+
+def _unpack(path: str, target: str) -> None:
+    """Unpack the FMU into ``target``, counting the bytes actually written (a member may
+    decompress to more than its header says): OSError past fmu_max_bytes()."""
+    import zipfile
+    limit, written = fmu_max_bytes(), 0
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            dest = os.path.join(target, *info.filename.split("/"))
+            if info.is_dir():
+                os.makedirs(dest, exist_ok=True)
+                continue
+            os.makedirs(os.path.dirname(dest), exist_ok=True)
+            with zf.open(info) as src, open(dest, "wb") as dst:
+                while chunk := src.read(1 << 20):
+                    written += len(chunk)
+                    if written > limit:
+                        raise OSError(f"unpacks to more than the limit of {limit / 1e6:.0f} MB "
+                                      f"(${FMU_MAX_MB_ENV})")
+                    dst.write(chunk)
+
+
+def _unpacked_guid(directory: str) -> str | None:
+    """The guid of the unpacked modelDescription.xml in ``directory`` (its root element's)."""
+    import xml.etree.ElementTree as ET
+    try:
+        for _event, element in ET.iterparse(os.path.join(directory, "modelDescription.xml"),
+                                            events=("start",)):
+            return element.get("guid")
+    except (OSError, ET.ParseError):
+        return None
+    return None
+
+
+def _extract(path: str, guid: str | None = None) -> tuple[tuple[str, int, int], str]:
+    """Extracted directory for the FMU file *path* (cached); counts one more user.  With
+    ``guid`` (of the modelDescription read from the file), a cached directory holding another
+    FMU is unpacked afresh, and a fresh one holding another FMU (the file was replaced
+    meanwhile) is an OSError."""
     global _root
     st = os.stat(path)
     key = (os.path.realpath(path), st.st_size, st.st_mtime_ns)
     with _lock:
         hit = _extracted.get(key)
-        if hit is not None and os.path.isdir(hit[0]):
+        if hit is not None and os.path.isdir(hit[0]) and (
+                guid is None or _unpacked_guid(hit[0]) == guid):
             hit[1] += 1
             return key, hit[0]
         if _root is None or not os.path.isdir(_root):
@@ -205,7 +288,11 @@ def _extract(path: str) -> tuple[tuple[str, int, int], str]:
         stem = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem)   # keep the path uri_safe
         target = str(tempdirs.make_dir(_root, stem + "-"))
         try:
-            extract(path, unzipdir=target)
+            _unpack(path, target)
+            found = _unpacked_guid(target)
+            if guid is not None and found != guid:
+                raise OSError(f"its modelDescription guid is {found!r} once unpacked, not "
+                              f"{guid!r} as read (the file changed while it was loaded)")
         except BaseException:
             shutil.rmtree(target, ignore_errors=True)
             raise
@@ -353,6 +440,9 @@ class FmuSlave:
         label = name or Path(self.path).stem
         if not os.path.isfile(self.path):
             raise FmuError(f"{label} ({self.path}): FMU file not found", slave=label)
+        why = check_archive(self.path)         # before fmpy reads any member
+        if why is not None:
+            raise FmuError(f"{label} ({self.path}): {why}", slave=label)
         try:
             md = read_model_description(self.path, validate=True)
         except Exception as exc:  # fmpy raises plain Exceptions / lxml / zipfile errors
@@ -361,7 +451,12 @@ class FmuSlave:
             raise FmuError(f"{label} ({self.path}): FMI version {md.fmiVersion}, "
                            "only FMI 2.0 is supported", slave=label)
         if md.coSimulation is None:
-            raise FmuError(f"{label} ({self.path}): not a co-simulation FMU", slave=label)
+            kind = "a Model Exchange FMU" if md.modelExchange is not None else "no <CoSimulation>"
+            raise FmuError(f"{label} ({self.path}): not a co-simulation FMU ({kind}): ModalCat "
+                           "co-simulates, it needs an FMI 2.0 co-simulation FMU", slave=label)
+        if not (md.guid or "").strip():
+            raise FmuError(f"{label} ({self.path}): the modelDescription has no guid",
+                           slave=label)
         self.model_description = md
         self.model_identifier = md.coSimulation.modelIdentifier
         self.name = name or self.model_identifier
@@ -387,7 +482,7 @@ class FmuSlave:
                                fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions)
 
         try:
-            self._key, unzipdir = _extract(self.path)
+            self._key, unzipdir = _extract(self.path, self.guid)
         except Exception as exc:
             raise FmuError(f"{self.name} ({self.path}): cannot extract the FMU: {exc}",
                            slave=self.name) from None

@@ -4,6 +4,7 @@ the old or the new content, never a mixture."""
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 
 
@@ -35,3 +36,10 @@ def atomic_write_text(path, text: str) -> None:
     """:func:`atomic_write_bytes` of ``text`` in UTF-8."""
     atomic_write_bytes(path, text.encode("utf-8"))
 
+
+
+def unsafe_member(name: str) -> bool:
+    """True for a zip member name that would be unpacked outside its target folder: absolute
+    (``/x``, ``\\x``, ``C:x``), with a ``..`` component, or holding a NUL."""
+    return (name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", name) is not None
+            or ".." in re.split(r"[/\\]", name) or "\0" in name)

@@ -35,13 +35,14 @@ import tempfile
 import threading
 from pathlib import Path
 
-__all__ = ["owner_tag", "make_dir", "remove_dead", "file_mode", "replace_dir", "repair_dir", "OutputLock",
-           "OutputBusy", "clean_temp_leftovers", "TEMP_PREFIXES", "PART_PREFIX", "make_file", "replace_in_place",
-           "is_mount"]
+__all__ = ["owner_tag", "make_dir", "make_file", "remove_dead", "file_mode", "replace_dir",
+           "repair_dir", "replace_in_place", "is_mount", "OutputLock", "OutputBusy",
+           "clean_temp_leftovers", "multiprocessing_tempdir", "TEMP_PREFIXES", "PART_PREFIX"]
 
 #: prefixes of our temporary directories in $TMPDIR (extracted FMUs, FMU builds, matplotlib
-#: configuration when HOME is read-only, study workers)
-TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-", "modalcat-mpl-", "modalcat-worker-")
+#: configuration when HOME is read-only, study workers, multiprocessing's sockets)
+TEMP_PREFIXES = ("modalcat-fmus-", "modalcat-build-", "modalcat-mpl-", "modalcat-worker-",
+                 "modalcat-mp-")
 #: prefix of our temporary entries inside a directory updated in place (replace_in_place)
 PART_PREFIX = ".modalcat-part-"
 _umask_lock = threading.Lock()
@@ -149,6 +150,26 @@ def clean_temp_leftovers() -> list[Path]:
     """Remove the temporary directories of dead runs from $TMPDIR (see TEMP_PREFIXES)."""
     tmp = tempfile.gettempdir()
     return [p for prefix in TEMP_PREFIXES for p in remove_dead(tmp, prefix)]
+
+
+def multiprocessing_tempdir() -> Path | None:
+    """Give multiprocessing an owner-tagged temporary directory of ours,
+    ``$TMPDIR/modalcat-mp-<pid>.<host>-*``, instead of its ``pymp-*`` (forkserver and listener
+    sockets), which a killed process leaves for ever: ours is removed at exit, and by the next
+    run if this process was killed (clean_temp_leftovers).  Returns the directory (the one
+    already in use, if multiprocessing made its own before), or None where $TMPDIR is too long
+    a path for it."""
+    from multiprocessing import process, util
+    config = process.current_process()._config
+    base, prefix = tempfile.gettempdir(), "modalcat-mp-"
+    # its sockets ("listener-<8 random>") must fit in an AF_UNIX address (108 bytes): under a
+    # longer path multiprocessing keeps its own pymp-* (shorter by the owner tag)
+    fits = len(os.fsencode(base)) + len(prefix) + len(owner_tag()) + 10 + 18 < 100
+    if config.get("tempdir") is None and fits:
+        path = make_dir(base, prefix)
+        config["tempdir"] = str(path)
+        util.Finalize(None, shutil.rmtree, args=(str(path), True), exitpriority=-100)
+    return Path(config["tempdir"]) if config.get("tempdir") else None
 
 
 # --------------------------------------------------------------------------- atomic replacement

@@ -97,3 +97,24 @@ def check_animation(scenario, cat) -> None:
                                 f"pantograph {p.name!r}: --animate draws a monolithic run, "
                                 "which steps only the built-in pantograph, not an FMU (run "
                                 "without --animate)")
+
+
+#: exit status of a run that ran to its end but lost contact on most of the analysis window
+LOST_CONTACT_EXIT = 4
+#: more than this share of the window's samples without contact is no result [%]
+MAX_LOSS_OF_CONTACT_PCT = 50.0
+
+
+def lost_contact(figures, scenario) -> str | None:
+    """After the run: None, or one line saying which pantograph lost contact on more than
+    MAX_LOSS_OF_CONTACT_PCT of the analysis window (a pantograph that mostly flies is a wrong
+    model or parameter, not a result to report as normal)."""
+    a = scenario.analysis
+    for fig in figures:
+        loss = fig["loss_of_contact_pct"]
+        if loss > MAX_LOSS_OF_CONTACT_PCT:
+            return (f"{scenario.path}: pantograph {fig['name']!r} lost contact on {loss:.0f} % of "
+                    f"the analysis window {a.start_m:g}-{a.end_m:g} m (mean contact force "
+                    f"{fig['mean_N']:.1f} N): not a plausible result (more than "
+                    f"{MAX_LOSS_OF_CONTACT_PCT:g} %); check the pantograph's parameters")
+    return None

@@ -7,21 +7,13 @@ it holds.
 """
 from __future__ import annotations
 
-import io
 import os
-import re
 import zipfile
 from typing import Any
 
 from cosim.errors import InputError
+from cosim.process.files import unsafe_member
 from cosim.ssp.export import SSD_NAMESPACES
-
-
-def _unsafe(name: str) -> bool:
-    """True for a zip member name that would be unpacked outside the target folder."""
-    parts = re.split(r"[/\\]", name)
-    return (name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", name) is not None
-            or ".." in parts or "\0" in name)
 
 
 def check_members(ssp_path: str | os.PathLike) -> None:
@@ -31,12 +23,12 @@ def check_members(ssp_path: str | os.PathLike) -> None:
     try:
         with zipfile.ZipFile(ssp_path) as zf:
             for info in zf.infolist():
-                if _unsafe(info.filename):
+                if unsafe_member(info.filename):
                     raise InputError.at(where, reason=f"member {info.filename!r} would be "
                                         "unpacked outside the package's folder: refused")
                 if info.filename.lower().endswith(".fmu") and not info.is_dir():
-                    with zf.open(info) as fh, zipfile.ZipFile(io.BytesIO(fh.read())) as fmu:
-                        bad = [n for n in fmu.namelist() if _unsafe(n)]
+                    with zf.open(info) as fh, zipfile.ZipFile(fh) as fmu:   # seekable
+                        bad = [n for n in fmu.namelist() if unsafe_member(n)]
                     if bad:
                         raise InputError.at(where, reason=f"{info.filename}: member {bad[0]!r} "
                                             "would be unpacked outside the FMU's folder: "

@@ -21,8 +21,8 @@ import numpy as np
 
 from fmu_catenary import contract as cat_contract
 
-__all__ = ["static_state", "static_force", "equilibrium", "force_in_static", "PROBE_FORCE_N",
-           "PROBE_HEIGHT_M"]
+__all__ = ["static_state", "static_force", "equilibrium", "force_in_static", "check_pressing",
+           "PROBE_FORCE_N", "PROBE_HEIGHT_M"]
 
 #: Reference force of the second static probe of a force-input pantograph [N].
 PROBE_FORCE_N = 100.0
@@ -126,6 +126,21 @@ def equilibrium(cat, pants: list, tol_N: float = 1e-9, max_iter: int = 20) -> li
         F = new
     heights(best)
     return [float(f) for f in best]
+
+
+def check_pressing(file: str, pants: list, forces: list[float]) -> None:
+    """Before stepping: every pantograph whose static law is known (probed, or its F_static
+    parameter) must press the wire in static equilibrium, F > 0; else an InputError naming it
+    (a pantograph that does not touch the wire at rest gives no meaningful run: typically a
+    wrong parameter of its FMU, such as its own contact-mode switch)."""
+    from cosim.errors import InputError
+    for p, f in zip(pants, forces):
+        if p.static_init in ("probe", "parameter") and not f > 0.0:
+            how = ("probes of its FMU" if p.static_init == "probe" else "its F_static parameter")
+            raise InputError.at(file, p.key, reason=(
+                f"pantograph {p.name!r} presses the wire with a static contact force of {f:g} N "
+                f"in equilibrium ({how}): it must be > 0 N; check its parameters (uplift force, "
+                "contact mode) and its mapping"))
 
 
 def _force_in_law(p) -> tuple[float, float]:

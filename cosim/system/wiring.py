@@ -56,7 +56,7 @@ from cosim.engine.master import ORDERINGS
 from cosim.engine.computed import ContactLaw, Position
 from cosim.errors import InputError
 from cosim.engine.fmu_slave import FmuError, FmuSlave
-from cosim.system.static import equilibrium, force_in_static, static_state
+from cosim.system.static import check_pressing, equilibrium, force_in_static, static_state
 
 __all__ = ["System", "PantographLink", "PositionCheck", "open_system", "fmu_path",
            "computed_by_master", "CATENARY_COMPONENT", "POSITION_TOLERANCE_M"]
@@ -146,7 +146,9 @@ class System:
         """Contact force k of the static start; computed (once) when the catenary is in
         initialization mode with its parameters set."""
         if not self._start:
-            for p, f in zip(self.pantographs, equilibrium(self.catenary, self.pantographs)):
+            forces = equilibrium(self.catenary, self.pantographs)
+            check_pressing(self.file, self.pantographs, forces)    # before any step
+            for p, f in zip(self.pantographs, forces):
                 self._start[p.k] = p.F_start = f
         return self._start[k]
 
