@@ -7,7 +7,6 @@ wire at rest is refused before stepping, and a run that mostly loses contact end
 FMU calls that may crash run in child processes (test_fmu_abuse.run_child)."""
 from __future__ import annotations
 
-import io
 import json
 import os
 import re
@@ -25,6 +24,7 @@ from conftest import ROOT, scenario_toml, short_catenary_dict, write_toml
 from cosim.engine.fmu_slave import FMU_MAX_MB_ENV, FmuError, FmuSlave
 from cosim.fmus.build import cached_fmus
 from test_fmu_abuse import run_child
+from test_third_party import _scenario, env  # noqa: F401 (env: a fixture)
 
 LP = "LumpedPantograph"
 
@@ -239,43 +239,25 @@ def test_multiprocessing_leaves_no_pymp_directory_behind_a_killed_run(short_tmp)
     SIGKILL leaves no ``pymp-*`` in $TMPDIR (dc35a39: one for ever per kill), only its
     owner-tagged ``modalcat-mp-<pid>.<host>-*``, which the next run removes."""
     tmp_path = short_tmp
-    env = dict(os.environ, TMPDIR=str(tmp_path), PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, "-c", KILLED], cwd=tmp_path, env=env,
+    child_env = dict(os.environ, TMPDIR=str(tmp_path), PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-c", KILLED], cwd=tmp_path, env=child_env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == -signal.SIGKILL, r.stderr
     names = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
     assert not [n for n in names if n.startswith("pymp-")], names
     assert len([n for n in names if n.startswith("modalcat-mp-")]) == 1, names
     subprocess.run([sys.executable, "-c", "from cosim.process import tempdirs; "
-                    "tempdirs.clean_temp_leftovers()"], env=env, check=True, timeout=60)
+                    "tempdirs.clean_temp_leftovers()"], env=child_env, check=True, timeout=60)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(("pymp-", "modalcat-mp-"))]
 
 
 # --------------------------------------------------------------------------- plausibility
 
 @pytest.fixture(scope="module")
-def vendor(tmp_path_factory):
+def vendor(env):   # noqa: F811 (test_third_party's fixture)
     """The third-party example pantograph FMU (examples/third_party_pantograph) beside a
-    3-span catenary."""
-    d = tmp_path_factory.mktemp("vendor")
-    proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                           str(ROOT / "examples" / "third_party_pantograph" /
-                               "three_stage_panto.py"), "-d", str(d)],
-                          cwd=d, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    write_toml(d / "cat.toml", short_catenary_dict(3))
-    return d
-
-
-VENDOR = """
-[pantograph.mapping]
-mode = "displacement_in"
-force = "force_on_wire_N"
-displacement = "wire_height_m"
-position = "position_m"
-speed = "train_speed_kmh"
-x0 = "start_position_m"
-"""
+    3-span catenary cat3.toml."""
+    return env
 
 
 def _modalcat(d, *args):
@@ -291,18 +273,18 @@ def test_a_pantograph_not_pressing_the_wire_at_rest_is_refused_before_stepping(v
     F_static = 0: their static contact force in equilibrium is 0 N, so the run is refused
     with one line naming the pantograph, exit 2, no results (dc35a39 ran to the end with exit 0
     and Fm 0 N, 100 % loss of contact)."""
-    text = scenario_toml(duration_s="0.7", start_m="20.0", end_m="45.0")
-    if case.startswith("vendor"):
-        text = text.replace('name = "P1"', 'name = "P1"\nfmu = "ThreeStagePanto.fmu"')
-        text = text.replace("[pantograph.params]\nF_static = 120.0\n", VENDOR)
+    if case.startswith("vendor"):      # its mapping without [pantograph.mapping.parameters]
+        s = _scenario(vendor, "s", 'position = "position_m"\nspeed = "train_speed_kmh"\n'
+                      'x0 = "start_position_m"')
     else:
-        text = text.replace("F_static = 120.0", "F_static = 0.0")
-    (vendor / "s.toml").write_text(text)
+        s = vendor / "s.toml"
+        s.write_text(scenario_toml(catenary="cat3.toml", F_static="0.0"))
     shutil.rmtree(vendor / "o", ignore_errors=True)
-    r = _modalcat(vendor, "run", "s.toml", "--out", "o", "--no-plot")
+    r = _modalcat(vendor, "run", s, "--out", "o", "--no-plot")
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert "[[pantograph]][1]" in lines[0] and "static contact force of 0 N" in lines[0]
+    assert not (vendor / "out_s").exists()
     assert not (vendor / "o").exists()
 
 
@@ -313,7 +295,7 @@ def test_a_run_losing_contact_on_most_of_the_window_ends_with_exit_4(vendor):
     with exit 0 (dc35a39: exit 0 for both)."""
     out = {}
     for F in (5.0, 20.0):
-        (vendor / "s.toml").write_text(scenario_toml(F_static=str(F)))
+        (vendor / "s.toml").write_text(scenario_toml(catenary="cat3.toml", F_static=str(F)))
         r = _modalcat(vendor, "run", "s.toml", "--out", f"o{F:g}", "--no-plot", "--monolithic")
         metrics = json.loads((vendor / f"o{F:g}" / "metrics.json").read_text())
         out[F] = (r, metrics["pantographs"][0]["loss_of_contact_pct"])

@@ -14,8 +14,9 @@ import pytest
 
 from conftest import ROOT, scenario_toml, short_catenary_dict, write_toml
 from cosim.cli import main
-from cosim.output.results_dir import MANIFEST, RESULT_FILES
+from cosim.output.results_dir import MANIFEST
 from cosim.process import tempdirs
+from test_cli_abuse import one_line_error as one_line
 
 RUN = ["--monolithic", "--no-plot"]
 
@@ -43,15 +44,6 @@ def cli(case, *args, cwd=None):
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)],
                           cwd=cwd or case, capture_output=True, text=True, timeout=300, env=env)
-
-
-def one_line(r, *words, rc=2):
-    assert r.returncode == rc, (r.returncode, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    return lines[0]
 
 
 # --------------------------------------------------------------------------- D1
