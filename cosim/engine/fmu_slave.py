@@ -3,8 +3,8 @@
 :class:`FmuSlave` wraps ``fmpy.fmi2.FMU2Slave``: it reads the modelDescription
 (``fmpy.read_model_description``, after :func:`check_archive` bounded the archive from its zip
 directory), unpacks the FMU (:func:`_unpack`, counting the bytes written; cached per FMU file
-within the process and checked against the modelDescription's guid), instantiates it with a logger callback that collects the slave's own log messages,
-and offers
+within the process and checked against the modelDescription's guid), instantiates it with a
+logger callback that collects the slave's own log messages, and offers
 
 * a name → :class:`Variable` map (value reference, type Real/Integer/Boolean/String, causality,
   variability, start) and :meth:`FmuSlave.check` to validate a variable's existence and causality;
