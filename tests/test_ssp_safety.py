@@ -39,19 +39,23 @@ def project(tmp_path):
 
 
 def test_a_users_file_named_like_the_catenary_copy_is_never_replaced(project):
-    """D6: the user's own ``x_catenary.toml`` (the scenario's catenary, with comments) beside
-    ``x.ssp``: the export is one line naming it, exit 2, and the file is byte for byte as it was,
-    no package written (dc35a39 overwrote it).  A copy the export wrote itself is replaced by the
+    """D6: the user's own ``x_catenary.toml`` (a 7-span catenary with comments) beside ``x.ssp``
+    while the scenario's catenary is cat3.toml, and a scenario whose catenary it is: the export
+    is one line naming it, exit 2, and the file is byte for byte as it was, no package written
+    (dc35a39 overwrote it with the 3-span copy).  A copy the export wrote itself is replaced by the
     next export, together with the package, and the copy loads as the same catenary."""
     from fmu_catenary.line import load_description
     own = project / "x_catenary.toml"
     own.write_text("# my line, see section 4.2 of the design report\n"
-                   + (project / "cat3.toml").read_text())
-    (project / "x.toml").write_text(SHORT.replace("cat3.toml", "x_catenary.toml"))
+                   + (project / "cat3.toml").read_text().replace("n_spans = 3", "n_spans = 7"))
+    (project / "x.toml").write_text(SHORT)                  # its catenary is cat3.toml
     before = own.read_bytes()
     rc, err = export(project / "x.toml", project / "x.ssp")
     assert rc == 2 and len(err) == 1 and "x_catenary.toml exists and was not written" in err[0]
     assert own.read_bytes() == before and not (project / "x.ssp").exists()
+    (project / "own.toml").write_text(SHORT.replace("cat3.toml", "x_catenary.toml"))
+    rc, err = export(project / "own.toml", project / "x.ssp")    # the scenario's own catenary
+    assert rc == 2 and own.read_bytes() == before and not (project / "x.ssp").exists()
     out = project / "out"
     out.mkdir()
     for _ in range(2):
