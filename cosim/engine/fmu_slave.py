@@ -220,7 +220,7 @@ def check_archive(path: str) -> str | None:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        return f"not an FMU (a zip archive): {exc}"
+        return f"not a valid FMU (not a zip archive): {exc}"
     if len(infos) > FMU_MAX_MEMBERS:
         return f"{len(infos)} members, more than the limit of {FMU_MAX_MEMBERS}"
     limit, total = fmu_max_bytes(), 0
