@@ -21,7 +21,10 @@ from cosim.inputs.overrides import overridden, parse_assignment
 from cosim.output.animation import write_animation
 from cosim.process import tempdirs
 from cosim.process.signals import handle_signals, received_signal
-from cosim.run.checks import check_output, check_scenario
+from cosim.output.results_dir import check_owned
+from cosim.process.tempdirs import multiprocessing_tempdir
+from cosim.run.checks import (LOST_CONTACT_EXIT, check_animation, check_output, check_scenario,
+                              lost_contact)
 from cosim.run.monolithic import check_monolithic
 from cosim.ssp.export import export_ssp, jacobi_step
 from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
@@ -48,9 +51,12 @@ def _run_scenario(args, scenario) -> int:
     cat = check_scenario(scenario)
     if args.monolithic or args.compare_monolithic:
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
+    if args.animate:
+        check_animation(scenario, cat)  # one catenary, built-in pantographs: before the run
     key, file = ("--out", "<command line>") if args.out else ("output.dir", str(scenario.path))
     value = args.out or scenario.output.dir
     out = check_output(value, file, key)
+    check_owned(out, file, key, value)      # ModalCat replaces only its own results
     try:
         lock = tempdirs.OutputLock(out).acquire()
     except OSError as exc:
@@ -91,10 +97,13 @@ def _run_checked(args, scenario, cat, out) -> int:
     result = run_loaded(scenario, monolithic=args.monolithic,
                         compare_monolithic=args.compare_monolithic, master=args.master,
                         catenary=cat)
-    result.write(out, plot=not args.no_plot)
-    if args.animate:
-        write_animation(out / "animation.gif", scenario)
+    animation = (lambda path: write_animation(path, scenario)) if args.animate else None
+    result.write(out, plot=not args.no_plot, animation=animation)
     print(f"{result.summary()}; results in {out}")
+    why = lost_contact(result.figures, scenario)
+    if why is not None:            # written for inspection, not reported as a normal result
+        print(f"modalcat: implausible run: {why}", file=sys.stderr)
+        return LOST_CONTACT_EXIT
     return _strict_status(result.acceptance) if args.strict else 0
 
 
@@ -354,6 +363,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    multiprocessing_tempdir()        # no pymp-* left behind by a killed run
     owns_process = argv is None     # the program itself, not a call from Python code
     previous = handle_signals()
     try:

@@ -23,7 +23,7 @@ from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_STAR
                                    DEFAULT_LOWPASS_HZ, Acceptance, Analysis, Scenario)
 from cosim.engine.fmu_slave import FmuError
 from cosim.output.progress import Progress
-from cosim.output.results_dir import run_report, write_outputs
+from cosim.output.results_dir import check_owned, run_report, write_outputs
 from cosim.run.checks import check_output, check_scenario
 from cosim.run.cosimulation import run_scenario_cosim
 from cosim.run.monolithic import check_monolithic, run_monolithic
@@ -125,12 +125,16 @@ class Result:
         return run_report(self.series, self.scenario, self.figures, self.acceptance,
                           self.catenary, self.windows)
 
-    def write(self, out_dir, *, plot: bool = True) -> Path:
-        """Write metrics.json, timeseries.csv and (``plot``) report.png into ``out_dir``,
-        replacing it atomically; returns its absolute path."""
+    def write(self, out_dir, *, plot: bool = True, animation=None) -> Path:
+        """Write metrics.json, timeseries.csv, (``plot``) report.png and (``animation``, a
+        callable writing a GIF to the path it is given) animation.gif into ``out_dir``,
+        replacing it atomically; returns its absolute path.  A directory holding anything but
+        ModalCat's own results is refused (InputError), nothing lost."""
         out = check_output(str(out_dir), "<Python>", "out")
+        check_owned(out, "<Python>", "out", out_dir)
         return write_outputs(out, self.series, self.scenario, self.figures, self.acceptance,
-                             plot=plot, catenary=self.catenary, windows=self.windows)
+                             plot=plot, catenary=self.catenary, windows=self.windows,
+                             animation=animation)
 
 
 def run(scenario, *, set: Mapping[str, Any] | None = None, monolithic: bool = False,

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from cosim.errors import InputError
 from cosim.process.exit_guard import install_exit_guard
 from cosim.ssp.runners import run_with_fmpy, run_with_libcosim
 
@@ -24,14 +25,13 @@ def _main(argv=None) -> int:
     parser.add_argument("--json", help="write the series to this JSON file")
     args = parser.parse_args(argv)
     install_exit_guard()
-    from cosim.errors import InputError
     try:
         if args.tool == "fmpy":
             series = run_with_fmpy(args.ssp, args.steps, zero_start=args.zero_start)
         else:
             series = run_with_libcosim(args.ssp, args.steps, fmpy_start=args.fmpy_start)
-    except InputError as exc:
-        print(f"modalcat: error: {exc}", file=sys.stderr)
+    except InputError as exc:           # a package refused before the tool saw it
+        print(f"python -m cosim.ssp: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
         Path(args.json).write_text(json.dumps(series))

@@ -1,4 +1,10 @@
-"""Run an exported SSP package in another master: fmpy's SSP runner or libcosim."""
+"""Run an exported SSP package in another master: fmpy's SSP runner or libcosim.
+
+Both tools unpack the package and the FMUs in it; libcosim (0.0.6) writes a member named
+``../x`` outside its folder.  :func:`check_members` refuses, before either tool sees the
+package, a member name that is absolute or climbs with ``..``, in the package and in every FMU
+it holds.
+"""
 from __future__ import annotations
 
 import os
@@ -6,10 +12,30 @@ import xml.etree.ElementTree as ET
 import zipfile
 from typing import Any
 
+from cosim.errors import InputError
+from cosim.process.files import unsafe_member
 from cosim.ssp.export import SSD_NAMESPACES
 
 
-
+def check_members(ssp_path: str | os.PathLike) -> None:
+    """InputError naming the package and the member if a member of the package, or of an FMU
+    in it, has an absolute name or one with a ``..`` component (or the file is no zip)."""
+    where = str(ssp_path)
+    try:
+        with zipfile.ZipFile(ssp_path) as zf:
+            for info in zf.infolist():
+                if unsafe_member(info.filename):
+                    raise InputError.at(where, reason=f"member {info.filename!r} would be "
+                                        "unpacked outside the package's folder: refused")
+                if info.filename.lower().endswith(".fmu") and not info.is_dir():
+                    with zf.open(info) as fh, zipfile.ZipFile(fh) as fmu:   # seekable
+                        bad = [n for n in fmu.namelist() if unsafe_member(n)]
+                    if bad:
+                        raise InputError.at(where, reason=f"{info.filename}: member {bad[0]!r} "
+                                            "would be unpacked outside the FMU's folder: "
+                                            "refused")
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise InputError.at(where, reason=f"not a readable SSP package (zip): {exc}") from None
 
 
 def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
@@ -97,6 +123,7 @@ def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
     adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
     connectors unless ``zero_start``, an exact step count)."""
     import fmpy.ssp.simulation as fsim   # here: fmpy takes 0.1-0.6 s to import
+    check_members(ssp_path)
     check_package_fmus(ssp_path)
     info = read_ssd_parameters(ssp_path)
     starts = {(comp, name): value for comp, c in info["components"].items()
@@ -156,6 +183,7 @@ def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *
     from libcosimpy._internal import get_last_error_message
 
     log_output_level(CosimLogLevel.WARNING)
+    check_members(ssp_path)
     check_package_fmus(ssp_path)
     info = read_ssd_parameters(ssp_path)
     h = info["step"]
