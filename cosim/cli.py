@@ -2,38 +2,62 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
+import shutil
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
 from fmu_catenary import CatenaryInputError
 from fmu_catenary.resources import MEMORY_LIMIT_ENV
 from fmu_pantograph import PantographInputError
 
+from cosim.errors import InputError, OperationError
 from cosim.engine.algorithms import ORDERINGS
-from cosim.fmus.build import BuildError
-from cosim.errors import InputError
+from cosim.engine.fmu_slave import cleanup_extracted
+from cosim.fmus.build import build_fmus, source_hash
+from cosim.inputs.overrides import overridden, parse_assignment
+from cosim.output.animation import write_animation
+from cosim.process import tempdirs
+from cosim.process.signals import handle_signals, received_signal
+from cosim.output.results_dir import check_owned
+from cosim.process.tempdirs import multiprocessing_tempdir
+from cosim.run.checks import (LOST_CONTACT_EXIT, check_animation, check_output, check_scenario,
+                              lost_contact)
+from cosim.run.monolithic import check_monolithic
+from cosim.ssp.export import export_ssp, jacobi_step
+from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
+from cosim.study.variants import load_study
+from cosim.version import installed_version
+from modalcat.api import run_loaded
 
+#: The bad-input errors, exit status 2 (the exceptions and exit statuses: cosim/errors.py).
 BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
 
 
 def _run(args) -> int:
-    from cosim.process import tempdirs
-    from cosim.run.checks import check_output, check_scenario
-    from cosim.inputs.scenario import load_scenario
 
     if args.memory_limit_gb is not None:     # read by every model set-up of this process
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
     tempdirs.clean_temp_leftovers()
-    scenario = load_scenario(args.scenario)
+    with overridden(args.scenario, _settings(args)) as scenario:
+        return _run_scenario(args, scenario)
+
+
+def _run_scenario(args, scenario) -> int:
+    if args.strict:
+        _check_strict(scenario.acceptance.standard, scenario.path, "acceptance.standard")
     cat = check_scenario(scenario)
     if args.monolithic or args.compare_monolithic:
-        from cosim.run.monolithic import check_monolithic
         check_monolithic(scenario)      # built-in pantographs only, refused before any work
+    if args.animate:
+        check_animation(scenario, cat)  # one catenary, built-in pantographs: before the run
     key, file = ("--out", "<command line>") if args.out else ("output.dir", str(scenario.path))
     value = args.out or scenario.output.dir
     out = check_output(value, file, key)
+    check_owned(out, file, key, value)      # ModalCat replaces only its own results
     try:
         lock = tempdirs.OutputLock(out).acquire()
     except OSError as exc:
@@ -44,14 +68,15 @@ def _run(args) -> int:
         return _run_checked(args, scenario, cat, out)
 
 
+def _settings(args) -> dict:
+    """The ``--set KEY=VALUE`` options as {dotted key: value} (the last of a key wins)."""
+    return dict(parse_assignment(text) for text in args.set or ())
+
+
 def _matplotlib_config_dir() -> None:
     """A temporary MPLCONFIGDIR (removed at exit) when matplotlib's default configuration or
     cache directory is not writable (read-only HOME or cache), instead of its two-line warning."""
-    import atexit
-    import shutil
-    import tempfile
 
-    from cosim.process import tempdirs
     if os.environ.get("MPLCONFIGDIR"):
         return
     home = Path.home()
@@ -69,79 +94,138 @@ def _matplotlib_config_dir() -> None:
     os.environ["MPLCONFIGDIR"] = str(tmp)
 
 
-def _catenary_input_error(exc, scenario):
-    """The catenary FMU refused its set-up: the core's own one-line reason if the catenary
-    description is the cause (the same message as on the --monolithic path), else None."""
-    if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
-        return None
-    from fmu_catenary import Catenary, CatenaryModel
-    from fmu_catenary.line import load_description
-    try:
-        desc = load_description(scenario.catenary_file)
-        if not isinstance(desc, Catenary):
-            return None
-        CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
-                      n_pantographs=len(scenario.pantographs))
-    except CatenaryInputError as cause:
-        return cause
-    return None
-
-
 def _run_checked(args, scenario, cat, out) -> int:
-    from cosim.assess.tables import format_table
-    from cosim.engine.fmu_slave import FmuError
-    from cosim.output.progress import Progress
-    from cosim.assess.evaluate import compare, evaluate, window_figures
-    from cosim.assess.tables import format_comparison
-    from cosim.output.results_dir import write_outputs
+    result = run_loaded(scenario, monolithic=args.monolithic,
+                        compare_monolithic=args.compare_monolithic, master=args.master,
+                        catenary=cat)
+    animation = (lambda path: write_animation(path, scenario)) if args.animate else None
+    result.write(out, plot=not args.no_plot, animation=animation)
+    print(f"{result.summary()}; results in {out}")
+    why = lost_contact(result.figures, scenario)
+    if why is not None:            # written for inspection, not reported as a normal result
+        print(f"modalcat: implausible run: {why}", file=sys.stderr)
+        return LOST_CONTACT_EXIT
+    return _strict_status(result.acceptance) if args.strict else 0
 
-    results = {}
-    if args.monolithic or args.compare_monolithic:
-        from cosim.run.monolithic import run_monolithic
-        bar = Progress("monolithic")
-        results["monolithic"] = run_monolithic(scenario, progress=bar)
-        bar.done()
-    if not args.monolithic:
-        from cosim.run.cosimulation import run_scenario_cosim
-        bar = Progress("co-simulation")
+
+STRICT_FAILED = 3     # exit status of --strict when a figure is outside its limit
+
+
+def _check_strict(standard, file, key) -> None:
+    """--strict needs a standard to check against (refused before any work)."""
+    if not standard:
+        raise InputError.at(file, key, reason="--strict needs a standard to check the figures "
+                            "against (none is given)")
+
+
+def _strict_status(acceptance) -> int:
+    """--strict: STRICT_FAILED when an applicable limit is missed that is not the documented,
+    expected deviation of that standard and speed (the table marks those XFAIL), else 0."""
+    from cosim.assess.standards import strict_failure
+    if not strict_failure(acceptance):
+        return 0
+    missed = [f"{r['label']}{' (' + r['pantograph'] + ')' if r.get('pantograph') else ''}"
+              for r in acceptance["rows"] if r["applicable"] and not r["passed"]
+              and not r["expected_deviation"]]
+    print(f"modalcat: --strict: outside the {acceptance['standard']} limits: "
+          + "; ".join(missed), file=sys.stderr)
+    return STRICT_FAILED
+
+
+def _evaluate(args) -> int:
+    """modalcat evaluate: the figures (and acceptance) of a recorded series CSV."""
+    import json
+    from cosim.assess.evaluate import evaluate_series
+    from cosim.assess.series import read_series_csv
+    from cosim.assess.tables import format_table
+    if args.strict:
+        _check_strict(args.standard, "<command line>", "--standard")
+    params = _standard_parameters(args.standard, args.param)
+    series = read_series_csv(args.timeseries)
+    inferred = series.speed_kmh()
+    speed = inferred if args.speed_kmh is None else args.speed_kmh
+    if args.speed_kmh is not None and not abs(speed - inferred) <= 0.01 * abs(speed):
+        raise InputError.at("<command line>", "--speed-kmh", speed,
+                            f"the series moves at {inferred:g} km/h ({args.timeseries})")
+    try:
+        figures, acceptance = evaluate_series(
+            series.t, series.x, series.F, series.uplift, start_m=args.start_m,
+            end_m=args.end_m, lowpass_hz=args.lowpass_hz, standard=args.standard,
+            speed_kmh=speed, names=series.names, parameters=params)
+    except ValueError as exc:
+        raise InputError.at(args.timeseries, None, reason=str(exc)) from None
+    if args.json:
+        print(json.dumps({"pantographs": figures, "acceptance": acceptance,
+                          "evaluation": {"file": str(args.timeseries), "speed_kmh": speed,
+                                         "start_m": args.start_m, "end_m": args.end_m,
+                                         "lowpass_hz": args.lowpass_hz}}, indent=1))
+    else:
+        print(f"{args.timeseries}: {speed:g} km/h, window {args.start_m:g}-{args.end_m:g} m, "
+              f"low-pass {args.lowpass_hz:g} Hz" + ("" if series.uplift is not None else
+                                                   "; no uplift column"))
+        print(format_table(figures, acceptance))
+    return _strict_status(acceptance) if args.strict else 0
+
+
+def _standard_parameters(standard, items) -> dict:
+    """--standard and its --param NAME=VALUE overrides, checked against the standard's file."""
+    from cosim.assess.criteria import find_set
+    from cosim.assess.standards import standard_names
+    if not standard:
+        if items:
+            raise InputError.at("<command line>", "--param", items[0], "needs a --standard")
+        return {}
+    cset = find_set(standard)
+    if cset is None:
+        raise InputError.at("<command line>", "--standard", standard, "unknown standard (known: "
+                            + ", ".join(f'"{s}"' for s in standard_names()) + ")")
+    params = {}
+    for item in items or ():
+        name, _, text = item.partition("=")
         try:
-            results["cosim"] = run_scenario_cosim(scenario, progress=bar, support_x=cat.support_x,
-                                                  dropper_x=cat.dropper_x,
-                                                  ordering=args.master)
-        except FmuError as exc:
-            cause = _catenary_input_error(exc, scenario)
-            if cause is not None:
-                raise cause from None
-            raise
-        bar.done()
-    main = results["monolithic" if args.monolithic else "cosim"]
-    figures, acceptance = evaluate(main, scenario)
-    if args.compare_monolithic:
-        mono_figs, _ = evaluate(results["monolithic"], scenario)
-        rows = compare(figures, mono_figs)
-        main.run["compare_monolithic"] = rows
-        main.run["monolithic_wall_s"] = results["monolithic"].run["wall_s"]
-    windows = window_figures(main, scenario, cat)
-    write_outputs(out, main, scenario, figures, acceptance, plot=not args.no_plot, catenary=cat,
-                  windows=windows)
-    if args.animate:
-        from cosim.output.animation import write_animation
-        write_animation(out / "animation.gif", scenario)
-    print(format_table(figures, acceptance))
-    for w in windows or ():
-        print(f"\n{w['name']}: {w['start_m']:g} - {w['end_m']:g} m")
-        print(format_table(w["pantographs"]))
-    if args.compare_monolithic:
-        print(format_comparison(main.run["compare_monolithic"]))
-    r = main.run
-    print(f"{r['master']}: {r['simulated_s']:.3f} s simulated in {r['wall_s']:.2f} s "
-          f"({r['real_time_factor']:.1f}x real time), {r['macro_steps']} steps of "
-          f"{r['macro_step_s'] * 1e3:g} ms; results in {out}")
-    return 0
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if name not in cset.parameters or not value > 0 or value == float("inf"):
+            raise InputError.at("<command line>", "--param", item, "must be NAME=VALUE with "
+                                "NAME one of " + (", ".join(cset.parameters) or "(none)")
+                                + f" of {cset.name} and VALUE > 0")
+        params[name] = value
+    return params
+
+
+def _add_evaluate_parser(sub) -> None:
+    from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
+                                       DEFAULT_LOWPASS_HZ)
+    v = sub.add_parser("evaluate", help="assess a recorded contact-force series (ours or another "
+                       "tool's CSV) with ModalCat's method (docs/evaluation.md)")
+    v.add_argument("timeseries", help="CSV with columns t_s (or t), x_1_m, F_1_N (or x, F), "
+                   "optional uplift_max_m; a run's timeseries.csv is one")
+    v.add_argument("--standard", help='compare with a standard: "EN 50318:2002", "TSI ENE AC", '
+                   '"TSI ENE DC 3kV" (default: figures only)')
+    v.add_argument("--speed-kmh", type=float, help="train speed [km/h] (default: the series' "
+                   "own, from x and t)")
+    v.add_argument("--start-m", type=float, default=DEFAULT_ANALYSIS_START_M,
+                   help=f"analysis window start [m] (default {DEFAULT_ANALYSIS_START_M:g})")
+    v.add_argument("--end-m", type=float, default=DEFAULT_ANALYSIS_END_M,
+                   help=f"analysis window end [m] (default {DEFAULT_ANALYSIS_END_M:g})")
+    v.add_argument("--lowpass-hz", type=float, default=DEFAULT_LOWPASS_HZ,
+                   help=f"low-pass cut-off [Hz] (default {DEFAULT_LOWPASS_HZ:g})")
+    v.add_argument("--param", action="append", metavar="NAME=VALUE", help="a parameter of the "
+                   "standard's set, as in a scenario's [acceptance] (e.g. "
+                   "steady_arm_free_space_mm=150); repeatable")
+    v.add_argument("--json", action="store_true", help="print the figures and acceptance as JSON")
+    _add_strict(v)
+    v.set_defaults(func=_evaluate)
+
+
+def _add_strict(parser) -> None:
+    parser.add_argument("--strict", action="store_true", help=f"exit {STRICT_FAILED} when a "
+                        "figure is outside its limit (a documented, expected deviation of the "
+                        "standard at that speed, marked XFAIL, does not count)")
 
 
 def _build(args) -> int:
-    from cosim.fmus.build import build_fmus
     try:
         paths = build_fmus(Path(args.out))
     except OSError as exc:
@@ -153,10 +237,8 @@ def _build(args) -> int:
 
 
 def _export_ssp(args) -> int:
-    from cosim.inputs.scenario import load_scenario
-    from cosim.ssp.export import export_ssp, jacobi_step
-    scenario = load_scenario(args.scenario)
-    path = export_ssp(scenario, args.out)
+    with overridden(args.scenario, _settings(args)) as scenario:
+        path = export_ssp(scenario, args.out)
     _step, warning = jacobi_step(scenario)
     if warning:
         print(f"modalcat: warning: {warning}", file=sys.stderr)
@@ -168,9 +250,6 @@ def _export_ssp(args) -> int:
 
 
 def _study(args) -> int:
-    from cosim.process import tempdirs
-    from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
-    from cosim.study.variants import load_study
     if not args.scheduler:
         start_fork_server()         # the local workers' imports, while the study is read
     tempdirs.clean_temp_leftovers()
@@ -204,12 +283,47 @@ def _positive_gb(text):
     return value
 
 
-def main(argv=None) -> int:
+#: exit statuses of every command (``modalcat --help`` and the README list them)
+EXIT_CODES = """exit status:
+  0    done (a failed acceptance is still 0; see --strict)
+  1    the run failed (an FMU or the build failed, a study variant failed)
+  2    bad input: one line on stderr naming the file, key and value; nothing written
+  3    --strict: a figure outside its limit (a documented, expected deviation, XFAIL, is not)
+  4    the run finished but its result is implausible (not written as a result)
+  130  interrupted by SIGINT (Ctrl-C), 143 by SIGTERM; temporary files removed"""
+
+
+class _Version(argparse.Action):
+    """``--version``: ``modalcat 0.3.0 (FMU sources <hash>)``, the installed version and the hash
+    of the sources the FMUs are built from (the key of the FMU cache), computed when asked."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"modalcat {installed_version()} (FMU sources {source_hash()})")
+        parser.exit()
+
+
+def _set_option(parser) -> None:
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="change one key of the scenario, as a study's [[vary]] key "
+                        "(simulation.speed_kmh=300, pantograph.params.F_static=110, "
+                        "catenary.contact_wire.tension_N=22e3); VALUE is read as TOML; "
+                        "repeatable")
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="modalcat", description="Modal pantograph-catenary "
-                                     "dynamics: FMI co-simulation and EN 50318 validation.")
+                                     "dynamics: FMI co-simulation and EN 50318 validation.",
+                                     epilog=EXIT_CODES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("run", help="run a scenario file and report the EN 50318 figures")
+    p = sub.add_parser("run", help="run a scenario file and report the EN 50318 figures",
+                       epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario TOML file (see scenarios/)")
+    _set_option(p)
     p.add_argument("--out", help="output directory (default: the scenario's [output] dir)")
     p.add_argument("--monolithic", action="store_true",
                    help="step the physics cores directly (the reference), no FMUs")
@@ -223,6 +337,7 @@ def main(argv=None) -> int:
     p.add_argument("--memory-limit-gb", type=_positive_gb, metavar="GB",
                    help=f"refuse a run whose estimated peak memory exceeds GB (default: "
                    f"${MEMORY_LIMIT_ENV}, else half of the available memory)")
+    _add_strict(p)
     p.set_defaults(func=_run)
     b = sub.add_parser("build", help="build ModalCatenary.fmu and LumpedPantograph.fmu")
     b.add_argument("--out", default=".", help="output directory (default: .)")
@@ -241,10 +356,15 @@ def main(argv=None) -> int:
                        "connections, parameters) for libcosim, fmpy and other SSP tools")
     e.add_argument("scenario", help="scenario TOML file (see scenarios/)")
     e.add_argument("out", help="the .ssp file to write")
+    _set_option(e)
     e.set_defaults(func=_export_ssp)
-    args = parser.parse_args(argv)
-    from cosim.engine.fmu_slave import cleanup_extracted
-    from cosim.process.signals import handle_signals, received_signal
+    _add_evaluate_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    multiprocessing_tempdir()        # no pymp-* left behind by a killed run
     owns_process = argv is None     # the program itself, not a call from Python code
     previous = handle_signals()
     try:
@@ -268,8 +388,6 @@ def main(argv=None) -> int:
 
 def _failure(exc) -> int:
     """One line on stderr and the exit status for an exception that ends a command."""
-    from cosim.engine.fmu_slave import FmuError
-    from cosim.process.signals import received_signal
     signum = received_signal()
     if signum is not None:    # whatever it became on its way (an FMU reports a failed call)
         print(f"modalcat: interrupted by {signal.Signals(signum).name}; no results written, "
@@ -281,7 +399,7 @@ def _failure(exc) -> int:
     if isinstance(exc, KeyboardInterrupt):
         print("modalcat: interrupted", file=sys.stderr)
         return 130
-    if isinstance(exc, (FmuError, BuildError)):
+    if isinstance(exc, OperationError):     # FmuError, BuildError
         print(f"modalcat: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     raise exc

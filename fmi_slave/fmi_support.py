@@ -34,12 +34,14 @@ pythonfmu 0.7.0 binary (pythonfmu-export, PySlaveInstance.cpp and fmi2.cpp):
 The FMI 2.0 state machine is enforced here: fmi2SetupExperiment and
 fmi2EnterInitializationMode only once, before initialisation; after
 fmi2ExitInitializationMode only inputs may be set. A step size outside [STEP_MIN_S, STEP_MAX_S]
-is refused.
+and a step past the stopTime given to fmi2SetupExperiment are refused.
 
 Errors the FMI way (what pythonfmu 0.7.0 can signal without corrupting the instance): a bad
 parameter at exit_initialization_mode, a call out of order or a value the FMU cannot take is
-logged with status error and raised (the host sees fmi2Fatal, the instance stays usable); a bad
-input or step is logged and do_step returns False (fmi2Discard), the state unchanged.
+logged with status error and raised (pythonfmu answers fmi2Fatal; the FMUs' native loader,
+cosim/fmus/loader.c, turns that into fmi2Error; the instance stays usable); a bad input or step
+is logged and do_step returns False (fmi2Discard), the state unchanged. Every refusal adds one
+to the output ``n_errors`` (the last row of each contract table).
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ import weakref
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 EXIT_HOOKED: set = set()  # binaries whose exit hook is registered (per process)
@@ -70,6 +72,7 @@ UNITS = {"m": ({"m": 1}, 1.0), "m/s": ({"m": 1, "s": -1}, 1.0),
          "s": ({"s": 1}, 1.0), "km/h": ({"m": 1, "s": -1}, 1 / 3.6),
          "N s2/m2": ({"kg": 1, "m": -1}, 1.0), "-": ({}, 1.0)}
 _UNIT_RE = re.compile(r"\[([^\[\]]*)\]\s*$")
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}   # FMI 2.0 names
 
 INSTANTIATED, INITIALIZATION, INITIALIZED, TERMINATED = (
     "instantiated", "initialization mode", "initialized", "terminated")
@@ -80,18 +83,24 @@ def hook_exit(model_identifier: str) -> None:
     __cxa_atexit, once per copy; pin the copy (RTLD_NODELETE) so the hook stays valid."""
     if not sys.platform.startswith("linux"):
         return
-    suffix = f"/{model_identifier}.so"
+    # pythonfmu's binary: <id>.so, or <id>_pythonfmu.so behind the native loader (which has
+    # no finalizePythonInterpreter)
+    suffixes = (f"/{model_identifier}.so", f"/{model_identifier}_pythonfmu.so")
     try:
         with open("/proc/self/maps") as fh:
-            paths = {line.split(None, 5)[-1].strip() for line in fh if line.rstrip().endswith(suffix)}
+            paths = {line.split(None, 5)[-1].strip() for line in fh
+                     if line.rstrip().endswith(suffixes)}
         libc = ctypes.CDLL(None)
-        for path in sorted(paths - EXIT_HOOKED):
+    except OSError:
+        return
+    for path in sorted(paths - EXIT_HOOKED):
+        try:
             lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_NODELETE | os.RTLD_LAZY)
             hook = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p)
-            libc.__cxa_atexit(hook, None, None)
-            EXIT_HOOKED.add(path)
-    except (OSError, AttributeError):
-        pass  # not the pythonfmu 0.7 binary layout: nothing to hook
+        except (OSError, AttributeError):
+            continue  # the loader, or not the pythonfmu 0.7 binary layout: nothing to hook
+        libc.__cxa_atexit(hook, None, None)
+        EXIT_HOOKED.add(path)
 
 
 def entry(slave_class: type, namespace: dict) -> None:
@@ -186,6 +195,8 @@ class SlaveSupport(Fmi2Slave):
         self._tables: dict = {}
         self._set_early: set = set()   # value references set before exitInitializationMode
         self._time = self._t_start = 0.0
+        self.n_errors = 0              # calls refused since fmi2Instantiate (output n_errors)
+        self._t_stop = math.inf    # stopTime of fmi2SetupExperiment, with the time tolerance
 
     def register_variable(self, var, nested: bool = True):
         """Fmi2Slave.register_variable with getter and setter holding a weak reference to the
@@ -197,6 +208,22 @@ class SlaveSupport(Fmi2Slave):
                 and var.variability != Fmi2Variability.constant):
             var.setter = lambda value: setattr(ref(), name, value)
         super().register_variable(var, nested=False)
+
+    def register_table(self, rows, getters: dict) -> None:
+        """Register the variables of a contract table in its order, so that a variable's value
+        reference is its row index. rows: (name, causality, variability, type, unit, start,
+        description) with FMI 2.0 names (the contract modules' ``variables()``); the attribute
+        ``name`` starts at ``start`` (None: the slave has set it), the description ends with
+        "[unit]", outputs are initial = exact; getters: name -> getter, where not the attribute.
+        Variability "continuous", FMI's default, is left out of the model description."""
+        for name, causality, variability, vtype, unit, start, description in rows:
+            if start is not None:
+                setattr(self, name, start)
+            self.register_variable(_TYPES[vtype](
+                name, causality=Fmi2Causality[causality], getter=getters.get(name),
+                variability=None if variability == "continuous" else Fmi2Variability[variability],
+                initial=Fmi2Initial.exact if causality == "output" else None,
+                description=f"{description} [{unit}]"))
 
     def to_xml(self, model_options: dict = dict()) -> Element:   # noqa: B006 (base signature)
         """The model description, with a unit on every Real variable, UnitDefinitions, and the
@@ -242,9 +269,13 @@ class SlaveSupport(Fmi2Slave):
     def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
         self._require(INSTANTIATED, "fmi2SetupExperiment")
         msg = check_value("argument", "startTime", start_time, -1e12, 1e12, "s")
+        if msg is None and stop_time is not None:
+            msg = check_value("argument", "stopTime", stop_time, float(start_time), 1e12, "s")
         if msg is not None:
             self._raise_to_host(f"fmi2SetupExperiment: {msg}")
         self._t_start = self._time = float(start_time)
+        if stop_time is not None:
+            self._t_stop = float(stop_time) + 1e-9 * max(1.0, abs(float(stop_time)))
 
     def enter_initialization_mode(self):
         self._require(INSTANTIATED, "fmi2EnterInitializationMode")
@@ -281,6 +312,8 @@ class SlaveSupport(Fmi2Slave):
 
     # --- errors -------------------------------------------------------------------------------
     def _log_error(self, msg: str) -> None:
+        """Log a refusal (status error) and count it in n_errors."""
+        self.n_errors += 1
         # hosts (fmpy's logger proxy, C hosts) treat the message as a printf format
         self.log(msg.replace("%", "%%"), Fmi2Status.error)
 
@@ -324,7 +357,7 @@ class SlaveSupport(Fmi2Slave):
         """None, or why a do_step(t, dt) cannot be taken."""
         now = self._time
         if (STEP_MIN_S <= dt <= STEP_MAX_S and abs(t - now) <= 1e-9 * max(1.0, abs(now))
-                and self._mode == INITIALIZED and self._ready()):
+                and t + dt <= self._t_stop and self._mode == INITIALIZED and self._ready()):
             return None                     # the usual case, in one test (NaN fails it too)
         if self._mode != INITIALIZED or not self._ready():
             return f"do_step called with the instance {self._mode}: only after " \
@@ -336,6 +369,9 @@ class SlaveSupport(Fmi2Slave):
         if not (math.isfinite(t) and abs(t - self._time) <= tol):
             return (f"communication point currentCommunicationPoint = {t!r} s does not match "
                     f"the FMU time {self._time!r} s")
+        if not t + dt <= self._t_stop:
+            return (f"a step from t = {t!r} s by {dt!r} s ends past the stopTime given to "
+                    "fmi2SetupExperiment")
         return None
 
     # --- FMU state ----------------------------------------------------------------------------
@@ -355,7 +391,9 @@ class SlaveSupport(Fmi2Slave):
                     and extra.get("mode") in (INSTANTIATED, INITIALIZATION, INITIALIZED,
                                               TERMINATED)):
                 raise ValueError(f"not a {type(self).__name__} state")
+            n_errors = self.n_errors   # a count of this instance's refusals: not rolled back
             super()._set_fmu_state(state)
+            self.n_errors = n_errors
             self._restore_core(extra["core"])
             self._set_mode(extra["mode"])
         except Exception as exc:

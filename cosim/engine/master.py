@@ -302,7 +302,9 @@ class Master:
             view = self._values[run[0]:run[0] + len(names)]
             p.step_refs, p.step_buf, p.step_gather = s.real_refs(names, buffer=view), view, None
 
-    def _index_of(self, slave: str, var: str) -> int:
+    def index_of(self, slave: str, var: str) -> int:
+        """Index of slave.var in the array of values the master reads (ValueError if it does not
+        read it)."""
         try:
             return self._yindex[(slave, var)]
         except KeyError:
@@ -322,7 +324,7 @@ class Master:
 
     def value(self, slave: str, var: str) -> float:
         """Current value of a variable the master reads (after the last step / exit of init)."""
-        return float(self._values[self._index_of(slave, var)])
+        return float(self._values[self.index_of(slave, var)])
 
     # ------------------------------------------------------------------- helpers (loop)
     def _fill_inputs(self, p: _Plan, t: float, init: Mapping | None = None) -> None:

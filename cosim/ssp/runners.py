@@ -1,13 +1,41 @@
-"""Run an exported SSP package in another master: fmpy's SSP runner or libcosim."""
+"""Run an exported SSP package in another master: fmpy's SSP runner or libcosim.
+
+Both tools unpack the package and the FMUs in it; libcosim (0.0.6) writes a member named
+``../x`` outside its folder.  :func:`check_members` refuses, before either tool sees the
+package, a member name that is absolute or climbs with ``..``, in the package and in every FMU
+it holds.
+"""
 from __future__ import annotations
 
 import os
+import xml.etree.ElementTree as ET
 import zipfile
 from typing import Any
+
+from cosim.errors import InputError
+from cosim.process.files import unsafe_member
 from cosim.ssp.export import SSD_NAMESPACES
 
 
-
+def check_members(ssp_path: str | os.PathLike) -> None:
+    """InputError naming the package and the member if a member of the package, or of an FMU
+    in it, has an absolute name or one with a ``..`` component (or the file is no zip)."""
+    where = str(ssp_path)
+    try:
+        with zipfile.ZipFile(ssp_path) as zf:
+            for info in zf.infolist():
+                if unsafe_member(info.filename):
+                    raise InputError.at(where, reason=f"member {info.filename!r} would be "
+                                        "unpacked outside the package's folder: refused")
+                if info.filename.lower().endswith(".fmu") and not info.is_dir():
+                    with zf.open(info) as fh, zipfile.ZipFile(fh) as fmu:   # seekable
+                        bad = [n for n in fmu.namelist() if unsafe_member(n)]
+                    if bad:
+                        raise InputError.at(where, reason=f"{info.filename}: member {bad[0]!r} "
+                                            "would be unpacked outside the FMU's folder: "
+                                            "refused")
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise InputError.at(where, reason=f"not a readable SSP package (zip): {exc}") from None
 
 
 def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
@@ -17,7 +45,6 @@ def read_ssd_parameters(ssp_path: str | os.PathLike) -> dict:
             {variable: typed value}, "connectors": {name: (kind, type)}}},
          "connections": [(start element, start connector, end element, end connector)]}
     """
-    import xml.etree.ElementTree as ET
     with zipfile.ZipFile(ssp_path) as zf:
         root = ET.fromstring(zf.read("SystemStructure.ssd"))
     q = SSD_NAMESPACES
@@ -56,7 +83,7 @@ def fmpy_parameter_set(ssp_path: str | os.PathLike):
     hierarchical names ``component.variable`` and typed values: what
     ``fmpy.ssp.simulation.simulate_ssp(..., parameter_set=...)`` needs, because fmpy 0.3.32 does
     not apply the bindings itself (and would read "false" as true)."""
-    from fmpy.ssp.ssd import Parameter, ParameterSet
+    from fmpy.ssp.ssd import Parameter, ParameterSet   # here: fmpy takes 0.1-0.6 s to import
     info = read_ssd_parameters(ssp_path)
     ps = ParameterSet(name="modalcat")
     for comp, c in info["components"].items():
@@ -64,6 +91,27 @@ def fmpy_parameter_set(ssp_path: str | os.PathLike):
             ps.parameters.append(Parameter(name=f"{comp}.{name}", value=value,
                                            type=type(value).__name__))
     return ps
+
+
+def check_package_fmus(ssp_path: str | os.PathLike) -> None:
+    """Raise InputError naming the package and the FMU when a pythonfmu FMU in it lacks
+    resources/slavemodule.txt or the module it names (its binary would crash the process)."""
+    import io
+    import re
+
+    from cosim.engine.fmu_slave import pythonfmu_resources_problem
+    from cosim.errors import InputError
+    with zipfile.ZipFile(ssp_path) as zf:
+        for entry in zf.namelist():
+            if not entry.endswith(".fmu"):
+                continue
+            with zipfile.ZipFile(io.BytesIO(zf.read(entry))) as fmu:
+                md = (fmu.read("modelDescription.xml")
+                      if "modelDescription.xml" in fmu.namelist() else b"")
+                problem = (pythonfmu_resources_problem(fmu)
+                           if re.search(rb'generationTool\s*=\s*"PythonFMU', md) else None)
+            if problem is not None:
+                raise InputError.at(ssp_path, entry, reason=problem)
 
 
 def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
@@ -74,7 +122,9 @@ def run_with_fmpy(ssp_path: str | os.PathLike, n_steps: int | None = None, *,
     ``n_steps`` default: stop / step of the SSD.  See the module docstring for what this wrapper
     adds to fmpy 0.3.32 (parameter bindings, String parameters, start values on the input
     connectors unless ``zero_start``, an exact step count)."""
-    import fmpy.ssp.simulation as fsim
+    import fmpy.ssp.simulation as fsim   # here: fmpy takes 0.1-0.6 s to import
+    check_members(ssp_path)
+    check_package_fmus(ssp_path)
     info = read_ssd_parameters(ssp_path)
     starts = {(comp, name): value for comp, c in info["components"].items()
               for name, value in c["parameters"].items()
@@ -123,6 +173,8 @@ def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *
     ``fmpy_start=True``: feed the first step with zeros on every connected input, as fmpy's
     simulate_ssp does (an override manipulator during step 1), so the two tools can be
     compared sample by sample."""
+    # here: libcosimpy is an optional (test) dependency, and it segfaults in a process that
+    # has loaded ecospy: only this function loads it
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -131,6 +183,8 @@ def run_with_libcosim(ssp_path: str | os.PathLike, n_steps: int | None = None, *
     from libcosimpy._internal import get_last_error_message
 
     log_output_level(CosimLogLevel.WARNING)
+    check_members(ssp_path)
+    check_package_fmus(ssp_path)
     info = read_ssd_parameters(ssp_path)
     h = info["step"]
     if n_steps is None:
