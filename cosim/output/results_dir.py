@@ -108,6 +108,12 @@ def write_outputs(out_dir, result, scenario, figures, acceptance, plot=True, cat
         if plot:
             write_report_png(tmp / "report.png", _report_sheet(result, scenario, figures, acceptance,
                                                              catenary, windows))
+        if animation is not None:
+            animation(tmp / "animation.gif")
+        files = {p.name: p.stat().st_size for p in sorted(tmp.iterdir())}
+        (tmp / MANIFEST).write_text(json.dumps({"written_by": "modalcat run", "files": files},
+                                               indent=1) + "\n", encoding="utf-8")
+        os.chmod(tmp / MANIFEST, tempdirs.file_mode())
         raise_if_interrupted()
         _publish(tmp, out_dir, in_place=inside or _is_cwd(out_dir))
     except BaseException:
