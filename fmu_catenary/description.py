@@ -7,9 +7,10 @@ The file has the tables ``[section]``, ``[contact_wire]``, ``[messenger]``, ``[d
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
+
+from .textfile import read_toml
 
 BUILTIN_CATENARY = Path(__file__).with_name("data") / "en50318_2002.toml"
 COMPRESSION_MODES = ("buckling", "none", "linear")
@@ -136,6 +137,23 @@ _POSITIVE = {"n_spans", "span_length_m", "mass_kg_per_m", "tension_N", "stiffnes
              "connection_stiffness_N_per_m"}
 
 
+# plausible physics [SI, key's unit]: each range is orders of magnitude wider than any overhead
+# line (docs/robustness.md, "Input limits"); a value outside is bad input, refused before any
+# work instead of overflowing in the set-up or giving a meaningless result
+_RANGES = {
+    "n_spans": (0, 10_000), "extra_spans": (0, 100),
+    "span_length_m": (1.0, 1000.0), "encumbrance_m": (0.0, 100.0), "stagger_m": (0.0, 10.0),
+    "gravity_mps2": (0.1, 100.0),
+    "mass_kg_per_m": (1e-3, 1e3), "tension_N": (1.0, 1e7), "EI_Nm2": (1e-3, 1e7),
+    "damping_alpha_per_s": (0.0, 1e4), "damping_beta_s": (0.0, 1.0),
+    "stiffness_N_per_m": (1e-3, 1e10), "damping_Ns_per_m": (0.0, 1e7), "mass_kg": (0.0, 1e3),
+    "clamp_mass_contact_kg": (0.0, 1e3), "clamp_mass_messenger_kg": (0.0, 1e3),
+    "bending_stiffness_Nm2": (0.0, 1e7), "length_m": (1e-3, 1000.0),
+    "messenger_stiffness_N_per_m": (1.0, 1e12), "messenger_damping_Ns_per_m": (0.0, 1e9),
+    "connection_stiffness_N_per_m": (1.0, 1e12),
+}
+
+
 def _build(cls, table: dict, where: str, file: str):
     names = {f.name: f for f in fields(cls)}
     if not isinstance(table, dict):
@@ -154,9 +172,7 @@ def _build(cls, table: dict, where: str, file: str):
         if key in ("positions_m", "height_offsets_m", "support_rise_mm"):
             if not isinstance(value, list) or not all(_is_number(v) for v in value):
                 raise CatenaryInputError.at(file, name, value, "must be a list of numbers [" + key.rsplit("_", 1)[1] + "]")
-            if not all(math.isfinite(v) for v in value):
-                raise CatenaryInputError.at(file, name, value, "must be finite")
-            kw[key] = tuple(float(v) for v in value)
+            kw[key] = tuple(_finite(file, name, v) for v in value)
         elif key == "compression":
             if value not in COMPRESSION_MODES:
                 raise CatenaryInputError.at(file, name, value, f"must be one of {COMPRESSION_MODES}")
@@ -164,19 +180,36 @@ def _build(cls, table: dict, where: str, file: str):
         elif key in ("n_spans", "extra_spans"):
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise CatenaryInputError.at(file, name, value, "must be a non-negative integer")
-            kw[key] = value
+            kw[key] = _in_range(file, name, key, value)
         else:
             if not _is_number(value):
                 raise CatenaryInputError.at(file, name, value, "must be a number")
-            value = float(value)
-            if not math.isfinite(value):
-                raise CatenaryInputError.at(file, name, value, "must be finite")
+            value = _finite(file, name, value)
             if key in _POSITIVE and value <= 0:
                 raise CatenaryInputError.at(file, name, value, "must be > 0")
             if value < 0 and key != "presag_per_span":
                 raise CatenaryInputError.at(file, name, value, "must be >= 0")
-            kw[key] = value
+            kw[key] = _in_range(file, name, key, value)
     return cls(**kw)
+
+
+def _finite(file: str, name: str, value) -> float:
+    """``value`` (a TOML int or float) as a finite float, else CatenaryInputError."""
+    try:
+        number = float(value)
+    except OverflowError:                 # an integer beyond the float range
+        number = math.inf
+    if not math.isfinite(number):
+        raise CatenaryInputError.at(file, name, value, "must be finite")
+    return number
+
+
+def _in_range(file: str, name: str, key: str, value):
+    lo, hi = _RANGES.get(key, (-math.inf, math.inf))
+    if not lo <= value <= hi:
+        raise CatenaryInputError.at(file, name, value, f"outside the plausible range "
+                                    f"[{lo:g}, {hi:g}] (impossible physics)")
+    return value
 
 
 def _is_number(v) -> bool:
@@ -184,18 +217,10 @@ def _is_number(v) -> bool:
 
 
 def load_catenary(path=None) -> Catenary:
-    """Read and validate a catenary TOML file; ``None`` or ``""`` = built-in EN 50318:2002."""
+    """Read and validate a catenary TOML file; ``None`` or ``""`` = built-in EN 50318:2002.
+    The file is read within the bounds of :mod:`fmu_catenary.textfile`."""
     path = Path(path) if path else BUILTIN_CATENARY
-    file = str(path)
-    try:
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise CatenaryInputError(f"{file}: catenary file does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CatenaryInputError(f"{file}: cannot read catenary file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CatenaryInputError(f"{file}: invalid TOML: {exc}") from None
-    return catenary_from_dict(data, file)
+    return catenary_from_dict(read_toml(path, "catenary file", CatenaryInputError), str(path))
 
 
 def catenary_from_dict(data: dict, file: str = "<dict>") -> Catenary:

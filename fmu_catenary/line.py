@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -43,6 +42,7 @@ import numpy as np
 from .description import Catenary, CatenaryInputError, _check_geometry, catenary_from_dict, load_catenary
 from .model import CatenaryModel
 from .resources import check as check_resources
+from .textfile import read_toml
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _SECTION_KEYS = ("name", "file", "catenary", "start_m", "n_spans")
@@ -106,15 +106,13 @@ def is_line(data: dict) -> bool:
 
 
 def load_description(path=None):
-    """A catenary or a line file (told apart by content: a line has [[tension_section]])."""
+    """A catenary or a line file (told apart by content: a line has [[tension_section]]),
+    read once, within the bounds of :mod:`fmu_catenary.textfile`."""
     if not path:
         return load_catenary(None)
     file = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return load_catenary(path)          # the catenary reader words the error
-    return line_from_dict(data, file, Path(path).parent) if is_line(data) else load_catenary(path)
+    data = read_toml(path, "catenary file", CatenaryInputError)
+    return line_from_dict(data, file, Path(path).parent) if is_line(data) else catenary_from_dict(data, file)
 
 
 def extent(desc):

@@ -35,6 +35,10 @@ BUILTIN_PANTOGRAPH = str(Path(__file__).with_name("data") / "en50318_2002.toml")
 
 _FIELDS = CORE_PARAMETERS
 _REQUIRED = ("m1", "k1", "c1", "m2", "k2", "c2", "F_static")
+#: Plausible physics: upper bounds [SI, km/h], orders of magnitude beyond any pantograph
+#: (docs/robustness.md, "Input limits"); above them a value is refused, not stepped into overflow.
+_MAX = {"m1": 1e4, "m2": 1e4, "m3": 1e4, "k1": 1e9, "k2": 1e9, "k3": 1e9, "c1": 1e7, "c2": 1e7,
+        "c3": 1e7, "F_static": 1e4, "c_aero": 100.0, "speed_kmh": 2000.0}
 
 
 class PantographInputError(ValueError):
@@ -109,6 +113,10 @@ class PantographParams:
         for key, unit in (("F_static", "N"), ("c_aero", "N s^2/m^2"), ("speed_kmh", "km/h")):
             if getattr(self, key) < 0:
                 raise _err(source, key, getattr(self, key), f"must be >= 0 {unit}")
+        for key in _FIELDS:
+            if getattr(self, key) > _MAX[key]:
+                raise _err(source, key, getattr(self, key), f"above the plausible {_MAX[key]:g} "
+                           "(impossible physics)")
         return self
 
     def replace(self, **kw) -> "PantographParams":
@@ -122,15 +130,15 @@ class PantographParams:
 
 def load_pantograph(path: str | Path | None = None) -> PantographParams:
     """Read a TOML file with a [pantograph] table; None or "" = the built-in EN 50318:2002 model."""
-    path = BUILTIN_PANTOGRAPH if path is None or str(path) == "" else path
-    src = str(path)
-    try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except OSError as exc:
-        raise PantographInputError(f"{src}: cannot read file: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise PantographInputError(f"{src}: invalid TOML: {exc}") from None
+    if path is None or str(path) in ("", BUILTIN_PANTOGRAPH):
+        src = BUILTIN_PANTOGRAPH                # shipped data, read inside the FMU too
+        doc = tomllib.loads(Path(src).read_text(encoding="utf-8"))
+    else:
+        # a user's file: the bounded reader of the data files (standard library only; never
+        # reached inside LumpedPantograph.fmu, which reads only its shipped data)
+        from fmu_catenary.textfile import read_toml
+        src = str(path)
+        doc = read_toml(path, "file", PantographInputError)
     for key in doc:
         if key != "pantograph":
             raise _err(src, key, doc[key], "unknown key (expected a [pantograph] table only)")
@@ -142,10 +150,14 @@ def load_pantograph(path: str | Path | None = None) -> PantographParams:
             raise _err(src, key, val, f"unknown key in [pantograph] (known: {', '.join(_FIELDS)})")
         if isinstance(val, bool) or not isinstance(val, (int, float)):
             raise _err(src, key, val, "must be a number")
+        try:
+            table[key] = float(val)
+        except OverflowError:             # an integer beyond the float range
+            raise _err(src, key, val, "must be finite") from None
     for key in _REQUIRED:
         if key not in table:
             raise PantographInputError(f"{src}: {key}: missing in [pantograph]")
-    return PantographParams(**{k: float(v) for k, v in table.items()}).validate(src)
+    return PantographParams(**table).validate(src)
 
 
 def _chain(links: list[float]) -> np.ndarray:

@@ -89,12 +89,12 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fmu_catenary.contract import N_MAX
+from fmu_catenary.textfile import read_toml
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, OVERRIDABLE
 
 from cosim.errors import InputError
@@ -127,6 +127,10 @@ DEFAULT_MACRO_STEP_S = 0.5e-3
 #: modes below any affordable cutoff carry; coarser ones miss the dropper spacing at speed).
 MACRO_STEP_BOUNDS_S = (1e-7, 1.0)
 DEFAULT_F_CUTOFF_HZ = 60.0
+#: Plausible physics (docs/robustness.md, "Input limits"): above these a value is refused before
+#: any work (the memory estimate then refuses what the machine cannot hold).
+MAX_F_CUTOFF_HZ = 1e4
+MAX_CONTACT_STIFFNESS = 1e9     # [N/m]; 50 kN/m is usual
 BUILTIN = "builtin"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 
@@ -262,7 +266,7 @@ class _Reader:
         return False, default
 
     def number(self, table: dict, key: str, prefix: str, default: Any = _REQUIRED, *,
-               positive: bool = False, nonnegative: bool = False) -> Any:
+               positive: bool = False, nonnegative: bool = False, most: float | None = None) -> Any:
         name = prefix + key
         found, value = self._lookup(table, key, prefix, default)
         if not found:
@@ -279,6 +283,8 @@ class _Reader:
             raise self.error(name, value, "must be > 0")
         if nonnegative and number < 0.0:
             raise self.error(name, value, "must be >= 0")
+        if most is not None and number > most:
+            raise self.error(name, value, f"above the plausible {most:g} (impossible physics)")
         return number
 
     def string(self, table: dict, key: str, prefix: str, default: Any = _REQUIRED, *,
@@ -308,24 +314,11 @@ class _Reader:
 # --------------------------------------------------------------------------- loader
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file; raise InputError on any problem (see module doc)."""
+    """Read and validate a scenario TOML file; raise InputError on any problem (see module doc).
+    The file is read within the bounds of :mod:`fmu_catenary.textfile` (size, nesting)."""
     file = str(path)
     abs_path = Path(path).expanduser().resolve()
-    try:
-        with open(abs_path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError.at(file, reason="scenario file not found") from None
-    except IsADirectoryError:
-        raise InputError.at(file, reason="is a directory, not a scenario file") from None
-    except PermissionError:
-        raise InputError.at(file, reason="scenario file not readable (permission denied)") from None
-    except UnicodeDecodeError as exc:
-        raise InputError.at(file, reason=f"not UTF-8 text: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError.at(file, reason=f"TOML syntax error: {exc}") from None
-    except OSError as exc:
-        raise InputError.at(file, reason=f"cannot read scenario file: {exc.strerror or exc}") from None
+    data = read_toml(Path(path).expanduser(), "scenario file", InputError)
 
     r = _Reader(file, abs_path.parent)
     r.keys(data, _TOP_KEYS, "")
@@ -382,7 +375,8 @@ def _simulation(r: _Reader, data: dict) -> Simulation:
     return Simulation(
         speed_kmh=r.number(t, "speed_kmh", p, positive=True),
         macro_step_s=_macro_step(r, t, p),
-        f_cutoff_hz=r.number(t, "f_cutoff_hz", p, DEFAULT_F_CUTOFF_HZ, positive=True),
+        f_cutoff_hz=r.number(t, "f_cutoff_hz", p, DEFAULT_F_CUTOFF_HZ, positive=True,
+                             most=MAX_F_CUTOFF_HZ),
         duration_s=r.number(t, "duration_s", p, None, positive=True),
         master=r.string(t, "master", p, "jacobi", choices=MASTERS),
         contact=r.string(t, "contact", p, "pantograph", choices=CONTACT_SIDES),
@@ -453,6 +447,7 @@ def _params(r: _Reader, t: dict, p: str) -> dict[str, float]:
     out: dict[str, float] = {}
     for key in t:
         out[key] = r.number(t, key, p, positive=key in _POSITIVE_PARAMS,
+                            most=MAX_CONTACT_STIFFNESS if key == "contact_stiffness" else None,
                             nonnegative=key in _NONNEGATIVE_PARAMS)
     return out
 

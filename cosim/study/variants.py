@@ -50,9 +50,10 @@ import json
 import math
 import os
 import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from fmu_catenary.textfile import read_text, read_toml
 
 from cosim.errors import InputError
 from cosim.inputs.tomlwrite import toml_dumps
@@ -117,20 +118,29 @@ class Study:
         return "parameters"
 
 
-def _read_toml(path: Path, what: str) -> dict:
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError.at(str(path), reason=f"{what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError.at(str(path), reason=f"cannot read {what}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError.at(str(path), reason=f"TOML syntax error: {exc}") from None
+def _allowed(file: str, where: str, table, allowed) -> dict:
+    """``table`` as a dict of only ``allowed`` keys, else InputError."""
+    if not isinstance(table, dict):
+        raise InputError.at(file, where, table, "must be a table")
+    for k, v in table.items():
+        if k not in allowed:
+            raise InputError.at(file, f"{where}.{k}", v, "unknown key (allowed: " + ", ".join(allowed) + ")")
+    return table
+
+
+def _string(file: str, key: str, value) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise InputError.at(file, key, value, "must be a non-empty string")
+    return value
 
 
 def _number(file, key, value, *, integer=False, positive=False, nonnegative=False):
     ok = isinstance(value, int if integer else (int, float)) and not isinstance(value, bool)
-    if not ok or not math.isfinite(value):
+    try:
+        ok = ok and math.isfinite(float(value))
+    except OverflowError:                 # an integer beyond the float range
+        ok = False
+    if not ok:
         raise InputError.at(file, key, value, "must be " + ("an integer" if integer else "a finite number"))
     if positive and value <= 0:
         raise InputError.at(file, key, value, "must be > 0")
@@ -139,33 +149,168 @@ def _number(file, key, value, *, integer=False, positive=False, nonnegative=Fals
     return value
 
 
+def _scalar(value) -> bool:
+    """A value a variant may set: a finite number, a boolean or a string."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    return isinstance(value, (bool, int, str))
+
+
 def _values(file: str, where: str, t: dict) -> list:
-    """The values of one [[vary]]: ``values`` or start/stop/step (stop included)."""
+    """The values of one [[vary]]: ``values`` (numbers, booleans, strings or flat lists of them)
+    or start/stop/step (stop included), at most MAX_VARIANTS of them."""
     if "values" in t:
         if set(t) & {"start", "stop", "step"}:
             raise InputError.at(file, where + ".values", t["values"], "give values or start/stop/step, not both")
         vals = t["values"]
         if not isinstance(vals, list) or not vals:
             raise InputError.at(file, where + ".values", vals, "must be a non-empty list")
+        for v in vals:
+            if not (_scalar(v) or isinstance(v, list) and all(_scalar(x) for x in v)):
+                raise InputError.at(file, where + ".values", v, "must be a finite number, a boolean, "
+                                    "a string or a list of them")
         return vals
     for k in ("start", "stop", "step"):
         if k not in t:
             raise InputError.at(file, where + "." + k, reason="missing (give values or start, stop, step)")
     start, stop = (_number(file, f"{where}.{k}", t[k]) for k in ("start", "stop"))
     step = _number(file, where + ".step", t["step"], positive=True)
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    if n < 1 or n > MAX_VARIANTS:
-        raise InputError.at(file, where + ".stop", stop, f"gives {n} values")
+    span = (float(stop) - float(start)) / float(step)
+    if not -1e-9 <= span < MAX_VARIANTS:        # also an overflow to inf: counted, not built
+        raise InputError.at(file, where + ".stop", stop, "gives no values" if span < 0 else
+                            f"gives more than {MAX_VARIANTS} values")
+    n = int(math.floor(span + 1e-9)) + 1
     integer = all(isinstance(t[k], int) for k in ("start", "stop", "step"))
     return [start + i * step if integer else float(start + i * step) for i in range(n)]
 
 
+def _axes(file: str, vary) -> list:
+    """The [[vary]] tables -> [(column, keys, values, where)]."""
+    if not isinstance(vary, list) or not all(isinstance(t, dict) for t in vary):
+        raise InputError.at(file, "vary", vary, "must be an array of tables [[vary]]")
+    axes = []
+    for i, t in enumerate(vary):
+        where = f"vary[{i + 1}]"
+        _allowed(file, where, t, _VARY_KEYS)
+        keys = t.get("key")
+        keys = [keys] if isinstance(keys, str) else keys
+        if not isinstance(keys, list) or not keys or not all(isinstance(k, str) and k for k in keys):
+            raise InputError.at(file, where + ".key", t.get("key"), "must be a dotted key or a list of them")
+        axes.append((" + ".join(keys), keys, _values(file, where, t), where))
+    return axes
+
+
+def _points(file: str, mode: str, axes: list, samples: int) -> list:
+    """The cases, as {column: value} dicts: counted first, built only within MAX_VARIANTS."""
+    sizes = [len(a[2]) for a in axes]
+    n = math.prod(sizes) if mode == "grid" else 1 + sum(sizes)
+    if n * samples > MAX_VARIANTS:
+        raise InputError.at(file, "vary", n * samples, f"more than {MAX_VARIANTS} variants")
+    if mode == "grid":
+        return [dict(zip([a[0] for a in axes], combo)) for combo in itertools.product(*[a[2] for a in axes])]
+    return [{}] + [{a[0]: v} for a in axes for v in a[2]]
+
+
+def _monte_carlo(file: str, path: Path, mc, line: bool) -> dict | None:
+    """The checked [monte_carlo] table (None without one)."""
+    if mc is None:
+        return None
+    _allowed(file, "monte_carlo", mc, _MC_KEYS)
+    if line:
+        raise InputError.at(file, "monte_carlo", mc, "the base scenario's catenary file is a line "
+                            "(several tension sections): Monte Carlo height errors are for one "
+                            "catenary section")
+    if ("height_sigma_mm" in mc) == ("height_profile_csv" in mc):
+        raise InputError.at(file, "monte_carlo", mc, "give height_sigma_mm or height_profile_csv")
+    if "height_sigma_mm" in mc:
+        return {"samples": _number(file, "monte_carlo.samples", mc.get("samples", 1), integer=True, positive=True),
+                "seed": _number(file, "monte_carlo.seed", mc.get("seed", 0), integer=True, nonnegative=True),
+                "height_sigma_mm": _number(file, "monte_carlo.height_sigma_mm", mc["height_sigma_mm"], nonnegative=True)}
+    csv = _string(file, "monte_carlo.height_profile_csv", mc["height_profile_csv"])
+    return {"samples": 1, "seed": None, "height_profile_csv": str(_resolve(file, "monte_carlo.height_profile_csv",
+                                                                             path.parent, csv))}
+
+
+def _read_profile(csv_path: Path):
+    """Measured height profile (CSV: x [m], height [mm]; an optional header line, # comments)
+    -> (x [m], height [mm]) arrays; InputError naming the CSV file and line."""
+    import numpy as np
+    text = read_text(csv_path, "height profile CSV", InputError)
+    rows, first = [], True
+    for n, ln in enumerate(text.splitlines(), start=1):
+        if not ln.strip() or ln.lstrip().startswith("#"):
+            continue
+        cells = ln.split(",")
+        try:
+            row = [float(c) for c in cells]
+        except ValueError:
+            row = None
+        if row is None and first:
+            first = False
+            continue                          # the header
+        first = False
+        if row is None or len(row) != 2 or not all(map(math.isfinite, row)):
+            raise InputError.at(str(csv_path), f"line {n}", ln.strip(), "must be two finite numbers "
+                                "x [m], height [mm]")
+        rows.append(row)
+    data = np.array(rows, dtype=float).reshape(-1, 2)
+    if len(data) < 2:
+        raise InputError.at(str(csv_path), reason="needs at least 2 rows x [m], height [mm]")
+    if np.any(np.diff(data[:, 0]) <= 0):
+        raise InputError.at(str(csv_path), reason="x must increase from row to row")
+    return data[:, 0], data[:, 1]
+
+
+def _profile_offsets(file: str, profile, dropper_x) -> list:
+    """The measured profile interpolated at the droppers -> offsets [m]."""
+    import numpy as np
+    x, h = profile
+    dx = np.asarray(dropper_x, dtype=float)
+    if dx.min() < x[0] or dx.max() > x[-1]:
+        raise InputError.at(file, "monte_carlo.height_profile_csv", "",
+                            f"covers x = {x[0]:g}..{x[-1]:g} m, the droppers {dx.min():g}..{dx.max():g} m")
+    return [float(v) for v in np.interp(dx, x, h) / 1000.0]
+
+
+def _resolve(file: str, key: str, folder: Path, value: str) -> Path:
+    try:
+        return (folder / Path(value).expanduser()).resolve()
+    except (OSError, RuntimeError, ValueError) as exc:   # a NUL byte, an unknown ~user, a loop
+        raise InputError.at(file, key, value, f"not a usable path: {exc}") from None
+
+
+def _base(file: str, path: Path, st: dict, data: dict):
+    """The base scenario (checked, its paths made absolute, [acceptance] replaced) and its
+    catenary: (scenario path, scenario dict, catenary path or None, catenary dict)."""
+    from fmu_catenary import BUILTIN_CATENARY
+    from cosim.inputs.scenario import load_scenario
+
+    base_path = _resolve(file, "study.scenario", path.parent, _string(file, "study.scenario", st["scenario"]))
+    scenario = load_scenario(base_path)                    # the base itself must be valid
+    base = read_toml(base_path, "scenario file", InputError)
+    base.pop("catenary", None)            # variants are written elsewhere: absolute paths
+    for p, checked in zip(base.get("pantograph", []), scenario.pantographs):
+        if not checked.is_builtin:
+            p["fmu"] = checked.fmu
+    cat_path = Path(scenario.catenary_file) if scenario.catenary_file else None
+    base_cat = read_toml(cat_path or Path(BUILTIN_CATENARY), "catenary file", InputError)
+    if "acceptance" in data:              # checked with each variant
+        if not isinstance(data["acceptance"], dict):
+            raise InputError.at(file, "acceptance", data["acceptance"], "must be a table")
+        base["acceptance"] = data["acceptance"]
+    return base_path, base, cat_path, base_cat
+
+
 def _set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> bool:
     """Apply one dotted key to the raw scenario / catenary dicts; True if it is a catenary key."""
+    from fmu_catenary.line import is_line
     parts = key.split(".")
     if parts[0] == "catenary":
         if len(parts) != 3:
             raise InputError.at(file, where, key, "catenary keys are catenary.TABLE.KEY")
+        if is_line(cat):
+            raise InputError.at(file, where, key, "the base scenario's catenary file is a line: "
+                                "vary its tension sections' own catenary files instead")
         table = cat.setdefault(parts[1], {})
         if not isinstance(table, dict):
             raise InputError.at(file, where, key, f"catenary table {parts[1]!r} is not a table")
@@ -174,180 +319,129 @@ def _set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> 
     if parts[0] == "pantograph":
         pants = scen.get("pantograph", [])
         rest = parts[1:]
-        if rest and rest[0].isdigit():
+        if rest and rest[0].isdecimal():
             n = int(rest[0])
             if not 1 <= n <= len(pants):
                 raise InputError.at(file, where, key, f"the base scenario has {len(pants)} pantograph(s)")
             pants, rest = [pants[n - 1]], rest[1:]
-        if not rest or len(rest) > 2:
+        if not rest or len(rest) > 2 or len(rest) == 2 and rest[0] != "params":
             raise InputError.at(file, where, key, "pantograph keys are pantograph[.N].KEY or pantograph[.N].params.KEY")
         for p in pants:
             (p.setdefault("params", {}) if len(rest) == 2 else p)[rest[-1]] = value
         return False
-    if len(parts) != 2:
+    if len(parts) != 2 or not isinstance(scen.get(parts[0], {}), dict):
         raise InputError.at(file, where, key, "must be TABLE.KEY (simulation.speed_kmh, ...)")
     scen.setdefault(parts[0], {})[parts[1]] = value
     return False
 
 
-def _profile_offsets(file: str, csv_path: Path, dropper_x) -> list:
-    """Measured height profile (CSV: x [m], height [mm]; an optional header line, # comments)
-    interpolated at the droppers -> offsets [m]."""
-    import numpy as np
-    key = "monte_carlo.height_profile_csv"
-    try:
-        lines = [ln for ln in csv_path.read_text(encoding="utf-8").splitlines()
-                 if ln.strip() and not ln.lstrip().startswith("#")]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError.at(file, key, str(csv_path), f"cannot read: {exc}") from None
-    rows = []
-    for n, ln in enumerate(lines):
-        try:
-            rows.append([float(c) for c in ln.split(",")])
-        except ValueError:
-            if n == 0:
-                continue                      # header
-            raise InputError.at(file, key, str(csv_path), f"line {ln!r} is not two numbers") from None
-    data = np.array(rows, dtype=float) if rows else np.zeros((0, 2))
-    if data.ndim != 2 or data.shape[1] != 2 or len(data) < 2 or not np.all(np.isfinite(data)):
-        raise InputError.at(file, key, str(csv_path),
-                            "needs two finite columns x [m], height [mm] and at least 2 rows")
-    x, h = data[:, 0], data[:, 1]
-    if np.any(np.diff(x) <= 0):
-        raise InputError.at(file, key, str(csv_path), "x must increase")
-    dx = np.asarray(dropper_x, dtype=float)
-    if dx.min() < x[0] or dx.max() > x[-1]:
-        raise InputError.at(file, key, str(csv_path),
-                            f"covers x = {x[0]:g}..{x[-1]:g} m, the droppers {dx.min():g}..{dx.max():g} m")
-    return [float(v) for v in np.interp(dx, x, h) / 1000.0]
+def _variant_id(index: int, scen: dict, cat_text: str | None, mono: bool) -> str:
+    """``NNNN-<hash>``: the index and a hash of what the variant runs."""
+    h = hashlib.sha256((toml_dumps(scen) + (cat_text or "") + str(mono)).encode()).hexdigest()[:10]
+    return f"{index:04d}-{h}"
 
 
-def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
-    """Read a study file and build (and check) every variant; raise InputError on bad input."""
+def _variant(file, index, point, sample, axes, base, base_cat, cat_path, mc, profile, mono, out, tmp):
+    """Variant ``index`` (a grid point, a Monte Carlo sample), written and checked in ``tmp``
+    as `modalcat run` would read it; InputError naming the variant otherwise."""
     import numpy as np
-    from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
-    from fmu_pantograph import PantographInputError
+    from fmu_catenary import CatenaryInputError, catenary_from_dict
     from fmu_catenary.line import extent
-    from cosim.run.results import n_steps_for
-    from cosim.run.checks import check_scenario
+    from fmu_pantograph import PantographInputError
     from cosim.inputs.scenario import load_scenario
+    from cosim.run.checks import check_scenario
+    from cosim.run.results import n_steps_for
 
-    path = Path(path).expanduser().resolve()
-    file = str(path)
-    data = _read_toml(path, "study file")
+    scen, cat = json.loads(json.dumps(base)), json.loads(json.dumps(base_cat))
+    custom_cat = cat_path is not None
+    axis_of = {a[0]: a for a in axes}
+    for col, value in point.items():
+        _, keys, _, where = axis_of[col]
+        for key in keys:
+            custom_cat |= _set_path(file, where + ".key", scen, cat, key, value)
+    vdir = None
+    try:
+        if mc:
+            dropper_x = catenary_from_dict(cat, "catenary.toml").dropper_x
+            if profile is not None:
+                offsets = _profile_offsets(file, profile, dropper_x)
+            else:
+                rng = np.random.default_rng([mc["seed"], sample])
+                offsets = [float(v) for v in rng.normal(0.0, mc["height_sigma_mm"] * 1e-3, len(dropper_x))]
+            cat["droppers"]["height_offsets_m"] = offsets
+            custom_cat = True
+        if custom_cat:
+            scen["catenary"] = {"file": "catenary.toml"}
+        cat_text = toml_dumps(cat) if custom_cat else None
+        scen.pop("output", None)
+        vid = _variant_id(index, scen, cat_text, mono)
+        # `modalcat run` on the variant's file writes beside it
+        scen["output"] = {"dir": str(out.resolve() / "variants" / vid / "run")}
+        scen_text = toml_dumps(scen)
+        vdir = Path(tmp) / vid
+        vdir.mkdir()
+        (vdir / "scenario.toml").write_text(scen_text)
+        if cat_text:
+            (vdir / "catenary.toml").write_text(cat_text)
+        scenario = load_scenario(vdir / "scenario.toml")
+        steps = n_steps_for(scenario, extent(check_scenario(scenario))[1])
+    except (InputError, CatenaryInputError, PantographInputError) as exc:
+        msg = str(exc).replace(str(vdir) + os.sep, "") if vdir else str(exc)
+        raise InputError(f"{file}: variant {point or 'base'}"
+                         f"{'' if sample is None else f' sample {sample}'}: {msg}") from None
+    return Variant(index=index, id=vid, values=point, sample=sample,
+                   seed=mc.get("seed") if mc else None, scenario_toml=scen_text,
+                   catenary_toml=cat_text, monolithic=mono, steps=steps)
+
+
+def _study_table(file: str, data: dict, monolithic: bool | None):
+    """The checked [study] table -> (table, mode, monolithic)."""
     for k, v in data.items():
         if k not in _STUDY_TABLES:
             raise InputError.at(file, k, v, "unknown table (allowed: " + ", ".join(_STUDY_TABLES) + ")")
     st = data.get("study")
     if not isinstance(st, dict) or "scenario" not in st:
         raise InputError.at(file, "study.scenario", reason="missing (the base scenario file)")
-    for k, v in st.items():
-        if k not in _STUDY_KEYS:
-            raise InputError.at(file, "study." + k, v, "unknown key (allowed: " + ", ".join(_STUDY_KEYS) + ")")
+    _allowed(file, "study", st, _STUDY_KEYS)
     mode = st.get("mode", "grid")
     if mode not in MODES:
         raise InputError.at(file, "study.mode", mode, "must be one of " + ", ".join(MODES))
-    mono = bool(st.get("monolithic", False)) if monolithic is None else monolithic
-    base_path = (path.parent / st["scenario"]).resolve()
-    load_scenario(base_path)                    # the base itself must be valid
-    base = _read_toml(base_path, "scenario file")
-    # make the base's paths absolute: variants are written elsewhere
-    cat_file = (base.get("catenary") or {}).get("file")
-    cat_path = None if cat_file in (None, "builtin") else (base_path.parent / cat_file).resolve()
-    base.pop("catenary", None)
-    for p in base.get("pantograph", []):
-        if p.get("fmu", "builtin") != "builtin":
-            p["fmu"] = str((base_path.parent / p["fmu"]).resolve())
-    base_cat = tomllib.loads((cat_path or Path(BUILTIN_CATENARY)).read_text(encoding="utf-8"))
-    if "acceptance" in data:
-        base["acceptance"] = data["acceptance"]
+    mono = st.get("monolithic", False)
+    if not isinstance(mono, bool):
+        raise InputError.at(file, "study.monolithic", mono, "must be true or false")
+    if "name" in st:
+        _string(file, "study.name", st["name"])
+    return st, mode, mono if monolithic is None else monolithic
 
-    vary = data.get("vary", [])
-    if not isinstance(vary, list) or not all(isinstance(t, dict) for t in vary):
-        raise InputError.at(file, "vary", vary, "must be an array of tables [[vary]]")
-    axes = []
-    for i, t in enumerate(vary):
-        where = f"vary[{i + 1}]"
-        for k, v in t.items():
-            if k not in _VARY_KEYS:
-                raise InputError.at(file, f"{where}.{k}", v, "unknown key (allowed: " + ", ".join(_VARY_KEYS) + ")")
-        keys = t.get("key")
-        keys = [keys] if isinstance(keys, str) else keys
-        if not keys or not all(isinstance(k, str) and k for k in keys):
-            raise InputError.at(file, where + ".key", t.get("key"), "must be a dotted key or a list of them")
-        axes.append((" + ".join(keys), keys, _values(file, where, t), where))
 
-    mc = data.get("monte_carlo")
-    if mc is not None:
-        for k, v in mc.items():
-            if k not in _MC_KEYS:
-                raise InputError.at(file, "monte_carlo." + k, v, "unknown key (allowed: " + ", ".join(_MC_KEYS) + ")")
-        if ("height_sigma_mm" in mc) == ("height_profile_csv" in mc):
-            raise InputError.at(file, "monte_carlo", mc, "give height_sigma_mm or height_profile_csv")
-        if "height_sigma_mm" in mc:
-            mc = {"samples": _number(file, "monte_carlo.samples", mc.get("samples", 1), integer=True, positive=True),
-                  "seed": _number(file, "monte_carlo.seed", mc.get("seed", 0), integer=True, nonnegative=True),
-                  "height_sigma_mm": _number(file, "monte_carlo.height_sigma_mm", mc["height_sigma_mm"], nonnegative=True)}
-        else:
-            csv_path = (path.parent / str(mc["height_profile_csv"])).resolve()
-            mc = {"samples": 1, "seed": None, "height_profile_csv": str(csv_path)}
+def _out_dir(file: str, data: dict, path: Path, out_dir) -> Path:
+    if out_dir:
+        return Path(out_dir)
+    table = _allowed(file, "output", data.get("output", {}), ("dir",))
+    return Path(_string(file, "output.dir", table.get("dir", f"results/{path.stem}")))
 
-    # the cases: (values per axis, sample)
-    if mode == "grid":
-        points = [dict(zip([a[0] for a in axes], combo)) for combo in itertools.product(*[a[2] for a in axes])]
-    else:
-        points = [{}] + [{a[0]: v} for a in axes for v in a[2]]
+
+def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
+    """Read a study file and build (and check) every variant; raise InputError on bad input.
+    Every file is read within the bounds of fmu_catenary.textfile; the number of variants is
+    counted before any is built."""
+    from fmu_catenary.line import is_line
+    path = Path(path).expanduser().resolve()
+    file = str(path)
+    data = read_toml(path, "study file", InputError)
+    st, mode, mono = _study_table(file, data, monolithic)
+    out = _out_dir(file, data, path, out_dir)
+    base_path, base, cat_path, base_cat = _base(file, path, st, data)
+    axes = _axes(file, data.get("vary", []))
+    mc = _monte_carlo(file, path, data.get("monte_carlo"), is_line(base_cat))
+    points = _points(file, mode, axes, mc["samples"] if mc else 1)
+    profile = _read_profile(Path(mc["height_profile_csv"])) if mc and mc.get("height_profile_csv") else None
     samples = range(mc["samples"]) if mc else [None]
-    if len(points) * len(samples) > MAX_VARIANTS:
-        raise InputError.at(file, "vary", len(points) * len(samples), f"more than {MAX_VARIANTS} variants")
-
-    out = Path(out_dir) if out_dir else Path((data.get("output") or {}).get("dir", f"results/{path.stem}"))
-    variants = []
     with tempfile.TemporaryDirectory(prefix="modalcat_study_check_") as tmp:
-        for point, sample in itertools.product(points, samples):
-            scen, cat = json.loads(json.dumps(base)), json.loads(json.dumps(base_cat))
-            custom_cat = cat_path is not None
-            axis_of = {a[0]: a for a in axes}
-            for col, value in point.items():
-                _, keys, _, where = axis_of[col]
-                for key in keys:
-                    custom_cat |= _set_path(file, where + ".key", scen, cat, key, value)
-            if mc:
-                dropper_x = [i * cat["section"]["span_length_m"] + x for i in range(cat["section"]["n_spans"])
-                             for x in cat["droppers"]["positions_m"]]
-                if "height_profile_csv" in mc:
-                    offsets = _profile_offsets(file, Path(mc["height_profile_csv"]), dropper_x)
-                else:
-                    rng = np.random.default_rng([mc["seed"], sample])
-                    offsets = [float(v) for v in rng.normal(0.0, mc["height_sigma_mm"] * 1e-3, len(dropper_x))]
-                cat["droppers"]["height_offsets_m"] = offsets
-                custom_cat = True
-            if custom_cat:
-                scen["catenary"] = {"file": "catenary.toml"}
-            cat_text = toml_dumps(cat) if custom_cat else None
-            scen.pop("output", None)
-            h = hashlib.sha256((toml_dumps(scen) + (cat_text or "") + str(mono)).encode()).hexdigest()[:10]
-            vid = f"{len(variants):04d}-{h}"
-            # `modalcat run` on the variant's file writes beside it
-            scen["output"] = {"dir": str(out.resolve() / "variants" / vid / "run")}
-            scen_text = toml_dumps(scen)
-            vdir = Path(tmp) / vid
-            vdir.mkdir()
-            (vdir / "scenario.toml").write_text(scen_text)
-            if cat_text:
-                (vdir / "catenary.toml").write_text(cat_text)
-            try:
-                scenario = load_scenario(vdir / "scenario.toml")
-                steps = n_steps_for(scenario, extent(check_scenario(scenario))[1])
-            except (InputError, CatenaryInputError, PantographInputError) as exc:
-                msg = str(exc).replace(str(vdir) + os.sep, "")
-                raise InputError(f"{file}: variant {point or 'base'}"
-                                 f"{'' if sample is None else f' sample {sample}'}: {msg}") from None
-            variants.append(Variant(index=len(variants), id=vid, values=point, sample=sample,
-                                    seed=mc.get("seed") if mc else None, scenario_toml=scen_text,
-                                    catenary_toml=cat_text, monolithic=mono, steps=steps))
+        variants = [_variant(file, i, point, sample, axes, base, base_cat, cat_path, mc, profile,
+                             mono, out, tmp)
+                    for i, (point, sample) in enumerate(itertools.product(points, samples))]
     acc = base.get("acceptance") or {}
     return Study(path=path, name=str(st.get("name", path.stem)), scenario=base_path, mode=mode,
                  keys=[a[0] for a in axes], monte_carlo=mc, standard=acc.get("standard"),
                  out_dir=out, variants=variants)
-
