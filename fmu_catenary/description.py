@@ -146,7 +146,7 @@ _RANGES = {
     "gravity_mps2": (0.1, 100.0),
     "mass_kg_per_m": (1e-3, 1e3), "tension_N": (1.0, 1e7), "EI_Nm2": (1e-3, 1e7),
     "damping_alpha_per_s": (0.0, 1e4), "damping_beta_s": (0.0, 1.0),
-    "stiffness_N_per_m": (1e-3, 1e10), "damping_Ns_per_m": (0.0, 1e7), "mass_kg": (0.0, 1e3),
+    "stiffness_N_per_m": (1e-3, 1e7), "damping_Ns_per_m": (0.0, 1e7), "mass_kg": (0.0, 1e3),
     "clamp_mass_contact_kg": (0.0, 1e3), "clamp_mass_messenger_kg": (0.0, 1e3),
     "bending_stiffness_Nm2": (0.0, 1e7), "length_m": (1e-3, 1000.0),
     "messenger_stiffness_N_per_m": (1.0, 1e12), "messenger_damping_Ns_per_m": (0.0, 1e9),
@@ -195,13 +195,9 @@ def _build(cls, table: dict, where: str, file: str):
 
 def _finite(file: str, name: str, value) -> float:
     """``value`` (a TOML int or float) as a finite float, else CatenaryInputError."""
-    try:
-        number = float(value)
-    except OverflowError:                 # an integer beyond the float range
-        number = math.inf
-    if not math.isfinite(number):
+    if not finite_number(value):
         raise CatenaryInputError.at(file, name, value, "must be finite")
-    return number
+    return float(value)
 
 
 def _in_range(file: str, name: str, key: str, value):
@@ -214,6 +210,14 @@ def _in_range(file: str, name: str, key: str, value):
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def finite_number(v) -> bool:
+    """A TOML int or float (not a boolean) within the float range and finite."""
+    try:
+        return _is_number(v) and math.isfinite(v)
+    except OverflowError:                 # an integer beyond the float range
+        return False
 
 
 def load_catenary(path=None) -> Catenary:

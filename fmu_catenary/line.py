@@ -39,7 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .description import Catenary, CatenaryInputError, _check_geometry, catenary_from_dict, load_catenary
+from .description import (_RANGES, Catenary, CatenaryInputError, _check_geometry, catenary_from_dict,
+                          finite_number, load_catenary)
 from .model import CatenaryModel
 from .resources import check as check_resources
 from .textfile import read_toml
@@ -48,6 +49,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _SECTION_KEYS = ("name", "file", "catenary", "start_m", "n_spans")
 _OVERLAP_KEYS = ("sections", "spans", "rise_out_mm", "rise_in_mm")
 SUPPORT_TOL_M = 1e-3   # overlap supports of two sections must coincide within this [m]
+MAX_POSITION_M = 1e7   # |start_m| of a section (10 000 km): positions keep a 2 nm resolution
 
 
 @dataclass(frozen=True)
@@ -144,8 +146,8 @@ def line_from_dict(data: dict, file: str = "<dict>", directory=Path(".")) -> Lin
             raise err(f"{p}.name", name, "must be a unique name of letters, digits, _ . -")
         names[name] = i
         start = t.get("start_m")
-        if isinstance(start, bool) or not isinstance(start, (int, float)) or not math.isfinite(start):
-            raise err(f"{p}.start_m", start, "required finite number [m]")
+        if not finite_number(start) or abs(start) > MAX_POSITION_M:
+            raise err(f"{p}.start_m", start, f"required finite number [m], within +-{MAX_POSITION_M:g} m")
         if ("file" in t) == ("catenary" in t):
             raise err(p, name, "give exactly one of file = \"...\" or [tension_section.catenary]")
         if "file" in t:
@@ -164,8 +166,8 @@ def line_from_dict(data: dict, file: str = "<dict>", directory=Path(".")) -> Lin
             cat = catenary_from_dict(t["catenary"], f"{file}: {p}.catenary")
         if "n_spans" in t:
             n = t["n_spans"]
-            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-                raise err(f"{p}.n_spans", n, "must be an integer >= 1")
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _RANGES["n_spans"][1]:
+                raise err(f"{p}.n_spans", n, f"must be an integer 1..{_RANGES['n_spans'][1]}")
             cat = replace(cat, section=replace(cat.section, n_spans=n))
             _check_geometry(cat, file)
         sections.append(TensionSection(name, cat, float(start)))
@@ -210,8 +212,7 @@ def _overlaps(raw, sections, names, err):
         for key, sec, first in (("rise_out_mm", ia, na - n), ("rise_in_mm", ib, 0)):
             r = t.get(key)
             if (not isinstance(r, list) or len(r) != n + 1
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                               and math.isfinite(v) and v >= 0 for v in r)):
+                    or not all(finite_number(v) and v >= 0 for v in r)):
                 raise err(f"{p}.{key}", r, f"must be {n + 1} finite heights >= 0 [mm], one per overlap support")
             for k, v in enumerate(r):
                 rises[sec][first + k] += float(v)

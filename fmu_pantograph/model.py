@@ -38,7 +38,7 @@ _REQUIRED = ("m1", "k1", "c1", "m2", "k2", "c2", "F_static")
 #: Plausible physics: upper bounds [SI, km/h], orders of magnitude beyond any pantograph
 #: (docs/robustness.md, "Input limits"); above them a value is refused, not stepped into overflow.
 _MAX = {"m1": 1e4, "m2": 1e4, "m3": 1e4, "k1": 1e9, "k2": 1e9, "k3": 1e9, "c1": 1e7, "c2": 1e7,
-        "c3": 1e7, "F_static": 1e4, "c_aero": 100.0, "speed_kmh": 2000.0}
+        "c3": 1e7, "F_static": 1e4, "c_aero": 1.0, "speed_kmh": 2000.0}
 
 
 class PantographInputError(ValueError):

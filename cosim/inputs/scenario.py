@@ -301,11 +301,20 @@ class _Reader:
             raise self.error(name, value, "must not be empty")
         return value
 
+    def path(self, key: str, value: str, relative_to: Path | None) -> Path:
+        """``value`` as a path (``~`` expanded; relative to ``relative_to`` unless None);
+        an InputError for one the system cannot use (a NUL byte, an unknown ~user, too long)."""
+        try:
+            path = Path(value).expanduser()
+            if relative_to is not None:
+                path = (relative_to / path).resolve()
+            path.exists()                 # raises for a name too long
+            return path
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise self.error(key, value, f"not a usable path: {exc}") from None
+
     def existing_path(self, key: str, value: str) -> str:
-        path = Path(value).expanduser()
-        if not path.is_absolute():
-            path = self.dir / path
-        path = path.resolve()
+        path = self.path(key, value, self.dir)
         if not path.exists():
             raise self.error(key, value, f"file not found: {path}")
         return str(path)
@@ -544,7 +553,7 @@ def _output(r: _Reader, data: dict, abs_path: Path) -> Output:
     t = r.table(data, "output", "", "[output]") or {}
     r.keys(t, _OUTPUT_KEYS, "output.")
     directory = r.string(t, "dir", "output.", f"results/{abs_path.stem}")
-    target = Path(directory).expanduser()
+    target = r.path("output.dir", directory, None)
     if target.exists() and not target.is_dir():
         raise r.error("output.dir", directory, "exists and is not a directory")
     return Output(dir=directory)

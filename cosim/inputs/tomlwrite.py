@@ -8,8 +8,17 @@ import math
 __all__ = ["toml_dumps"]
 
 
+_BARE = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
+
+
+def _toml_string(s: str) -> str:
+    """A TOML basic string: JSON's escapes are TOML's; non-ASCII text stays as it is (a JSON
+    surrogate pair is no TOML escape) and DEL, which JSON leaves, is escaped."""
+    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
 def _toml_key(k: str) -> str:
-    return k if k and all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
+    return k if k and all(c in _BARE for c in k) else _toml_string(k)
 
 
 def _toml_value(v) -> str:
@@ -22,7 +31,7 @@ def _toml_value(v) -> str:
             raise ValueError(f"cannot write the non-finite number {v!r}")
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return _toml_string(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
