@@ -192,7 +192,8 @@ def _overlaps(raw, sections, names, err):
             if key not in _OVERLAP_KEYS:
                 raise err(f"{p}.{key}", t[key], "unknown key (allowed: " + ", ".join(_OVERLAP_KEYS) + ")")
         pair = t.get("sections")
-        if (not isinstance(pair, list) or len(pair) != 2 or not all(n in names for n in pair)
+        if (not isinstance(pair, list) or len(pair) != 2
+                or not all(isinstance(n, str) and n in names for n in pair)
                 or names[pair[1]] != names[pair[0]] + 1):
             raise err(f"{p}.sections", pair, "must name two consecutive tension sections, in line order")
         ia, ib = names[pair[0]], names[pair[1]]

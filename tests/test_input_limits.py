@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 
-from conftest import ROOT, short_catenary_dict, write_toml
+from conftest import ROOT, scenario_toml, short_catenary_dict, write_toml
 from cosim.cli import main
 from cosim.errors import InputError
 from cosim.study.variants import load_study
@@ -17,18 +17,7 @@ from fmu_catenary import CatenaryInputError, load_catenary
 from fmu_catenary.line import load_description
 from fmu_pantograph import PantographInputError, load_pantograph
 
-SCENARIO = """[simulation]
-speed_kmh = 250.0
-duration_s = 1.8
-macro_step_s = 1.0e-3
-[catenary]
-file = "cat.toml"
-[[pantograph]]
-x0_m = 0.0
-[analysis]
-start_m = 60.0
-end_m = 100.0
-"""
+SCENARIO = scenario_toml(duration_s="1.8", start_m="60.0", end_m="100.0")
 
 
 def _one_line(err: str, *words) -> None:
@@ -220,25 +209,20 @@ def test_catenary_values_of_1e308_are_bad_input(tmp_path, table, key):
     _one_line(str(exc.value), str(tmp_path / "cat.toml"), f"{table}.{key} = 1e+308")
 
 
-@pytest.mark.parametrize("where, text", [
-    ("[[pantograph]][1].params.m1", "[pantograph.params]\nm1 = 1e308\n"),
-    ("[[pantograph]][1].params.c1", "[pantograph.params]\nc1 = 1e308\n"),
-    ("[[pantograph]][1].params.F_static", "[pantograph.params]\nF_static = 1e308\n"),
-    ("[[pantograph]][1].params.c_aero", "[pantograph.params]\nc_aero = 1e308\n"),
-    ("[[pantograph]][1].params.contact_stiffness", "[pantograph.params]\ncontact_stiffness = 1e308\n"),
-])
-def test_pantograph_values_of_1e308_are_exit_2_before_the_run(tmp_path, capsys, where, text):
+@pytest.mark.parametrize("key", ["m1", "c1", "F_static", "c_aero", "contact_stiffness"])
+def test_pantograph_values_of_1e308_are_exit_2_before_the_run(tmp_path, capsys, key):
     write_toml(tmp_path / "cat.toml", short_catenary_dict())
-    (tmp_path / "s.toml").write_text(SCENARIO + text)
+    (tmp_path / "s.toml").write_text(SCENARIO.replace("F_static = 120.0", f"{key} = 1e308"))
     assert main(["run", str(tmp_path / "s.toml"), "--monolithic", "--no-plot",
                  "--out", str(tmp_path / "out")]) == 2
-    _one_line(capsys.readouterr().err, str(tmp_path / "s.toml"), where, "1e+308")
+    _one_line(capsys.readouterr().err, str(tmp_path / "s.toml"), f"[[pantograph]][1].params.{key}",
+              "1e+308")
     assert not (tmp_path / "out").exists()
 
 
 def test_cutoff_of_1e308_is_exit_2(tmp_path, capsys):
     write_toml(tmp_path / "cat.toml", short_catenary_dict())
-    (tmp_path / "s.toml").write_text(SCENARIO.replace("[catenary]", "f_cutoff_hz = 1e308\n[catenary]"))
+    (tmp_path / "s.toml").write_text(SCENARIO.replace("f_cutoff_hz = 20.0", "f_cutoff_hz = 1e308"))
     assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out")]) == 2
     _one_line(capsys.readouterr().err, str(tmp_path / "s.toml"), "simulation.f_cutoff_hz = 1e+308")
 
