@@ -18,7 +18,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT, short_catenary_dict, write_toml
@@ -33,7 +33,7 @@ from fmu_pantograph import PantographInputError, PantographParams, load_pantogra
 
 _COMMON = dict(database=None, suppress_health_check=[HealthCheck.too_slow,
                                                      HealthCheck.data_too_large])
-settings.register_profile("modalcat", max_examples=40, derandomize=True, **_COMMON)
+settings.register_profile("modalcat", max_examples=100, derandomize=True, **_COMMON)
 settings.register_profile("modalcat-slow", max_examples=600, **_COMMON)
 _PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "modalcat")
 _BASE = settings.get_profile(_PROFILE if _PROFILE.startswith("modalcat") else "modalcat")
@@ -53,7 +53,9 @@ _NAN, _INF, _NINF, _DATE = "@@nan@@", "@@inf@@", "@@-inf@@", "@@date@@"
 _LITERALS = {f'"{_NAN}"': "nan", f'"{_INF}"': "inf", f'"{_NINF}"': "-inf",
              f'"{_DATE}"': "1979-05-27T07:32:00Z"}
 
+_plausible = st.one_of(st.floats(0.0, 1e3), st.integers(0, 100))    # most edits stay readable
 scalars = st.one_of(
+    _plausible, _plausible, _plausible,
     st.booleans(),
     st.integers(-5, 5), st.integers(-2**70, 2**70),
     st.sampled_from([10**400, -10**400, 0, 1, 2**63]),
@@ -64,8 +66,13 @@ scalars = st.one_of(
     st.sampled_from(["builtin", "", "grid", "one-at-a-time", "jacobi", "catenary", "~nobody/x",
                      "/dev/zero", "a\x00b", "x" * 5000, "EN 50318:2002", "TSI ENE AC"]),
 )
-values = st.recursive(scalars, lambda c: st.lists(c, max_size=4)
-                      | st.dictionaries(st.text(max_size=6), c, max_size=3), max_leaves=8)
+
+
+def _containers(children):
+    return st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=3)
+
+
+values = st.recursive(scalars, _containers, max_leaves=8)
 
 
 def _keys(vocabulary):
@@ -82,11 +89,18 @@ def _paths(doc, prefix=()):
 
 
 def mutate(data, doc, vocabulary, n_max=3):
-    """``doc`` with 1..n_max random edits: a value replaced, a key removed, a key added."""
+    """``doc`` with 1..n_max random edits: a number changed, a value replaced (any type, at any
+    depth), a key removed, a key added."""
     doc = copy.deepcopy(doc)
     for _ in range(data.draw(st.integers(1, n_max), label="edits")):
         places = list(_paths(doc))
-        action = data.draw(st.sampled_from(["set", "set", "del", "add"]), label="action")
+        action = data.draw(st.sampled_from(["tweak", "tweak", "set", "set", "del", "add"]),
+                           label="action")
+        leaves = [(c, k) for c, k in places if not isinstance(c[k], (dict, list))]
+        if action == "tweak" and leaves:       # a number changed, the document kept readable
+            container, key = data.draw(st.sampled_from(leaves), label="leaf")
+            container[key] = data.draw(_plausible, label="number")
+            continue
         if not places:
             action = "add"
         if action == "add":
@@ -122,12 +136,15 @@ def outcome(read, bad, path: Path, folder: Path):
     """``read(path)``, or None after checking the error is ``bad`` with one line naming a file
     of ``folder`` first."""
     try:
-        return read(path)
+        result = read(path)
     except bad as exc:
         msg = str(exc)
         assert "\n" not in msg and "Traceback" not in msg, msg
         assert msg.startswith(str(folder)), msg
+        event("refused")                # --hypothesis-show-statistics: how many of each
         return None
+    event("accepted")
+    return result
 
 
 # --------------------------------------------------------------------------- documents
@@ -250,12 +267,17 @@ def test_raw_text_and_bytes(name, doc, keys, read, bad, result, data):
 
 _toml_scalars = st.one_of(st.booleans(), st.integers(-2**63, 2**63 - 1),
                           st.floats(allow_nan=False, allow_infinity=False), st.text(max_size=10))
-_toml_docs = st.recursive(
-    st.dictionaries(st.text(max_size=6), _toml_scalars, max_size=4),
-    lambda c: st.dictionaries(st.text(max_size=6),
-                              st.one_of(_toml_scalars, c, st.lists(c, max_size=3),
-                                        st.lists(_toml_scalars, max_size=3)), max_size=4),
-    max_leaves=12)
+
+
+def _tables(tables):
+    """Tables holding scalars, tables, arrays of tables and arrays of scalars."""
+    items = st.one_of(_toml_scalars, tables, st.lists(tables, max_size=3),
+                      st.lists(_toml_scalars, max_size=3))
+    return st.dictionaries(st.text(max_size=6), items, max_size=4)
+
+
+_toml_docs = st.recursive(st.dictionaries(st.text(max_size=6), _toml_scalars, max_size=4),
+                          _tables, max_leaves=12)
 
 
 @fuzz(1.0)
