@@ -17,10 +17,15 @@ COMPRESSION_MODES = ("buckling", "none", "linear")
 
 
 class CatenaryInputError(ValueError):
-    """Bad catenary input; the message is one line naming file, key and value."""
+    """Bad catenary input; the message is one line naming file, key and value (any whitespace
+    run in it, a newline in a key or a file name too, is written as one space)."""
+
+    def __init__(self, message=""):
+        super().__init__(" ".join(str(message).split()))
 
     @classmethod
     def at(cls, file, key, value, reason):
+        key = key if key.isprintable() else repr(key)      # a key holding a newline, ...
         return cls(f"{file}: {key} = {value!r}: {reason}")
 
 

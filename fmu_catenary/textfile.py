@@ -5,7 +5,7 @@ data file through here. A data file is read only if it is a regular file of at m
 :data:`MAX_TEXT_BYTES`; at most that many bytes (+1) are ever read, so a device (``/dev/zero``),
 a FIFO, a directory or a huge file is refused at once, without reading it. A TOML document
 nested deeper than :data:`MAX_TOML_DEPTH` (arrays, tables) is refused too: ModalCat's files
-nest at most 5 levels, and deeper ones exhaust tomllib's recursion.
+nest at most 6 levels, and deeper ones exhaust tomllib's recursion.
 
 Errors are raised as ``error(message)`` with a one-line ``message`` "FILE: reason", so each
 reader raises its own documented error class.

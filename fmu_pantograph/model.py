@@ -42,7 +42,11 @@ _MAX = {"m1": 1e4, "m2": 1e4, "m3": 1e4, "k1": 1e9, "k2": 1e9, "k3": 1e9, "c1": 
 
 
 class PantographInputError(ValueError):
-    """Bad pantograph description; one-line message naming file (if any), key and value."""
+    """Bad pantograph description; one-line message naming file (if any), key and value (any
+    whitespace run in it written as one space)."""
+
+    def __init__(self, message=""):
+        super().__init__(" ".join(str(message).split()))
 
 
 def _err(source: str, key: str, value, reason: str) -> PantographInputError:

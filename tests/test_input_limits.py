@@ -250,3 +250,27 @@ def test_integers_beyond_the_float_range_are_bad_input(tmp_path):
     f = _base(tmp_path, f'[[vary]]\nkey = "simulation.speed_kmh"\nstart = -{huge}\nstop = {huge}\nstep = 1\n')
     with pytest.raises(InputError, match=r"vary\[1\]\.start"):
         load_study(f, out_dir=tmp_path / "out")
+
+
+# --------------------------------------------------------------------------- found by the fuzz tests
+
+def test_a_key_holding_a_newline_is_still_one_line(tmp_path):
+    """Found by tests/test_fuzz_readers.py: an unknown key "\\n" wrote a two-line message."""
+    from cosim.inputs.scenario import load_scenario
+    cat = tmp_path / "c.toml"
+    write_toml(cat, short_catenary_dict())
+    cat.write_text(cat.read_text().replace("[section]\n", '[section]\n"a\\nb" = 1\n'))
+    line = tmp_path / "line.toml"
+    line.write_text('[[tension_section]]\nfile = "builtin"\nstart_m = 0.0\n"\\n" = 1\n')
+    pant = tmp_path / "p.toml"
+    pant.write_text('[pantograph]\n"k\\n1" = 1\n')
+    scen = tmp_path / "s.toml"
+    scen.write_text(SCENARIO.replace("[simulation]\n", '[simulation]\n"\\n" = 1\n'))
+    for read, bad, path in ((load_catenary, CatenaryInputError, cat),
+                            (load_description, CatenaryInputError, line),
+                            (load_pantograph, PantographInputError, pant),
+                            (load_scenario, InputError, scen),
+                            (load_study, InputError, _base(tmp_path, '"\\n" = 1\n'))):
+        with pytest.raises(bad) as exc:
+            read(path)
+        _one_line(str(exc.value), str(path), "unknown key")
