@@ -39,7 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .description import (_RANGES, Catenary, CatenaryInputError, _check_geometry, catenary_from_dict,
+from .contract import DEFAULT_CONTACT_STIFFNESS, DEFAULT_F_CUTOFF_HZ
+from .description import (_RANGES, Catenary, CatenaryInputError, catenary_from_dict, check_geometry,
                           finite_number, load_catenary)
 from .model import CatenaryModel
 from .resources import check as check_resources
@@ -169,7 +170,7 @@ def line_from_dict(data: dict, file: str = "<dict>", directory=Path(".")) -> Lin
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _RANGES["n_spans"][1]:
                 raise err(f"{p}.n_spans", n, f"must be an integer 1..{_RANGES['n_spans'][1]}")
             cat = replace(cat, section=replace(cat.section, n_spans=n))
-            _check_geometry(cat, file)
+            check_geometry(cat, file)
         sections.append(TensionSection(name, cat, float(start)))
     for a, b in zip(sections, sections[1:]):
         if not b.start_m > a.start_m:
@@ -235,7 +236,7 @@ def _with_rise(cat: Catenary, rise) -> Catenary:
     base = s.support_rise_mm or (0.0,) * (s.n_spans + 1)
     section = replace(s, support_rise_mm=tuple(a + b for a, b in zip(base, rise)))
     out = replace(cat, section=section)
-    _check_geometry(out, cat.source)
+    check_geometry(out, cat.source)
     return out
 
 
@@ -312,15 +313,14 @@ class LineModel:
     section at every step (tests/test_line.py).
     """
 
-    def __init__(self, line: Line, f_cutoff_hz: float = 60.0, n_pantographs: int = 1,
-                 k_split: float = 50e3, t_left_s: float = 0.5):
+    def __init__(self, line: Line, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1,
+                 k_split: float = DEFAULT_CONTACT_STIFFNESS, t_left_s: float = 0.5):
         self.line = line
         check_resources([s.catenary for s in line.sections], f_cutoff_hz, n_pantographs,
                         where=f"{line.source}: f_cutoff_hz = {f_cutoff_hz!r}")   # all at once
         self.sections = [CatenaryModel(s.catenary, f_cutoff_hz, n_pantographs) for s in line.sections]
         self.n_pantographs, self.k_split, self.t_left_s = n_pantographs, float(k_split), float(t_left_s)
         self.start = np.array([s.start_m for s in line.sections])
-        ns = len(self.sections)
         # reach of each wire along the line: first to last support, and the extra spans at the
         # two line ends (an overlap end's wire goes up to its anchor: not reachable)
         self.reach = np.array([[s.start_m, s.end_m] for s in line.sections])
@@ -608,7 +608,7 @@ class LineModel:
         self.F_wire = np.array(state["F_wire"], dtype=float).reshape(-1, 2)
 
 
-def build_model(desc, f_cutoff_hz: float = 60.0, n_pantographs: int = 1, **line_options):
+def build_model(desc, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1, **line_options):
     """CatenaryModel for a catenary, LineModel for a line (``line_options``: LineModel's)."""
     if isinstance(desc, Line):
         return LineModel(desc, f_cutoff_hz, n_pantographs, **line_options)

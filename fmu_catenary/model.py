@@ -47,6 +47,7 @@ import numpy as np
 import scipy.linalg
 
 from . import setup_cache, threads
+from .contract import DEFAULT_F_CUTOFF_HZ
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
 from .resources import check as check_resources
@@ -431,7 +432,7 @@ class CatenaryModel:
     fraction)`` receives the stages of a set-up that is computed (default: lines on a terminal
     when it takes more than about 2 s)."""
 
-    def __init__(self, cat: Catenary, f_cutoff_hz: float = 60.0, n_pantographs: int = 1, *,
+    def __init__(self, cat: Catenary, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1, *,
                  progress=None):
         if not (isinstance(n_pantographs, int) and 1 <= n_pantographs <= 4):
             raise CatenaryInputError(f"n_pantographs = {n_pantographs!r}: must be an integer 1-4")
@@ -739,14 +740,6 @@ class CatenaryModel:
         r = np.dot(Q, self._X[:2].T)            # (n_p + n_arms, 2): displacements, rates
         n_p = len(P)
         return r[:n_p, 0] + ws, r[:n_p, 1], r[n_p:, 0]
-
-    def dropper_forces(self):
-        """Tension in every dropper [N] (positive = tension)."""
-        e = self.B_drop @ self._X[0]
-        T = self.T0 + self.cat.droppers.stiffness_N_per_m * e
-        if np.any(self.c_drop):
-            T = T + self.c_drop * (self.B_drop @ self._X[1])
-        return T + self.g_slack
 
     @property
     def n_slack(self) -> int:

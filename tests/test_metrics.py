@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cosim.assess.standards import ACCEPTANCE, acceptance_rows, evaluate_acceptance
+from cosim.assess.standards import acceptance_rows, evaluate_acceptance
 from cosim.assess.figures import FIGURES, contact_figures, lowpass_filter, uplift_max_mm
 from cosim.assess.tables import format_table
 from cosim.output.files import write_metrics_json, write_timeseries_csv
-from cosim.output.report import write_report_png
+from cosim.output.report import ReportSheet, write_report_png
 
 FS = 1000.0                      # 1 kHz sampling
 V = 250 / 3.6                    # m/s
@@ -156,18 +156,10 @@ def test_uplift_max_mm():
 
 # ----------------------------------------------------------------------------- acceptance
 
-def test_acceptance_table_has_eight_ranges_per_speed():
-    for speed in (250, 300):
-        r = ACCEPTANCE["EN 50318:2002"][speed]
-        assert tuple(r) == FIGURES
-        assert r["loss_of_contact_pct"] == (0.0, 0.0)
-        assert all(lo <= hi for lo, hi in r.values())
-
-
 def test_catana_250_all_pass():
     rows = acceptance_rows(CATANA_250, "EN 50318:2002", 250)
     assert [r["figure"] for r in rows] == list(FIGURES)
-    assert all(set(r) == {"figure", "value", "low", "high", "passed"} for r in rows)
+    assert all(set(r) >= {"figure", "value", "low", "high", "passed"} for r in rows)
     assert all(r["passed"] for r in rows)
     acc = evaluate_acceptance(CATANA_250, "EN 50318:2002", 250.0)
     assert acc["passed"] is True and acc["speed_kmh"] == 250
@@ -184,7 +176,7 @@ def test_catana_300_six_of_eight_pass():
 def test_acceptance_errors_name_standard_and_speed():
     with pytest.raises(ValueError, match="EN 50367"):
         acceptance_rows(CATANA_250, "EN 50367", 250)
-    with pytest.raises(ValueError, match="270"):
+    with pytest.raises(ValueError, match="270.*only at 250 and 300"):
         acceptance_rows(CATANA_250, "EN 50318:2002", 270)
     with pytest.raises(ValueError, match="std_N"):
         acceptance_rows({k: v for k, v in CATANA_250.items() if k != "std_N"},
@@ -205,9 +197,10 @@ def test_format_table():
     body = lines[3:11]
     assert len(body) == 8
     assert sum(" FAIL " in ln for ln in body) == 2 and sum(" OK " in ln for ln in body) == 6
+    assert "XFAIL" not in text          # no documented deviation at 300 km/h
     assert all(" FAIL " in ln for ln in body if ln.startswith(("standard", "actual minimum")))
     assert "30.41" in text and "32.00 .. 40.00" in text
-    assert "FAILED (6/8" in text
+    assert "FAILED (6/8" in text and "--strict" not in text
     plain = format_table(CATANA_250)            # single mapping, no ranges
     assert "118.48" in plain and "FAIL" not in plain and "OK" not in plain
 
@@ -229,10 +222,11 @@ def test_metrics_json_roundtrip(tmp_path):
     assert set(doc) == {"pantographs", "acceptance", "run"}
     assert set(doc["pantographs"][0]) == {"name", *FIGURES}
     assert doc["pantographs"][0]["std_N"] == 27.26
-    assert set(doc["acceptance"]) == {"standard", "speed_kmh", "passed", "rows"}
+    assert set(doc["acceptance"]) >= {"standard", "speed_kmh", "passed", "rows"}   # extended
+    assert doc["acceptance"]["verdict"] == "passed"
     assert doc["acceptance"]["standard"] == "EN 50318:2002"
     assert doc["acceptance"]["speed_kmh"] == 250 and doc["acceptance"]["passed"] is True
-    assert all(set(r) == {"figure", "value", "low", "high", "passed"}
+    assert all(set(r) >= {"figure", "value", "low", "high", "passed"}
                for r in doc["acceptance"]["rows"])
     assert doc["run"] == RUN
     assert os.listdir(tmp_path) == ["metrics.json"]   # no temp file left behind
@@ -276,13 +270,13 @@ def test_report_png(tmp_path):
     acc = evaluate_acceptance(figs, "EN 50318:2002", 250)
     uplift = 0.02 * np.exp(-((X[:, None] - np.array([240.0, 300.0])) / 20.0) ** 2)
     path = tmp_path / "report.png"
-    write_report_png(path, [{"name": "pantograph 1", "x_m": X, "F_N": F,
-                             "F_filtered_N": lowpass_filter(T, F), "w_m": 0.0005 * np.sin(X / 9.5),
-                             "figures": figs}],
-                     support_x=np.arange(0, 700, 60.0),
-                     dropper_x=np.concatenate([s + np.array([4, 10.5, 17, 23.5, 30, 36.5, 43,
-                                                             49.5, 56]) for s in range(0, 660, 60)]),
-                     window_m=(START, END), uplift_m=uplift, acceptance=acc, title="test")
+    write_report_png(path, ReportSheet(
+        [{"name": "pantograph 1", "x_m": X, "F_N": F, "F_filtered_N": lowpass_filter(T, F),
+          "w_m": 0.0005 * np.sin(X / 9.5), "figures": figs}],
+        support_x=np.arange(0, 700, 60.0),
+        dropper_x=np.concatenate([s + np.array([4, 10.5, 17, 23.5, 30, 36.5, 43, 49.5, 56])
+                                  for s in range(0, 660, 60)]),
+        window_m=(START, END), uplift_m=uplift, acceptance=acc, title="test"))
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(data) > 1000

@@ -60,8 +60,7 @@ from cosim.errors import InputError
 from cosim.engine.fmu_slave import FmuError
 from cosim.engine.computed import Expr
 
-__all__ = ["SlaveLike", "Observer", "Expr", "Function", "ContactLaw", "Position", "contact_force",
-           "Recorder", "Master", "ORDERINGS"]
+__all__ = ["SlaveLike", "Master", "ORDERINGS"]
 
 ORDERINGS = ("jacobi", "gauss-seidel")
 
@@ -89,10 +88,6 @@ class SlaveLike(Protocol):
     def terminate(self) -> None: ...
 
 
-# --------------------------------------------------------------------------- computed inputs
-
-
-# --------------------------------------------------------------------------- observers
 
 
 # --------------------------------------------------------------------------- algorithm
@@ -301,7 +296,9 @@ class Master:
         for obs in self.observers:
             obs.attach(self)
 
-    def _index_of(self, slave: str, var: str) -> int:
+    def index_of(self, slave: str, var: str) -> int:
+        """Index of slave.var in the array of values the master reads (ValueError if it does not
+        read it)."""
         try:
             return self._yindex[(slave, var)]
         except KeyError:
@@ -321,7 +318,7 @@ class Master:
 
     def value(self, slave: str, var: str) -> float:
         """Current value of a variable the master reads (after the last step / exit of init)."""
-        return float(self._values[self._index_of(slave, var)])
+        return float(self._values[self.index_of(slave, var)])
 
     # ------------------------------------------------------------------- helpers (loop)
     def _fill_inputs(self, p: _Plan, t: float, init: Mapping | None = None) -> None:

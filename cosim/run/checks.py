@@ -20,6 +20,26 @@ from cosim.process import tempdirs
 from cosim.errors import InputError
 from cosim.run.results import n_steps_for
 from cosim.inputs.scenario import check_against_catenary
+from cosim.run.monolithic import builtin_pantograph
+
+
+def _check_pythonfmu_resources(file: str, k: int, fmu: str) -> None:
+    """InputError if pantograph k's FMU is a pythonfmu FMU whose resources lack the slave
+    module: loading it would crash the process (cosim.engine.fmu_slave)."""
+    import zipfile
+
+    from cosim.engine.fmu_slave import pythonfmu_resources_problem
+    from cosim.inputs.scenario import BUILTIN
+    if fmu == BUILTIN:
+        return
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            md = z.read("modelDescription.xml") if "modelDescription.xml" in z.namelist() else b""
+            problem = pythonfmu_resources_problem(z) if b'generationTool="PythonFMU' in md else None
+    except (OSError, zipfile.BadZipFile):
+        return                      # not readable as an FMU: FmuSlave says so when it loads
+    if problem is not None:
+        raise InputError.at(file, f"[[pantograph]][{k}].fmu", reason=f"{fmu}: {problem}")
 
 
 def check_scenario(scenario):
@@ -33,8 +53,8 @@ def check_scenario(scenario):
     start, end, wave_speed = extent(cat)
     check_against_catenary(scenario, wave_speed_mps=wave_speed,
                            section_start_m=start, section_end_m=end)
-    from cosim.run.monolithic import builtin_pantograph
     for k, p in enumerate(scenario.pantographs, start=1):
+        _check_pythonfmu_resources(file, k, p.fmu)
         if p.mapping is None:
             try:
                 builtin_pantograph(p.params, scenario.simulation.speed_kmh)
@@ -54,17 +74,19 @@ def check_scenario(scenario):
 
 
 def check_output(out_dir, file, key):
-    """Before the run: ``out_dir`` must be a directory or creatable, in a writable directory.
-    Creates its parents, removes the leftovers of dead runs beside it (tempdirs.repair_dir) and
-    returns the absolute path.  Raises InputError "FILE: KEY = VALUE: reason"."""
-    out = Path(os.path.abspath(Path(out_dir).expanduser()))
+    """Before the run: ``out_dir`` must be a directory or creatable, in a writable directory
+    (a mount point: writable itself).  Creates its parents, removes the leftovers of dead runs
+    beside it (tempdirs.repair_dir) and returns the absolute path, symbolic links resolved (the
+    results replace the directory, never the user's link).  Raises InputError "FILE: KEY =
+    VALUE: reason"."""
+    out = Path(os.path.realpath(Path(out_dir).expanduser()))
 
     def bad(reason):
         return InputError.at(file, key, str(out_dir), reason)
 
     if os.path.lexists(out) and not out.is_dir():
         raise bad("exists and is not a directory")
-    up = out.parent
+    up = out if out.is_dir() and tempdirs.is_mount(out) else out.parent
     while not os.path.lexists(up):
         up = up.parent
     if not up.is_dir():
@@ -78,3 +100,41 @@ def check_output(out_dir, file, key):
     return out
 
 
+
+
+def check_animation(scenario, cat) -> None:
+    """Before the run: ``--animate`` draws the frames of a monolithic run of one catenary
+    (cosim.output.animation), so a line of tension sections or a pantograph FMU is an
+    InputError naming it."""
+    file = str(scenario.path)
+    if isinstance(cat, Line):
+        raise InputError.at(file, "catenary.file", str(scenario.catenary_file),
+                            "--animate draws one catenary section; this is a line of "
+                            f"{len(cat.sections)} tension sections (run without --animate)")
+    for k, p in enumerate(scenario.pantographs, start=1):
+        if not p.is_builtin:
+            raise InputError.at(file, f"[[pantograph]][{k}].fmu", p.fmu,
+                                f"pantograph {p.name!r}: --animate draws a monolithic run, "
+                                "which steps only the built-in pantograph, not an FMU (run "
+                                "without --animate)")
+
+
+#: exit status of a run that ran to its end but lost contact on most of the analysis window
+LOST_CONTACT_EXIT = 4
+#: more than this share of the window's samples without contact is no result [%]
+MAX_LOSS_OF_CONTACT_PCT = 50.0
+
+
+def lost_contact(figures, scenario) -> str | None:
+    """After the run: None, or one line saying which pantograph lost contact on more than
+    MAX_LOSS_OF_CONTACT_PCT of the analysis window (a pantograph that mostly flies is a wrong
+    model or parameter, not a result to report as normal)."""
+    a = scenario.analysis
+    for fig in figures:
+        loss = fig["loss_of_contact_pct"]
+        if loss > MAX_LOSS_OF_CONTACT_PCT:
+            return (f"{scenario.path}: pantograph {fig['name']!r} lost contact on {loss:.0f} % of "
+                    f"the analysis window {a.start_m:g}-{a.end_m:g} m (mean contact force "
+                    f"{fig['mean_N']:.1f} N): not a plausible result (more than "
+                    f"{MAX_LOSS_OF_CONTACT_PCT:g} %); check the pantograph's parameters")
+    return None

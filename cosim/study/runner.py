@@ -44,25 +44,41 @@ docs/studies.md).
 """
 from __future__ import annotations
 
+import atexit
 import csv
 import hashlib
 import io
 import json
+import logging
+import multiprocessing
 import os
+import shutil
 import sys
 import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from multiprocessing import forkserver
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from fmu_catenary import setup_cache
 
 from cosim.errors import InputError
 from cosim.assess.figures import FIGURES
-from cosim.inputs.tomlwrite import toml_dumps
+from cosim.assess.tables import failed_criteria, verdict_cell
 from cosim.study.variants import Study
 from cosim.process.files import atomic_write_text
+from cosim.engine.fmu_slave import cleanup_extracted
+from cosim.process import tempdirs
+from cosim.assess.evaluate import evaluate
+from cosim.inputs.scenario import load_scenario
+from cosim.run.checks import check_scenario
+from cosim.run.cosimulation import run_scenario_cosim
+from cosim.run.monolithic import run_monolithic
 
-__all__ = ["Study", "Variant", "load_study", "run_study", "run_variant", "toml_dumps",
-           "format_summary", "start_fork_server"]
+__all__ = ["run_study", "run_variant", "format_summary", "start_fork_server"]
 
 
 # --------------------------------------------------------------------------- study files
@@ -83,10 +99,6 @@ def _init_worker() -> None:
     catenary's shape-table blocks shared by the variants of one catenary, and a directory of
     its own, removed at exit (or at the teardown of a forked worker: _worker_cleanup_plugin)."""
     if not _WORKER_DIR:
-        import atexit
-        from threadpoolctl import threadpool_limits
-        from fmu_catenary import setup_cache
-        from cosim.process import tempdirs
         threadpool_limits(1)
         setup_cache.share_tables(WORKER_TABLES_MB)
         _WORKER_DIR.append(tempdirs.make_dir(tempfile.gettempdir(), WORKER_PREFIX))
@@ -95,8 +107,6 @@ def _init_worker() -> None:
 
 def _cleanup_worker() -> None:
     """Remove what a worker process wrote in $TMPDIR (its directory, the FMUs it unpacked)."""
-    import shutil
-    from cosim.engine.fmu_slave import cleanup_extracted
     cleanup_extracted()
     while _WORKER_DIR:
         shutil.rmtree(_WORKER_DIR.pop(), ignore_errors=True)
@@ -114,9 +124,6 @@ def run_variant(spec: dict) -> dict:
     t0 = time.perf_counter()
     _init_worker()
     try:
-        from cosim.run.checks import check_scenario
-        from cosim.assess.evaluate import evaluate
-        from cosim.inputs.scenario import load_scenario
         # variants with the same catenary share one catenary file in this process, so a
         # catenary set-up cache keyed on the file finds it again
         cat_text = spec["catenary_toml"]
@@ -128,10 +135,8 @@ def run_variant(spec: dict) -> dict:
         scenario = load_scenario(d / f"{spec['id']}.toml")
         check_scenario(scenario)
         if spec["monolithic"]:
-            from cosim.run.monolithic import run_monolithic
             result = run_monolithic(scenario)
         else:
-            from cosim.run.cosimulation import run_scenario_cosim
             result = run_scenario_cosim(scenario)
         figures, acceptance = evaluate(result, scenario)
         run = {k: v for k, v in result.run.items() if isinstance(v, (int, float, str))}
@@ -205,7 +210,6 @@ class _QuietClientLog:
     off the terminal until restore()."""
 
     def __init__(self):
-        import logging
         self._log = logging.getLogger("distributed.client")
         self._level = self._log.level
         self._log.setLevel(logging.CRITICAL)
@@ -221,8 +225,6 @@ def start_fork_server() -> bool:
     It imports in the background: call it early (``modalcat study`` does, before reading the
     study); the LocalCluster of run_study calls it anyway.  False where the platform has no
     fork server (the workers are then spawned)."""
-    import multiprocessing
-    from multiprocessing import forkserver
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return False
     multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
@@ -243,7 +245,7 @@ LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.work-stealing": False,
 def _worker_cleanup_plugin():
     """A Dask WorkerPlugin whose teardown is _cleanup_worker: a forked worker process ends with
     os._exit, which runs no atexit handler."""
-    from distributed import WorkerPlugin
+    from distributed import WorkerPlugin   # here: dask/distributed take ~1.4 s to import
 
     class Cleanup(WorkerPlugin):
         name = "modalcat-cleanup"
@@ -256,8 +258,8 @@ def _worker_cleanup_plugin():
 def _client(scheduler: str | None, n_workers: int | None):
     """(dask client, cluster or None): the given scheduler, or a LocalCluster with one
     single-threaded worker process per core, forked from the fork server (start_fork_server)."""
-    import dask
-    from distributed import Client, LocalCluster
+    import dask                   # here: dask/distributed take ~1.4 s to import, and only a
+    from distributed import Client, LocalCluster   # study run needs them
     if scheduler:
         try:
             return Client(scheduler, timeout=30), None
@@ -305,7 +307,7 @@ def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | No
     to use instead (left open).  The variants are submitted the longest first (most macro
     steps), so that the workers finish together.  ``progress(done, failed)`` is called as
     variants finish.  Returns the study.json document."""
-    from distributed import as_completed
+    from distributed import as_completed   # here: dask/distributed take ~1.4 s to import
     results = _finished(study) if study.out_dir.is_dir() else {}
     todo = [v for v in study.variants if v.id not in results]
     failed, lost = 0, None
@@ -403,7 +405,6 @@ def _document(study: Study, results: dict, wall_s: float) -> dict:
 
 
 def _percentiles(vals: list) -> dict:
-    import numpy as np
     a = np.asarray(vals, dtype=float)
     return {"P5": float(np.percentile(a, 5)), "P50": float(np.percentile(a, 50)),
             "P95": float(np.percentile(a, 95)), "min": float(a.min()), "max": float(a.max())}
@@ -428,7 +429,8 @@ def csv_rows(study: Study, doc: dict) -> tuple[list, list]:
         for c in _pass_columns(r["acceptance"]):
             if c not in pass_cols:
                 pass_cols.append(c)
-    header = ["id", *study.keys, "sample", "seed", "status", "error", *fig_cols, *pass_cols, "wall_s"]
+    header = ["id", *study.keys, "sample", "seed", "status", "error", *fig_cols, *pass_cols, "wall_s",
+              "verdict", "failed"]
     out = []
     for r in doc["variants"]:
         row = {"id": r["id"], "sample": r["sample"], "seed": r["seed"], "status": r["status"],
@@ -439,6 +441,9 @@ def csv_rows(study: Study, doc: dict) -> tuple[list, list]:
                 for f in FIGURES:
                     row[f if len(names) == 1 else f"{p['name']}.{f}"] = p[f]
         row.update(_pass_columns(r["acceptance"]))
+        if r["acceptance"]:
+            row["verdict"] = r["acceptance"].get("verdict")
+            row["failed"] = " ".join(failed_criteria(r["acceptance"]))
         out.append(["" if row.get(c) is None else row[c] for c in header])
     return header, out
 
@@ -451,7 +456,7 @@ def _write_results(study: Study, doc: dict, plot: bool = True) -> None:
     w.writerows(rows)
     atomic_write_text(study.out_dir / "study.csv", buf.getvalue())
     atomic_write_text(study.out_dir / "study.json", json.dumps(doc, indent=1) + "\n")
-    if plot:
+    if plot:       # here: study_plot imports matplotlib (~0.8 s)
         from cosim.output.study_plot import write_study_png
         write_study_png(study.out_dir / "study.png", study, doc)
 
@@ -473,8 +478,7 @@ def format_summary(study: Study, doc: dict) -> str:
         if r["figures"]:
             f = r["figures"][0]
             line += "".join(f" {f[k]:8.2f}" for k, _ in cols)
-            acc = r["acceptance"]
-            line += "  " + ("-" if acc is None else ("PASS" if acc["passed"] else "FAIL"))
+            line += "  " + verdict_cell(r["acceptance"])
         else:
             line += f"  {r['status']}: {r['error']}"
         lines.append(line)
@@ -482,8 +486,20 @@ def format_summary(study: Study, doc: dict) -> str:
         lines.append(f"... {len(doc['variants']) - len(show)} more in study.csv")
     s = doc["summary"]
     lines.append("-" * len(head))
+    n_xfail = sum(1 for r in doc["variants"] if r["acceptance"]
+                  and r["acceptance"].get("verdict") == "expected deviations only")
     lines.append(f"{s['ok']} done, {s['failed']} failed"
-                 + (f", {s['passed']} of {s['ok']} pass {study.standard}" if study.standard else ""))
+                 + (f", {s['passed']} of {s['ok']} pass {study.standard}" if study.standard else "")
+                 + (f" ({n_xfail} more miss only documented, expected deviations: XFAIL)"
+                    if n_xfail else ""))
+    if any(r["acceptance"] for r in doc["variants"]):
+        lines.append("FAIL / XFAIL name the criteria outside their limits (study.csv: failed)")
+    held = {f"{k} = {v:g}" for r in doc["variants"] if r["acceptance"]
+            for k, v in r["acceptance"].get("parameters", {}).items()
+            if any(row.get("placeholder") for row in r["acceptance"]["rows"])}
+    if held:
+        lines.append("limits from placeholder values, not the line's: " + ", ".join(sorted(held))
+                     + " (give the line's value in [acceptance])")
     return "\n".join(lines)
 
 

@@ -28,10 +28,8 @@ A study file (TOML; paths relative to it; unknown keys are an error)::
     [output]
     dir = "results/NAME"     # default results/<study file stem>, relative to the working dir
 
-Keys: ``simulation.*``, ``analysis.*``, ``acceptance.*`` as in a scenario;
-``pantograph.params.X`` / ``pantograph.x0_m`` (every pantograph) or ``pantograph.N.params.X``
-(the N-th, from 1); ``catenary.TABLE.KEY`` edits the catenary description (the base scenario's
-file, or the built-in one), e.g. ``catenary.contact_wire.tension_N``.  The height errors go to
+Keys: the dotted keys of :mod:`cosim.inputs.overrides` (``simulation.speed_kmh``,
+``pantograph.N.params.X``, ``catenary.TABLE.KEY``, ...).  The height errors go to
 the catenary's ``droppers.height_offsets_m`` (the dead-load initialisation then finds the dropper
 lengths that give that profile).
 
@@ -53,9 +51,10 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmu_catenary.textfile import read_text, read_toml
+from fmu_catenary.textfile import read_text
 
 from cosim.errors import InputError
+from cosim.inputs.overrides import base_tables, read_toml, set_path
 from cosim.inputs.tomlwrite import toml_dumps
 
 
@@ -280,59 +279,18 @@ def _resolve(file: str, key: str, folder: Path, value: str) -> Path:
 
 
 def _base(file: str, path: Path, st: dict, data: dict):
-    """The base scenario (checked, its paths made absolute, [acceptance] replaced) and its
+    """The base scenario (checked; its raw tables to edit, [acceptance] replaced) and its
     catenary: (scenario path, scenario dict, catenary path or None, catenary dict)."""
-    from fmu_catenary import BUILTIN_CATENARY
     from cosim.inputs.scenario import load_scenario
 
     base_path = _resolve(file, "study.scenario", path.parent, _string(file, "study.scenario", st["scenario"]))
-    scenario = load_scenario(base_path)                    # the base itself must be valid
-    base = read_toml(base_path, "scenario file", InputError)
-    base.pop("catenary", None)            # variants are written elsewhere: absolute paths
-    for p, checked in zip(base.get("pantograph", []), scenario.pantographs):
-        if not checked.is_builtin:
-            p["fmu"] = checked.fmu
-    cat_path = Path(scenario.catenary_file) if scenario.catenary_file else None
-    base_cat = read_toml(cat_path or Path(BUILTIN_CATENARY), "catenary file", InputError)
+    load_scenario(base_path)                    # the base itself must be valid
+    base, base_cat, cat_path = base_tables(base_path)   # variants are written elsewhere
     if "acceptance" in data:              # checked with each variant
         if not isinstance(data["acceptance"], dict):
             raise InputError.at(file, "acceptance", data["acceptance"], "must be a table")
         base["acceptance"] = data["acceptance"]
     return base_path, base, cat_path, base_cat
-
-
-def _set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> bool:
-    """Apply one dotted key to the raw scenario / catenary dicts; True if it is a catenary key."""
-    from fmu_catenary.line import is_line
-    parts = key.split(".")
-    if parts[0] == "catenary":
-        if len(parts) != 3:
-            raise InputError.at(file, where, key, "catenary keys are catenary.TABLE.KEY")
-        if is_line(cat):
-            raise InputError.at(file, where, key, "the base scenario's catenary file is a line: "
-                                "vary its tension sections' own catenary files instead")
-        table = cat.setdefault(parts[1], {})
-        if not isinstance(table, dict):
-            raise InputError.at(file, where, key, f"catenary table {parts[1]!r} is not a table")
-        table[parts[2]] = value
-        return True
-    if parts[0] == "pantograph":
-        pants = scen.get("pantograph", [])
-        rest = parts[1:]
-        if rest and rest[0].isdecimal():
-            n = int(rest[0])
-            if not 1 <= n <= len(pants):
-                raise InputError.at(file, where, key, f"the base scenario has {len(pants)} pantograph(s)")
-            pants, rest = [pants[n - 1]], rest[1:]
-        if not rest or len(rest) > 2 or len(rest) == 2 and rest[0] != "params":
-            raise InputError.at(file, where, key, "pantograph keys are pantograph[.N].KEY or pantograph[.N].params.KEY")
-        for p in pants:
-            (p.setdefault("params", {}) if len(rest) == 2 else p)[rest[-1]] = value
-        return False
-    if len(parts) != 2 or not isinstance(scen.get(parts[0], {}), dict):
-        raise InputError.at(file, where, key, "must be TABLE.KEY (simulation.speed_kmh, ...)")
-    scen.setdefault(parts[0], {})[parts[1]] = value
-    return False
 
 
 def _variant_id(index: int, scen: dict, cat_text: str | None, mono: bool) -> str:
@@ -358,7 +316,7 @@ def _variant(file, index, point, sample, axes, base, base_cat, cat_path, mc, pro
     for col, value in point.items():
         _, keys, _, where = axis_of[col]
         for key in keys:
-            custom_cat |= _set_path(file, where + ".key", scen, cat, key, value)
+            custom_cat |= set_path(file, where + ".key", scen, cat, key, value)
     vdir = None
     try:
         if mc:
@@ -428,7 +386,7 @@ def load_study(path, *, monolithic: bool | None = None, out_dir=None) -> Study:
     from fmu_catenary.line import is_line
     path = Path(path).expanduser().resolve()
     file = str(path)
-    data = read_toml(path, "study file", InputError)
+    data = read_toml(path, "study file")
     st, mode, mono = _study_table(file, data, monolithic)
     out = _out_dir(file, data, path, out_dir)
     base_path, base, cat_path, base_cat = _base(file, path, st, data)

@@ -56,7 +56,8 @@ from cosim.engine.master import ORDERINGS
 from cosim.engine.computed import ContactLaw, Position
 from cosim.errors import InputError
 from cosim.engine.fmu_slave import FmuError, FmuSlave
-from cosim.system.static import equilibrium, force_in_static, static_state
+from cosim.system.static import check_pressing, equilibrium, force_in_static, static_state
+from cosim.fmus.build import cached_fmus
 
 __all__ = ["System", "PantographLink", "PositionCheck", "open_system", "fmu_path",
            "computed_by_master", "CATENARY_COMPONENT", "POSITION_TOLERANCE_M"]
@@ -146,7 +147,9 @@ class System:
         """Contact force k of the static start; computed (once) when the catenary is in
         initialization mode with its parameters set."""
         if not self._start:
-            for p, f in zip(self.pantographs, equilibrium(self.catenary, self.pantographs)):
+            forces = equilibrium(self.catenary, self.pantographs)
+            check_pressing(self.file, self.pantographs, forces)    # before any step
+            for p, f in zip(self.pantographs, forces):
                 self._start[p.k] = p.F_start = f
         return self._start[k]
 
@@ -204,7 +207,7 @@ class PositionCheck:
         self._checks: list = []
 
     def attach(self, master) -> None:
-        self._checks = [(master._index_of(*s), p.x0, p) for s, p in zip(self.signals, self.links)]
+        self._checks = [(master.index_of(*s), p.x0, p) for s, p in zip(self.signals, self.links)]
 
     def start(self, planned_steps) -> None:
         pass
@@ -349,7 +352,6 @@ def open_system(scenario, fmus: Mapping[str, Any] | None = None, *,
     ``scenario.simulation.master``.  Raises InputError for a problem with a user-given FMU or
     mapping; every instance is closed then."""
     if fmus is None:
-        from cosim.fmus.build import cached_fmus
         fmus = cached_fmus()
     sim = scenario.simulation
     ordering = ordering or sim.master
