@@ -34,21 +34,23 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from .contract import DEFAULT_CONTACT_STIFFNESS, DEFAULT_F_CUTOFF_HZ
-from .description import Catenary, CatenaryInputError, check_geometry, catenary_from_dict, load_catenary
+from .description import (_RANGES, Catenary, CatenaryInputError, catenary_from_dict, check_geometry,
+                          finite_number, load_catenary)
 from .model import CatenaryModel
 from .resources import check as check_resources
+from .textfile import read_toml
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 _SECTION_KEYS = ("name", "file", "catenary", "start_m", "n_spans")
 _OVERLAP_KEYS = ("sections", "spans", "rise_out_mm", "rise_in_mm")
 SUPPORT_TOL_M = 1e-3   # overlap supports of two sections must coincide within this [m]
+MAX_POSITION_M = 1e7   # |start_m| of a section (10 000 km): positions keep a 2 nm resolution
 
 
 @dataclass(frozen=True)
@@ -107,15 +109,13 @@ def is_line(data: dict) -> bool:
 
 
 def load_description(path=None):
-    """A catenary or a line file (told apart by content: a line has [[tension_section]])."""
+    """A catenary or a line file (told apart by content: a line has [[tension_section]]),
+    read once, within the bounds of :mod:`fmu_catenary.textfile`."""
     if not path:
         return load_catenary(None)
     file = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return load_catenary(path)          # the catenary reader words the error
-    return line_from_dict(data, file, Path(path).parent) if is_line(data) else load_catenary(path)
+    data = read_toml(path, "catenary file", CatenaryInputError)
+    return line_from_dict(data, file, Path(path).parent) if is_line(data) else catenary_from_dict(data, file)
 
 
 def extent(desc):
@@ -147,8 +147,8 @@ def line_from_dict(data: dict, file: str = "<dict>", directory=Path(".")) -> Lin
             raise err(f"{p}.name", name, "must be a unique name of letters, digits, _ . -")
         names[name] = i
         start = t.get("start_m")
-        if isinstance(start, bool) or not isinstance(start, (int, float)) or not math.isfinite(start):
-            raise err(f"{p}.start_m", start, "required finite number [m]")
+        if not finite_number(start) or abs(start) > MAX_POSITION_M:
+            raise err(f"{p}.start_m", start, f"required finite number [m], within +-{MAX_POSITION_M:g} m")
         if ("file" in t) == ("catenary" in t):
             raise err(p, name, "give exactly one of file = \"...\" or [tension_section.catenary]")
         if "file" in t:
@@ -167,8 +167,8 @@ def line_from_dict(data: dict, file: str = "<dict>", directory=Path(".")) -> Lin
             cat = catenary_from_dict(t["catenary"], f"{file}: {p}.catenary")
         if "n_spans" in t:
             n = t["n_spans"]
-            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-                raise err(f"{p}.n_spans", n, "must be an integer >= 1")
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _RANGES["n_spans"][1]:
+                raise err(f"{p}.n_spans", n, f"must be an integer 1..{_RANGES['n_spans'][1]}")
             cat = replace(cat, section=replace(cat.section, n_spans=n))
             check_geometry(cat, file)
         sections.append(TensionSection(name, cat, float(start)))
@@ -193,7 +193,8 @@ def _overlaps(raw, sections, names, err):
             if key not in _OVERLAP_KEYS:
                 raise err(f"{p}.{key}", t[key], "unknown key (allowed: " + ", ".join(_OVERLAP_KEYS) + ")")
         pair = t.get("sections")
-        if (not isinstance(pair, list) or len(pair) != 2 or not all(n in names for n in pair)
+        if (not isinstance(pair, list) or len(pair) != 2
+                or not all(isinstance(n, str) and n in names for n in pair)
                 or names[pair[1]] != names[pair[0]] + 1):
             raise err(f"{p}.sections", pair, "must name two consecutive tension sections, in line order")
         ia, ib = names[pair[0]], names[pair[1]]
@@ -213,8 +214,7 @@ def _overlaps(raw, sections, names, err):
         for key, sec, first in (("rise_out_mm", ia, na - n), ("rise_in_mm", ib, 0)):
             r = t.get(key)
             if (not isinstance(r, list) or len(r) != n + 1
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                               and math.isfinite(v) and v >= 0 for v in r)):
+                    or not all(finite_number(v) and v >= 0 for v in r)):
                 raise err(f"{p}.{key}", r, f"must be {n + 1} finite heights >= 0 [mm], one per overlap support")
             for k, v in enumerate(r):
                 rises[sec][first + k] += float(v)

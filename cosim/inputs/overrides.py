@@ -18,7 +18,8 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError
+from fmu_catenary import BUILTIN_CATENARY, CatenaryInputError, textfile
+from fmu_catenary.line import is_line
 
 from cosim.errors import InputError, format_value
 from cosim.inputs.scenario import load_scenario
@@ -42,7 +43,7 @@ def parse_assignment(text: str, where: str = "--set") -> tuple[str, Any]:
                             "(a dotted scenario key, e.g. simulation.speed_kmh=300)")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError, ValueError):   # nested too deep, an int too long
         value = raw.strip()
     return key, value
 
@@ -53,6 +54,9 @@ def set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> b
     if parts[0] == "catenary":
         if len(parts) != 3:
             raise InputError.at(file, where, key, "catenary keys are catenary.TABLE.KEY")
+        if is_line(cat):
+            raise InputError.at(file, where, key, "the scenario's catenary file is a line: "
+                                "change its tension sections' own catenary files instead")
         table = cat.setdefault(parts[1], {})
         if not isinstance(table, dict):
             raise InputError.at(file, where, key, f"catenary table {parts[1]!r} is not a table")
@@ -61,32 +65,26 @@ def set_path(file: str, where: str, scen: dict, cat: dict, key: str, value) -> b
     if parts[0] == "pantograph":
         pants = scen.get("pantograph", [])
         rest = parts[1:]
-        if rest and rest[0].isdigit():
+        if rest and rest[0].isdecimal():          # (isdigit holds for "²", which int refuses)
             n = int(rest[0])
             if not 1 <= n <= len(pants):
                 raise InputError.at(file, where, key, f"the base scenario has {len(pants)} pantograph(s)")
             pants, rest = [pants[n - 1]], rest[1:]
-        if not rest or len(rest) > 2:
+        if not rest or len(rest) > 2 or len(rest) == 2 and rest[0] != "params":
             raise InputError.at(file, where, key, "pantograph keys are pantograph[.N].KEY or pantograph[.N].params.KEY")
         for p in pants:
             (p.setdefault("params", {}) if len(rest) == 2 else p)[rest[-1]] = value
         return False
-    if len(parts) != 2:
+    if len(parts) != 2 or not isinstance(scen.get(parts[0], {}), dict):
         raise InputError.at(file, where, key, "must be TABLE.KEY (simulation.speed_kmh, ...)")
     scen.setdefault(parts[0], {})[parts[1]] = value
     return False
 
 
 def read_toml(path: Path, what: str) -> dict:
-    """The parsed TOML file ``path``; InputError naming it if missing, unreadable or not TOML."""
-    try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError.at(str(path), reason=f"{what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError.at(str(path), reason=f"cannot read {what}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError.at(str(path), reason=f"TOML syntax error: {exc}") from None
+    """The parsed TOML file ``path``, read within the input limits (fmu_catenary.textfile:
+    a regular file, size, nesting); InputError naming it if missing, unreadable or not TOML."""
+    return textfile.read_toml(path, what, InputError)
 
 
 def base_tables(path: Path) -> tuple[dict, dict, Path | None]:
@@ -100,7 +98,7 @@ def base_tables(path: Path) -> tuple[dict, dict, Path | None]:
     for p in scen.get("pantograph", []):
         if p.get("fmu", "builtin") != "builtin":
             p["fmu"] = str((path.parent / p["fmu"]).resolve())
-    cat = tomllib.loads((cat_path or Path(BUILTIN_CATENARY)).read_text(encoding="utf-8"))
+    cat = read_toml(cat_path or Path(BUILTIN_CATENARY), "catenary file")
     return scen, cat, cat_path
 
 
