@@ -288,7 +288,8 @@ EXIT_CODES = """exit status:
   1    the run failed (an FMU or the build failed, a study variant failed)
   2    bad input: one line on stderr naming the file, key and value; nothing written
   3    --strict: a figure outside its limit (a documented, expected deviation, XFAIL, is not)
-  4    the run finished but its result is implausible (not written as a result)
+  4    the run finished but its result is implausible (written for inspection, one line
+       on stderr says why)
   130  interrupted by SIGINT (Ctrl-C), 143 by SIGTERM; temporary files removed"""
 
 

@@ -20,7 +20,7 @@ print(f"\n{p1['name']}: mean {p1['mean_N']:.2f} N, sigma {p1['std_N']:.2f} N, "
 # any tool's contact force is assessed the same way: here our own series (t [s], x [m], F [N])
 again = modalcat.evaluate(result.t, result.x[:, 0], result.F[:, 0], uplift_m=result.uplift[:, 0],
                           standard="EN 50318:2002", speed_kmh=300)
-assert again.figures == p1 and again.passed == result.passed
+assert again.figures == result.figures and again.passed == result.passed
 
 if len(sys.argv) > 1:
     print(f"results in {result.write(sys.argv[1])}")

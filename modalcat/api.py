@@ -6,7 +6,6 @@ figures, speeds in km/h.
 """
 from __future__ import annotations
 
-import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from cosim.assess import evaluate as assess
 from cosim.assess.tables import format_comparison, format_table
 from cosim.inputs.overrides import overridden
 from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
-                                   DEFAULT_LOWPASS_HZ, Acceptance, Analysis, Scenario)
+                                   DEFAULT_LOWPASS_HZ, Scenario)
 from cosim.engine.fmu_slave import FmuError
 from cosim.output.progress import Progress
 from cosim.output.results_dir import check_owned, run_report, write_outputs
@@ -219,8 +218,8 @@ def _catenary_input_error(exc, scenario):
 
 @dataclass(frozen=True)
 class Assessment:
-    """The figures of one contact force and their verdict (see :func:`evaluate`)."""
-    figures: dict
+    """The figures of recorded contact forces and their verdict (see :func:`evaluate`)."""
+    figures: list
     acceptance: dict | None
 
     @property
@@ -229,39 +228,25 @@ class Assessment:
 
     def table(self) -> str:
         """The fixed-width table ``modalcat run`` prints."""
-        return format_table([self.figures], self.acceptance)
+        return format_table(self.figures, self.acceptance)
 
 
-def evaluate(t, x, F, *, uplift_m, support_x=None, standard: str | None = None,
+def evaluate(t, x, F, *, uplift_m=None, standard: str | None = None,
              speed_kmh: float | None = None, start_m: float = DEFAULT_ANALYSIS_START_M,
              end_m: float = DEFAULT_ANALYSIS_END_M, lowpass_hz: float = DEFAULT_LOWPASS_HZ,
-             parameters: Mapping[str, float] | None = None, name: str = "P1") -> Assessment:
-    """Assess a contact force from any tool with ModalCat's own method (docs/evaluation.md).
+             parameters: Mapping[str, float] | None = None, names=None) -> Assessment:
+    """Assess contact forces from any tool with ModalCat's own method (docs/evaluation.md);
+    ``modalcat evaluate`` is the same for a CSV file.
 
-    ``t`` [s] uniform time grid, ``x`` [m] pantograph position, ``F`` [N] raw contact force
-    (1-D, one sample each); ``uplift_m`` [m]: the support uplift, either (n,) already the
-    largest over the registration arms in the window, or (n, supports) with ``support_x`` [m]
-    the position of each. Window ``start_m <= x <= end_m`` [m], low-pass ``lowpass_hz`` [Hz].
-    ``standard``: None (figures only), "EN 50318:2002" (needs ``speed_kmh`` 250 or 300) or a
-    criteria set ("TSI ENE AC", ...; ``parameters`` override the set's, e.g.
-    ``steady_arm_free_space_mm``). Raises ValueError for arrays, window or standard that do not
-    fit.
+    ``t`` (n,) [s] uniform time grid; ``x``, ``F`` (n,) or (n, pantographs): position [m] and
+    raw contact force [N]; ``uplift_m`` None or (n,) [m], the largest support uplift over the
+    registration arms in the window (without it the uplift figure is None and fails a
+    standard). Window ``start_m <= x <= end_m`` [m], low-pass ``lowpass_hz`` [Hz].
+    ``standard``: None (figures only), "EN 50318:2002" (``speed_kmh`` 250 or 300) or a criteria
+    set ("TSI ENE AC", ...; ``parameters`` override the set's). ``names``: P1, P2, ... by
+    default. Raises ValueError for arrays, window or standard that do not fit.
     """
-    t, x, F = (np.asarray(a, dtype=float) for a in (t, x, F))
-    uplift = np.asarray(uplift_m, dtype=float)
-    if uplift.ndim == 1:                 # one column, kept by the window like the co-simulation's
-        uplift, support_x = uplift[:, None], [0.5 * (start_m + end_m)]
-    elif support_x is None:
-        raise ValueError("uplift_m with one column per support needs support_x [m]")
-    if standard is not None and speed_kmh is None:
-        raise ValueError(f"standard {standard!r} needs speed_kmh")
-    series = RunResult(names=[name], support_x=np.asarray(support_x, dtype=float),
-                       dropper_x=np.zeros(0), t=t, x=x[:, None], F=F[:, None],
-                       w=np.zeros_like(F)[:, None], y_head=np.zeros_like(F)[:, None], uplift=uplift,
-                       n_slack=np.zeros(len(t), dtype=int))
-    case = types.SimpleNamespace(
-        analysis=Analysis(float(start_m), float(end_m), float(lowpass_hz)),
-        acceptance=Acceptance(standard, dict(parameters or {})),
-        simulation=types.SimpleNamespace(speed_kmh=speed_kmh))
-    figures, acceptance = assess.evaluate(series, case)
-    return Assessment(figures=figures[0], acceptance=acceptance)
+    figures, acceptance = assess.evaluate_series(
+        t, x, F, uplift_m, start_m=start_m, end_m=end_m, lowpass_hz=lowpass_hz,
+        standard=standard, speed_kmh=speed_kmh, names=names, parameters=dict(parameters or {}))
+    return Assessment(figures=figures, acceptance=acceptance)

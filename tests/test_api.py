@@ -47,7 +47,7 @@ def test_evaluate_a_force_known_in_closed_form():
     start = v * 3.0                        # a window of 2 s: four whole periods
     got = modalcat.evaluate(t, x, F, uplift_m=np.full_like(t, 0.045), standard="EN 50318:2002",
                             speed_kmh=250, start_m=start, end_m=start + 2 * v)
-    f = got.figures
+    f = got.figures[0]
     assert f["mean_N"] == pytest.approx(100.0, abs=1e-3)
     assert f["std_N"] == pytest.approx(10 / math.sqrt(2), rel=1e-4)
     assert f["stat_max_N"] == pytest.approx(100 + 30 / math.sqrt(2), rel=1e-5)
@@ -56,8 +56,9 @@ def test_evaluate_a_force_known_in_closed_form():
     rows = {r["figure"]: r["passed"] for r in got.acceptance["rows"]}
     assert got.passed is False and rows["mean_N"] is False and rows["uplift_max_mm"] is True
     assert "mean contact force" in got.table()
-    assert modalcat.evaluate(t, x, F, uplift_m=np.zeros_like(t), start_m=start,
-                             end_m=start + 2 * v).acceptance is None
+    bare = modalcat.evaluate(t, x, F, start_m=start, end_m=start + 2 * v)    # no uplift, no standard
+    assert bare.acceptance is None and bare.figures[0]["uplift_max_mm"] is None
+    assert bare.figures[0]["std_N"] == f["std_N"]
 
 
 @pytest.mark.parametrize("kwargs,words", [
