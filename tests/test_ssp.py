@@ -6,7 +6,7 @@ Measured: fmpy (through cosim.ssp.runners.run_with_fmpy, inputs starting at the 
 libcosim and `modalcat run` of the same scenario (Jacobi, same step) all end at
 F = 103.5687078 N (static force 120 N), fmpy and libcosim within 3e-11 of each other; feeding
 the first step with fmpy's own zeros instead changes the final force by 3.6 %.  Each tool runs
-in its own process (see cosim/ssp.py).
+in its own process (see cosim/ssp/runners.py).
 """
 from __future__ import annotations
 

@@ -539,7 +539,7 @@ class FmuSlave:
             raise FmuError(f"{self.name} ({self.path}): cannot load the FMU binary: {exc}",
                            slave=self.name) from None
         self._fmu = fmu
-        install_exit_guard()        # pythonfmu 0.7 binaries: exit safely (cosim/fmu_exit.py)
+        install_exit_guard()        # pythonfmu 0.7 binaries: exit safely (cosim/process/exit_guard.py)
         try:
             fmu.instantiate(callbacks=callbacks, loggingOn=bool(logging_on))
         except Exception as exc:

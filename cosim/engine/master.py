@@ -1,5 +1,5 @@
 """The generic co-simulation step engine: fixed-step coupling algorithm, computed inputs,
-observers.  It knows nothing of catenaries or pantographs (cosim/system.py describes those).
+observers.  It knows nothing of catenaries or pantographs (cosim/system/wiring.py describes those).
 
 libcosim-like split: the *slaves* (:class:`cosim.engine.fmu_slave.FmuSlave`, or any object with the same small
 interface, see :class:`SlaveLike`) know nothing of each other; the *algorithm* (:class:`Master`)

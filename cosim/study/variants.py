@@ -1,6 +1,6 @@
 """Studies: many variants of one scenario (grids, one-at-a-time sensitivity, Monte Carlo
 contact-wire geometry), run on Dask, assessed against EN 50318 ranges or an EN 50367 / TSI ENE
-criteria set (cosim/criteria/).
+criteria set (cosim/assess/data/).
 
 A study file (TOML; paths relative to it; unknown keys are an error)::
 

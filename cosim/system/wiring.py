@@ -1,6 +1,6 @@
 """One description of a scenario's co-simulation system, shared by everything that runs or
 exports it: ``modalcat run`` executes it (cosim/master.py), ``modalcat export-ssp`` serialises it
-(cosim/ssp.py), so the two cannot diverge.
+(cosim/ssp/export.py), so the two cannot diverge.
 
 :func:`open_system` turns a :class:`cosim.inputs.scenario.Scenario` plus its FMUs into a
 :class:`System`: the components (one open :class:`cosim.engine.fmu_slave.FmuSlave` each, with the parameters
