@@ -1,11 +1,7 @@
-"""From a scenario to its results: check, run (co-simulation or monolithic), evaluate, write.
-
-Outputs go to a temporary sibling directory (``.NAME.tmp-<pid>.<host>-*``) that replaces the
-output directory in one atomic exchange only when every file is written, so a failed run never
-leaves something that looks like a result, and a reader sees the old or the new results, never a
-mixture (cosim.process.tempdirs).  Signals: :func:`handle_signals` turns SIGINT/SIGTERM into
-:class:`Interrupted`, raised once, and remembers the signal whatever code it lands in.
-"""
+"""Checks before a run that need more than the scenario file: the catenary or line it names
+(wave speed, section bounds, duration), the built-in pantograph parameters, the estimated memory,
+the output directory, what ``--animate`` can show; and after it, the plausibility of the result
+(contact lost on most of the window).  Every refusal is an InputError naming file, key, value."""
 from __future__ import annotations
 
 import os
