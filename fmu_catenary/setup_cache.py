@@ -7,10 +7,16 @@ builds it once), then from ``$XDG_CACHE_HOME/modalcat/setup/`` (default ``~/.cac
 file per key.
 
 - Key: SHA-256 of the catenary's dataclass values (not its file path), the cutoff, the hash
-  of the core's source files and the numpy/scipy versions.
-- File: magic line, header length, JSON header (names, dtypes, shapes), the raw arrays, then
-  the CRC-32 of everything before it. A truncated or corrupt file fails the check, is counted
-  as a miss, and is rebuilt and replaced.
+  of the core's source files (every module of ``fmu_catenary`` but the FMI slave plumbing:
+  a changed core never reads an entry of the old one) and the numpy/scipy versions.
+- File: magic line, header length, JSON header ({"key", "arrays": [[name, dtype, shape]]}),
+  the raw arrays, then the CRC-32 of everything before it. An entry is used only when its
+  stored key is the key asked for (an entry copied under another name is a miss) and it passes
+  every check *before* anything is allocated: header length at most ``MAX_HEADER_BYTES``,
+  plain numeric dtypes, array sizes adding up exactly to the file's size, no holes in the file
+  (a sparse file is not one ``write_entry`` wrote), at most the memory limit of
+  ``resources.memory_limit``; then the CRC.  A truncated, corrupt or foreign file is a miss
+  (never an error), and is rebuilt and replaced.
 - Writes go to a temporary file in the same folder, are fsync'ed and renamed into place
   (``os.replace`` is atomic), so concurrent writers of one key never expose half a file; the
   last one wins with the same content.
@@ -30,6 +36,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import struct
 import tempfile
@@ -42,8 +49,11 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-MAGIC = b"MODALCAT-SETUP-1\n"
-SOURCES = ("description.py", "model.py", "modes.py", "setup_cache.py")  # what a set-up depends on
+MAGIC = b"MODALCAT-SETUP-2\n"
+PLUMBING = ("fmi_support.py", "modalcatenary_slave.py")   # FMI plumbing: not the set-up's code
+MAX_HEADER_BYTES = 1 << 20  # a header lists a few dozen arrays: ~2 kB [bytes]
+MAX_NDIM = 4
+DTYPES = ("<f8", "<i8", "<f4", "<i4", "|b1", "|u1")   # what a set-up holds
 MEMORY_ENTRIES = 4          # set-ups kept in this process (most recently used)
 _memory: OrderedDict = OrderedDict()
 _lock = threading.Lock()
@@ -59,14 +69,21 @@ def cache_dir() -> Path:
     return Path(base) / "modalcat" / "setup"
 
 
+def core_sources() -> list[Path]:
+    """The core's modules a set-up depends on: every ``*.py`` of this package but the FMI
+    plumbing (``PLUMBING``), which differs between the source tree and an FMU's copy."""
+    here = Path(__file__).resolve().parent
+    return sorted(p for p in here.glob("*.py") if p.name not in PLUMBING)
+
+
 def code_version() -> str:
     """Hash of the core's source files and of the numpy/scipy versions (results depend on both)."""
     global _code_version
     if _code_version is None:
         h = hashlib.sha256(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
-        here = Path(__file__).parent
-        for name in SOURCES:
-            h.update(name.encode() + b"\0" + (here / name).read_bytes())
+        for path in core_sources():
+            data = path.read_bytes()
+            h.update(f"\n{path.name} {len(data)}\n".encode() + data)
         _code_version = h.hexdigest()
     return _code_version
 
@@ -108,10 +125,15 @@ def _aligned(a) -> np.ndarray:
     return out
 
 
-def write_entry(path: Path, arrays: dict) -> None:
-    """Write ``arrays`` (name -> ndarray) to ``path`` atomically (temp file, fsync, rename)."""
+def write_entry(path: Path, arrays: dict, key: str) -> None:
+    """Write ``arrays`` (name -> ndarray) under ``key`` to ``path`` atomically (temp file,
+    fsync, rename)."""
     arrays = {k: np.require(v, requirements="C") for k, v in arrays.items()}
-    header = json.dumps([[k, v.dtype.str, list(v.shape)] for k, v in arrays.items()]).encode()
+    bad = [k for k, v in arrays.items() if v.dtype.str not in DTYPES or v.ndim > MAX_NDIM]
+    if bad:
+        raise ValueError(f"set-up arrays {bad}: dtype or rank not storable")
+    header = json.dumps({"key": key, "arrays": [[k, v.dtype.str, list(v.shape)]
+                                               for k, v in arrays.items()]}).encode()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -130,29 +152,81 @@ def write_entry(path: Path, arrays: dict) -> None:
         raise
 
 
-def read_entry(path: Path) -> dict | None:
-    """The arrays of the entry at ``path``, or None if it is missing, truncated or corrupt."""
+def _layout(header: bytes, key: str | None) -> list | None:
+    """[(name, dtype, shape, nbytes)] of a header that is well formed and, if ``key`` is given,
+    stored under ``key``; else None. Nothing is allocated from the header's numbers."""
+    try:
+        doc = json.loads(header)
+    except (ValueError, RecursionError):
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("arrays"), list):
+        return None
+    if key is not None and doc.get("key") != key:
+        return None
+    out, names = [], set()
+    for item in doc["arrays"]:
+        if not (isinstance(item, list) and len(item) == 3):
+            return None
+        name, dtype, shape = item
+        if not (isinstance(name, str) and name not in names and dtype in DTYPES
+                and isinstance(shape, list) and len(shape) <= MAX_NDIM
+                and all(type(d) is int and d >= 0 for d in shape)):
+            return None
+        names.add(name)
+        out.append((name, dtype, tuple(shape), math.prod(shape) * np.dtype(dtype).itemsize))
+    return out
+
+
+def _has_holes(fd: int, size: int) -> bool:
+    """True if the file has a hole (a sparse file) before its end (moves the offset of fd)."""
+    try:
+        return os.lseek(fd, 0, os.SEEK_HOLE) < size
+    except (OSError, AttributeError):     # no SEEK_HOLE here: no holes to see
+        return False
+
+
+def read_entry(path: Path, key: str | None = None) -> dict | None:
+    """The arrays of the entry at ``path``, or None if it is missing, truncated, corrupt, not
+    plausible (see the module doc) or, with ``key``, stored under another key. Never raises
+    for the file's content; costs at most the file's size in memory."""
+    from .resources import ResourceError, memory_limit
     try:
         with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            holes = _has_holes(f.fileno(), size)
+            f.seek(0)
             magic = f.read(len(MAGIC))
             raw = f.read(8)
             if magic != MAGIC or len(raw) != 8:
                 return None
             (n,) = struct.unpack("<Q", raw)
+            if n > min(MAX_HEADER_BYTES, size - len(MAGIC) - 8 - 4):
+                return None
             header = f.read(n)
+            layout = _layout(header, key) if len(header) == n else None
+            if layout is None:
+                return None
+            data_bytes = sum(nb for *_, nb in layout)
+            if len(MAGIC) + 8 + n + data_bytes + 4 != size or holes:
+                return None
+            try:
+                if data_bytes > memory_limit()[0]:
+                    return None
+            except ResourceError:          # a malformed limit: not this reader's to report
+                pass
             crc = zlib.crc32(header, zlib.crc32(raw, zlib.crc32(magic)))
             arrays = {}
-            for name, dtype, shape in json.loads(header):
+            for name, dtype, shape, nbytes in layout:
                 a = _aligned_empty(shape, dtype)
-                view = memoryview(a).cast("B")
-                if f.readinto(view) != a.nbytes:
+                view = memoryview(a).cast("B") if nbytes else b""
+                if nbytes and f.readinto(view) != nbytes:
                     return None
                 crc = zlib.crc32(view, crc)
                 arrays[name] = a
             tail = f.read(5)
             if len(tail) != 4 or struct.unpack("<I", tail)[0] != crc:
                 return None
-    except (OSError, ValueError, TypeError, KeyError):
+    except (OSError, ValueError, TypeError, OverflowError, MemoryError):
         return None
     with contextlib.suppress(OSError):
         os.utime(path)                           # most recently used, for pruning
@@ -192,7 +266,7 @@ def load_or_build(key: str, build) -> tuple[dict, str]:
                 _memory.move_to_end(key)
                 return _memory[key], "memory"
         path = cache_dir() / f"{key}.setup"
-        arrays = read_entry(path) if _disk_enabled() else None
+        arrays = read_entry(path, key) if _disk_enabled() else None
         where = "disk"
         if arrays is None:
             arrays, where = {k: _aligned(v) for k, v in build().items()}, "built"
@@ -200,7 +274,7 @@ def load_or_build(key: str, build) -> tuple[dict, str]:
                 if not _disk_enabled():
                     raise PermissionError("disk cache off")
                 path.parent.mkdir(parents=True, exist_ok=True)
-                write_entry(path, arrays)
+                write_entry(path, arrays, key)
             except OSError:
                 where = "built, not stored"
             else:
