@@ -168,9 +168,17 @@ def _export_ssp(args) -> int:
 
 def _study(args) -> int:
     from cosim.process import tempdirs
+    from cosim.process.signals import received_signal
+    from cosim.study.cluster import parse_address, scheduler_security
     from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
     from cosim.study.variants import load_study
-    if not args.scheduler:
+    scheduler = security = None
+    workers = _workers(args.workers)
+    if args.scheduler is not None:
+        scheduler = parse_address(args.scheduler)
+        security = scheduler_security(scheduler, args.tls_ca_file, args.tls_cert, args.tls_key)
+    else:
+        scheduler_security("tcp://", args.tls_ca_file, args.tls_cert, args.tls_key)
         start_fork_server()         # the local workers' imports, while the study is read
     tempdirs.clean_temp_leftovers()
     study = load_study(args.study, monolithic=True if args.monolithic else None, out_dir=args.out)
@@ -179,18 +187,38 @@ def _study(args) -> int:
                             str(study.out_dir), "exists and is not a directory")
     bar = StudyProgress(len(study.variants))
     try:
-        doc = run_study(study, scheduler=args.scheduler, n_workers=args.workers, progress=bar)
+        doc = run_study(study, scheduler=scheduler, security=security, n_workers=workers,
+                        progress=bar)
     finally:
         bar.close()
+    s = doc["summary"]
+    lost = s.get("interrupted")
+    kept = (f"with {s['ok'] + s['failed']} of {len(study.variants)} variants finished (kept in "
+            f"{study.out_dir}); run the same command again to resume")
+    signum = received_signal()
+    if lost and signum is not None:       # Ctrl-C / SIGTERM: this one line, nothing else
+        print(f"modalcat study: {lost} {kept}", file=sys.stderr)
+        return 128 + signum
+    if s.get("reused"):
+        print(f"resumed: {s['reused']} of {len(study.variants)} reused")
     print(format_summary(study, doc))
     print(f"results in {study.out_dir}: study.csv, study.json, study.png")
-    lost = doc["summary"].get("interrupted")
     if lost:
-        s = doc["summary"]
-        print(f"modalcat study: {lost} with {s['ok'] + s['failed']} of {len(study.variants)} "
-              f"variants finished (kept in {study.out_dir}); run the same command again to "
-              "resume", file=sys.stderr)
-    return 0 if doc["summary"]["failed"] == 0 and not lost else 1
+        print(f"modalcat study: {lost} {kept}", file=sys.stderr)
+    return 0 if s["failed"] == 0 and not lost else 1
+
+
+def _workers(text) -> int | None:
+    """--workers: None (one per core) or an integer 1-256; InputError otherwise."""
+    if text is None:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 256:
+        raise InputError.at("<command line>", "--workers", text, "must be an integer 1-256")
+    return value
 
 
 def _positive_gb(text):
@@ -230,9 +258,18 @@ def main(argv=None) -> int:
                         "geometry) on Dask and assess it (EN 50318, EN 50367 / TSI ENE)")
     st.add_argument("study", help="study TOML file (see studies/)")
     st.add_argument("--out", help="output directory (default: the study's [output] dir)")
-    st.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT "
-                    "(default: a local cluster, one worker process per core)")
-    st.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    st.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT or "
+                    "tls://HOST:PORT (default: a local cluster, one worker process per core); a "
+                    "scheduler can run code in this process: connect only to one you trust "
+                    "(docs/trust.md)")
+    st.add_argument("--tls-ca-file", metavar="FILE", help="tls:// scheduler: the CA certificate "
+                    "(default: Dask's distributed.comm.tls.ca-file)")
+    st.add_argument("--tls-cert", metavar="FILE", help="tls:// scheduler: this client's "
+                    "certificate (default: distributed.comm.tls.client.cert)")
+    st.add_argument("--tls-key", metavar="FILE", help="tls:// scheduler: this client's key, "
+                    "unless in the certificate file (default: distributed.comm.tls.client.key)")
+    st.add_argument("--workers", help="local worker processes, 1-256 (default: "
+                    "one per core)")
     st.add_argument("--monolithic", action="store_true",
                     help="step the physics cores directly in every variant, no FMUs")
     st.set_defaults(func=_study)

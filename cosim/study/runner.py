@@ -44,6 +44,7 @@ docs/studies.md).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -51,6 +52,7 @@ import json
 import os
 import sys
 import tempfile
+from pathlib import Path
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -60,6 +62,8 @@ from cosim.assess.figures import FIGURES
 from cosim.inputs.tomlwrite import toml_dumps
 from cosim.study.variants import Study
 from cosim.process.files import atomic_write_text
+from cosim.process.tempdirs import OutputLock
+from cosim.study import cluster as cluster_mod
 
 __all__ = ["Study", "Variant", "load_study", "run_study", "run_variant", "toml_dumps",
            "format_summary", "start_fork_server"]
@@ -74,7 +78,7 @@ _WORKER_DIR: list = []
 WORKER_TABLES_MB = 256      # shape-table blocks a worker keeps for the next variants [MB]
 WORKER_PREFIX = "modalcat-worker-"      # its directory in $TMPDIR (cosim.process.tempdirs.TEMP_PREFIXES)
 # what a variant imports, imported once by the fork server the local workers are forked from
-WORKER_IMPORTS = ("distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study.runner",
+WORKER_IMPORTS = ("cosim.study.worker_preload", "distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study.runner",
                   "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic")
 
 
@@ -157,22 +161,114 @@ def _write_variant_files(study: Study) -> None:
             atomic_write_text(d / "scenario.toml", v.scenario_toml)
 
 
-def _finished(study: Study) -> dict:
-    """{variant id: result} of the variants a previous run finished (status ok), matched by the
-    hash of what they run (the part of the id after the index), so an edited study file reuses
-    every variant it still contains."""
-    by_hash = {}
+_CODE_PACKAGES = ("cosim", "fmu_catenary", "fmu_pantograph", "fmi_slave")
+_code_digest: list = []
+
+
+def code_digest() -> str:
+    """Hash of the code and built-in data a variant's result depends on: every ``*.py`` and
+    ``data/*.toml`` of ModalCat's packages (the cores, the FMUs' sources and build script,
+    the master, the criteria sets, the built-in catenary and pantograph), and the versions of
+    Python, numpy, scipy, fmpy and pythonfmu."""
+    if not _code_digest:
+        import importlib.metadata
+        import importlib.util
+        h = hashlib.sha256(sys.version.encode())
+        for dist in ("numpy", "scipy", "fmpy", "pythonfmu"):
+            try:
+                h.update(f"\n{dist} {importlib.metadata.version(dist)}".encode())
+            except importlib.metadata.PackageNotFoundError:
+                h.update(f"\n{dist} -".encode())
+        for package in _CODE_PACKAGES:
+            spec = importlib.util.find_spec(package)
+            root = Path(list(spec.submodule_search_locations)[0])
+            files = [p for p in root.rglob("*") if p.suffix in (".py", ".toml") and p.is_file()
+                     and "__pycache__" not in p.parts]
+            for f in sorted(files):
+                data = f.read_bytes()
+                h.update(f"\n{package}/{f.relative_to(root).as_posix()} {len(data)}\n".encode() + data)
+        _code_digest.append(h.hexdigest())
+    return _code_digest[0]
+
+
+def _file_digest(path: str) -> str:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    except OSError as exc:
+        return f"unreadable: {exc.strerror or exc}"
+    return h.hexdigest()
+
+
+def provenance(variant, fmu_digests: dict | None = None) -> str:
+    """Key of a variant's result: everything that decides it -- the scenario text (without
+    its output directory) and the catenary text, monolithic or not, the SHA-256 of every
+    pantograph FMU file it names, and :func:`code_digest` (the code, the built-in data and the
+    criteria sets; the built-in FMUs are built from that code). ``fmu_digests``: a cache
+    {path: digest} shared by the variants of one study."""
+    import tomllib
+    fmu_digests = {} if fmu_digests is None else fmu_digests
+    scen = tomllib.loads(variant.scenario_toml)
+    scen.pop("output", None)
+    fmus = {}
+    for p in scen.get("pantograph", []):
+        path = p.get("fmu", "builtin") if isinstance(p, dict) else "builtin"
+        if path != "builtin":
+            if path not in fmu_digests:
+                fmu_digests[path] = _file_digest(path)
+            fmus[path] = fmu_digests[path]
+    text = json.dumps({"scenario": scen, "catenary": variant.catenary_toml,
+                       "monolithic": variant.monolithic, "fmus": fmus, "code": code_digest()},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _usable(r, key: str) -> bool:
+    """A kept result.json that may be reused: status ok, made under ``key`` (provenance), and
+    of the shape this version writes (the eight figures of every pantograph, finite; an
+    acceptance block study.csv can read)."""
+    try:
+        if not (isinstance(r, dict) and r.get("status") == "ok" and r.get("provenance") == key):
+            return False
+        figs = r["figures"]
+        if not (isinstance(figs, list) and figs and all(isinstance(p, dict) for p in figs)):
+            return False
+        for p in figs:
+            if not isinstance(p.get("name"), str):
+                return False
+            for f in FIGURES:
+                v = p[f]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or abs(v) == float("inf"):
+                    return False
+        if r.get("acceptance") is not None:
+            _pass_columns(r["acceptance"])
+        return isinstance(r.get("run"), (dict, type(None)))
+    except (KeyError, TypeError, AttributeError, ValueError):
+        return False
+
+
+def _finished(study: Study, keys: dict) -> dict:
+    """{variant id: result} of the variants a previous run finished that may be reused: a
+    result.json whose provenance is the variant's key (``keys``: {id: provenance}), found under
+    any variant id, so an edited study file reuses every variant it still contains. A
+    result.json that is unreadable, of another version or of another figure set is a miss:
+    the variant runs again."""
+    by_key = {}
     for f in (study.out_dir / "variants").glob("*/result.json"):
         try:
-            r = json.loads(f.read_text())
-        except (OSError, ValueError):
+            if f.stat().st_size > 16 * 2 ** 20:          # ours are a few kB
+                continue
+            r = json.loads(f.read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError):
             continue
-        if r.get("status") == "ok" and r.get("id") == f.parent.name:
-            by_hash[f.parent.name.partition("-")[2]] = r
+        if isinstance(r, dict) and isinstance(r.get("provenance"), str):
+            by_key.setdefault(r["provenance"], r)
     done = {}
     for v in study.variants:
-        r = by_hash.get(v.id.partition("-")[2])
-        if r is not None:
+        r = by_key.get(keys[v.id])
+        if r is not None and _usable(r, keys[v.id]):
             done[v.id] = dict(r, id=v.id)
             if r["id"] != v.id:
                 atomic_write_text(study.out_dir / "variants" / v.id / "result.json", json.dumps(done[v.id], indent=1))
@@ -200,20 +296,6 @@ class StudyProgress:
             self.stream.flush()
 
 
-class _QuietClientLog:
-    """Keeps distributed's client log (its reconnection tracebacks when the scheduler is lost)
-    off the terminal until restore()."""
-
-    def __init__(self):
-        import logging
-        self._log = logging.getLogger("distributed.client")
-        self._level = self._log.level
-        self._log.setLevel(logging.CRITICAL)
-
-    def restore(self):
-        self._log.setLevel(self._level)
-
-
 def start_fork_server() -> bool:
     """Start this process's multiprocessing fork server with WORKER_IMPORTS imported, unless it
     runs already: the local workers are forked from it, ready to run a variant (spawned, each
@@ -225,6 +307,7 @@ def start_fork_server() -> bool:
     from multiprocessing import forkserver
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return False
+    cluster_mod.prepare_security()      # the local cluster's certificate, in the background too
     multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
     forkserver.ensure_running()
     return True
@@ -253,38 +336,26 @@ def _worker_cleanup_plugin():
     return Cleanup()
 
 
-def _client(scheduler: str | None, n_workers: int | None):
-    """(dask client, cluster or None): the given scheduler, or a LocalCluster with one
-    single-threaded worker process per core, forked from the fork server (start_fork_server)."""
-    import dask
-    from distributed import Client, LocalCluster
+def _client(scheduler: str | None, n_workers: int | None = None, security=None):
+    """(dask client, cluster or None): the given scheduler (cosim.study.cluster.connect_client:
+    bounded in time), or a LocalCluster over TLS with one single-threaded worker process per
+    core, forked from the fork server (start_fork_server)."""
     if scheduler:
-        try:
-            return Client(scheduler, timeout=30), None
-        except (OSError, TimeoutError) as exc:
-            raise InputError.at("modalcat study", "--scheduler", scheduler,
-                                f"cannot connect: {' '.join(str(exc).split())}") from None
-    n = n_workers or os.cpu_count() or 1
+        return cluster_mod.connect_client(scheduler, security, cluster_mod.timeout_s()), None
     config = dict(LOCAL_CLUSTER_CONFIG)
     if start_fork_server():
         config["distributed.worker.multiprocessing-method"] = "forkserver"
-    with dask.config.set(config):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,  # dashboard: any free port
-                               dashboard_address=":0", silence_logs=40)
-        client = Client(cluster)
-    client.register_plugin(_worker_cleanup_plugin())
-    return client, cluster
+    return cluster_mod.local_cluster(n_workers or os.cpu_count() or 1, config, _worker_cleanup_plugin())
 
 
-def _close(client, cluster, quiet) -> None:
-    """Close our client and cluster (None: not ours), then let the client log out again."""
+def _close(client, cluster, timeout: float) -> None:
+    """Close our client and cluster (None: not ours), each within ``timeout`` [s]."""
     try:
         if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+            client.close(timeout=timeout)
     finally:
-        quiet.restore()
+        if cluster is not None:
+            cluster.close(timeout=timeout)
 
 
 def _import_plotting() -> threading.Thread:
@@ -295,70 +366,121 @@ def _import_plotting() -> threading.Thread:
     return thread
 
 
-def run_study(study: Study, *, scheduler: str | None = None, n_workers: int | None = None,
-              client=None, progress=None, plot: bool = True) -> dict:
+def run_study(study: Study, *, scheduler: str | None = None, security=None,
+              n_workers: int | None = None, client=None, progress=None, plot: bool = True) -> dict:
     """Run the variants not finished yet on Dask and write study.csv / study.json / study.png.
 
-    ``scheduler``: address of a running Dask scheduler (tcp://HOST:PORT); None starts a
-    LocalCluster with ``n_workers`` (default: one per core) single-threaded worker processes,
-    stopped at the end (while the results are written).  ``client``: a ``distributed.Client``
-    to use instead (left open).  The variants are submitted the longest first (most macro
-    steps), so that the workers finish together.  ``progress(done, failed)`` is called as
-    variants finish.  Returns the study.json document."""
-    from distributed import as_completed
-    results = _finished(study) if study.out_dir.is_dir() else {}
+    ``scheduler``: address of a running Dask scheduler (tcp://HOST:PORT or tls://HOST:PORT,
+    with ``security`` a ``distributed.Security``: cosim.study.cluster.scheduler_security);
+    None starts a LocalCluster (TLS, loopback only) with ``n_workers`` (default: one per core)
+    single-threaded worker processes, stopped at the end (while the results are written).
+    ``client``: a ``distributed.Client`` to use instead (left open).  One writer per output
+    directory: a second study on it fails at once (InputError).  A variant is reused when a
+    kept result.json has its :func:`provenance`.  The variants are submitted the longest
+    first (most macro steps), so that the workers finish together.  ``progress(done,
+    failed)`` is called as variants finish.  Ctrl-C / SIGTERM (KeyboardInterrupt) or a lost
+    scheduler stop the study: the finished variants are kept and the files written, the
+    others "missing", and ``summary["interrupted"]`` says why.  Returns the study.json
+    document (``summary["reused"]``: variants taken from an earlier run)."""
+    out = study.out_dir
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        lock = OutputLock(out).acquire()
+    except OSError as exc:
+        raise InputError(f"{out}: {exc.strerror or exc}") from None
+    with lock:
+        return _run_locked(study, scheduler, security, n_workers, client, progress, plot)
+
+
+def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -> dict:
+    import queue
+    import signal
+    fmu_digests = {}
+    keys = {v.id: provenance(v, fmu_digests) for v in study.variants}
+    results = _finished(study, keys) if study.out_dir.is_dir() else {}
+    reused = len(results)
     todo = [v for v in study.variants if v.id not in results]
-    failed, lost = 0, None
+    failed, stopped, by_signal = 0, None, False
     t0 = time.perf_counter()
     closed = None                               # the stopping of the cluster, in a thread
     importing = None                            # the import of matplotlib, in a thread
+    quiet = contextlib.ExitStack()
     if todo:
-        own = client is None
-        client, cluster = _client(scheduler, n_workers) if own else (client, None)
-        mine = (client if own else None, cluster)
-        quiet = _QuietClientLog()     # a lost scheduler is reported once, in one line
         study.out_dir.mkdir(parents=True, exist_ok=True)
         _write_variant_files(study)
-        try:
-            futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
-                                     priority=v.steps) for v in todo]
-            for n, fut in enumerate(as_completed(futures), start=1):
-                try:
-                    r = fut.result()
-                except Exception as exc:   # noqa: BLE001 - e.g. KilledWorker: the variant failed
-                    if client.status != "running":     # the scheduler is gone, not the variant
-                        lost = (f"lost the connection to the Dask scheduler "
-                                f"{client.scheduler.address if client.scheduler else scheduler}")
-                        break
-                    vid = fut.key.removeprefix("modalcat-")
-                    r = {"id": vid, "status": "failed", "error": " ".join(f"{type(exc).__name__}: {exc}".split())[:500],
-                         "figures": None, "acceptance": None, "run": None, "wall_s": None}
-                results[r["id"]] = r
-                atomic_write_text(study.out_dir / "variants" / r["id"] / "result.json", json.dumps(r, indent=1))
-                failed += r["status"] != "ok"
-                if progress:
-                    progress(sum(x["status"] == "ok" for x in results.values()), failed)
-                if plot and n == len(futures) - 1:      # one left: a core is free
-                    importing = _import_plotting()
-        except BaseException:
-            _close(*mine, quiet)
-            raise
-        if importing is not None:
-            importing.join()
-        # stop the cluster while the results are written
-        closer = ThreadPoolExecutor(1, thread_name_prefix="modalcat-close")
-        closed = closer.submit(_close, *mine, quiet)
-        closer.shutdown(wait=False)
+        quiet.enter_context(cluster_mod.QuietDaskLog(study.out_dir / "dask.log"))
     try:
+        if todo:
+            timeout = cluster_mod.timeout_s()
+            own, mine = client is None, (None, None)
+            try:
+                if own:
+                    client, cluster = _client(scheduler, n_workers, security)
+                    mine = (client, cluster)
+                watch = timeout / 2 if scheduler else None     # an external scheduler is probed
+                finished = queue.SimpleQueue()
+                futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
+                                         priority=v.steps) for v in todo]
+                for fut in futures:
+                    fut.add_done_callback(finished.put)
+                for n in range(1, len(futures) + 1):
+                    while True:
+                        try:
+                            fut = finished.get(timeout=watch)
+                            break
+                        except queue.Empty:       # nothing for a while: is the scheduler there?
+                            try:
+                                cluster_mod.probe(scheduler, security, timeout)
+                            except cluster_mod.SchedulerError as exc:
+                                stopped = f"lost the Dask scheduler {scheduler} ({exc})"
+                                break
+                    if stopped:
+                        break
+                    try:
+                        r = fut.result()
+                    except Exception as exc:   # noqa: BLE001 - e.g. KilledWorker: the variant failed
+                        if client.status != "running":     # the scheduler is gone, not the variant
+                            stopped = (f"lost the connection to the Dask scheduler "
+                                       f"{client.scheduler.address if client.scheduler else scheduler}")
+                            break
+                        r = {"id": fut.key.removeprefix("modalcat-"), "status": "failed",
+                             "error": " ".join(f"{type(exc).__name__}: {exc}".split())[:500],
+                             "figures": None, "acceptance": None, "run": None, "wall_s": None}
+                    if r["status"] == "ok":
+                        r["provenance"] = keys[r["id"]]
+                    results[r["id"]] = r
+                    atomic_write_text(study.out_dir / "variants" / r["id"] / "result.json", json.dumps(r, indent=1))
+                    failed += r["status"] != "ok"
+                    if progress:
+                        progress(sum(x["status"] == "ok" for x in results.values()), failed)
+                    if plot and n == len(futures) - 1:      # one left: a core is free
+                        importing = _import_plotting()
+            except KeyboardInterrupt as exc:      # Ctrl-C, SIGTERM (cosim.process.signals)
+                signum = getattr(exc, "signum", signal.SIGINT)
+                stopped, by_signal = f"interrupted by {signal.Signals(signum).name}", True
+            except BaseException:
+                _close(*mine, timeout)
+                raise
+            if importing is not None:
+                importing.join()
+            # stop the cluster while the results are written
+            closer = ThreadPoolExecutor(1, thread_name_prefix="modalcat-close")
+            closed = closer.submit(_close, *mine, timeout if not stopped else min(timeout, 5.0))
+            closer.shutdown(wait=False)
         study.out_dir.mkdir(parents=True, exist_ok=True)
         _write_variant_files(study)
         doc = _document(study, results, wall_s=time.perf_counter() - t0)
-        if lost:      # the variants not finished are "missing": a rerun resumes with them
-            doc["summary"]["interrupted"] = lost
-        _write_results(study, doc, plot=plot)
+        doc["summary"]["reused"] = reused
+        if stopped:      # the variants not finished are "missing": a rerun resumes with them
+            doc["summary"]["interrupted"] = stopped
+        _write_results(study, doc, plot=plot and not by_signal)
     finally:
         error = closed.exception() if closed is not None else None     # waits for it
-    if error is not None:
+        if error is None or not stopped:
+            quiet.close()
+        # else a lost scheduler's client still winds down in its thread: what it logs goes on
+        # to dask.log, not to the terminal
+    if error is not None and not stopped:
         raise error
     return doc
 
