@@ -28,16 +28,29 @@ fmpy, the cosim modules) plus 1.25 times the array peak (allocator).  Measured p
 cold set-up) of ``modalcat run --monolithic`` on the EN 50318:2002 section (10 spans, 60 Hz,
 17280 steps): 164 MB, estimate 0.19 GB; a bare model of 25 spans: 255 MB, estimate 0.33 GB.
 The estimate errs on the safe side (above the measured peak, by up to ~30 %).
+
+A line (several tension sections, ``line.LineModel``: one ``CatenaryModel`` each) is estimated
+by what it really holds (:func:`estimate_line`): sections with identical values share one
+set-up (``setup_cache`` gives them the same read-only arrays), so its arrays are counted once
+per distinct section -- the contact-wire shape coefficients nc x (n + 1), the dropper and arm
+rows, the table kernels -- and its eigenproblem peak only once, for the largest (they are
+built one after another); every section adds its own small state (the grid side of the table
+kernels, the oscillator state and step coefficients), and the table blocks only in the
+sections a pantograph reaches during the run (a frozen section keeps the blocks it built).
+Measured: 100 sections of 20 spans (3 distinct: the two line ends and the middle ones), 60 Hz,
+cold set-up cache, 2000 steps: VmHWM 296 MB, estimate 0.69 GB (summed as before: 19.8 GB;
+tests/test_line_memory.py).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
 
 from .description import Catenary, CatenaryInputError
 
-__all__ = ["ResourceError", "Estimate", "estimate", "check", "memory_limit", "mode_limit",
+__all__ = ["ResourceError", "Estimate", "estimate", "estimate_line", "check", "memory_limit", "mode_limit",
            "mode_count", "MEMORY_LIMIT_ENV", "MAX_MODES_ENV", "MAX_MODES", "TABLE_DX_M"]
 
 MEMORY_LIMIT_ENV = "MODALCAT_MEMORY_LIMIT_GB"
@@ -114,6 +127,40 @@ def estimate(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
     return Estimate(n_c, n_m, n_st, model, steps, recorder)
 
 
+def _held_bytes(cat: Catenary, est: Estimate) -> tuple[float, float, float]:
+    """(set-up arrays a model keeps, its own state, one table block) [bytes] of one section.
+    Kernel rank r <= min(n_c, block rows + 1)."""
+    n, n_c = est.n_modes, est.modes_contact
+    rows = max(2, round(cat.section.span_length_m / TABLE_DX_M)) + 1
+    r = min(n_c, rows)
+    held = 8.0 * (n_c * (n + 1) + (len(cat.dropper_x) + len(cat.support_x)) * n
+                  + 2 * r * (n_c + rows) + 8 * n) + SETUP_FIXED_BYTES
+    own = 8.0 * (rows * 2 * r + 24 * (n + 1))        # kernels' grid side, state, step coefficients
+    return held, own, 8.0 * rows * 2 * (n + 1)
+
+
+def estimate_line(cats, f_cutoff_hz: float, n_pantographs: int = 1,
+                  macro_step_s: float | None = None, duration_s: float | None = None,
+                  reached=None) -> Estimate:
+    """Estimate of a line whose sections are ``cats`` (all held at once, see the module doc):
+    identical sections share one set-up; ``reached`` (bools, one per section; default all)
+    marks the sections a pantograph reaches, which hold table blocks."""
+    cats = list(cats)
+    reached = [True] * len(cats) if reached is None else list(reached)
+    ests = [estimate(c, f_cutoff_hz, n_pantographs, macro_step_s, duration_s) for c in cats]
+    distinct, peak, total = {}, 0.0, 0.0
+    for c, e, hit in zip(cats, ests, reached):
+        held, own, block = _held_bytes(c, e)
+        key = repr(dataclasses.replace(c, source=""))   # the set-up key's part that varies
+        if key not in distinct:
+            distinct[key] = held
+            peak = max(peak, 8.0 * EIGEN_VALUES_PER_N2 * e.n_modes ** 2 + SETUP_FIXED_BYTES)
+        total += own + (2 * n_pantographs + 2) * block * bool(hit)
+    model = OVERHEAD * (peak + sum(distinct.values()) + total)
+    return Estimate(sum(e.modes_contact for e in ests), sum(e.modes_messenger for e in ests),
+                    sum(e.modes_stitch for e in ests), model, ests[0].steps, ests[0].recorder_bytes)
+
+
 def _env_number(name: str) -> float | None:
     """Positive number from the environment variable ``name``, None if unset."""
     text = os.environ.get(name, "").strip()
@@ -178,12 +225,13 @@ def describe(est: Estimate) -> str:
 
 def check(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
           macro_step_s: float | None = None, duration_s: float | None = None,
-          where: str | None = None, where_run: str | None = None) -> Estimate:
+          where: str | None = None, where_run: str | None = None, reached=None) -> Estimate:
     """The estimate, or ResourceError if it exceeds :func:`mode_limit` or :func:`memory_limit`.
     ``cat``: a catenary, or the sections of a line (a list: the mode limit applies to each, the
-    memory to their sum, all held at once). ``where`` ("FILE: KEY = VALUE") starts the message
-    (default: the catenary file and the cutoff); ``where_run`` instead when the recorded series
-    dominate the memory."""
+    memory to what they hold together, :func:`estimate_line`, with ``reached`` the sections a
+    pantograph reaches). ``where`` ("FILE: KEY = VALUE") starts the message (default: the
+    catenary file and the cutoff); ``where_run`` instead when the recorded series dominate the
+    memory."""
     cats = list(cat) if isinstance(cat, (list, tuple)) else [cat]
     ests = [estimate(c, f_cutoff_hz, n_pantographs, macro_step_s, duration_s) for c in cats]
     max_modes, source = mode_limit()
@@ -195,10 +243,8 @@ def check(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
         if one.n_modes > max_modes:
             raise ResourceError(f"{at}: {_modes(one)}, more than the limit of {max_modes} "
                                 f"({source})")
-    est = ests[0] if len(ests) == 1 else Estimate(
-        sum(e.modes_contact for e in ests), sum(e.modes_messenger for e in ests),
-        sum(e.modes_stitch for e in ests), sum(e.model_bytes for e in ests), ests[0].steps,
-        ests[0].recorder_bytes)
+    est = ests[0] if len(ests) == 1 else estimate_line(cats, f_cutoff_hz, n_pantographs,
+                                                       macro_step_s, duration_s, reached)
     where = where or f"{cats[0].source}: f_cutoff_hz = {f_cutoff_hz!r}"
     limit, source = memory_limit()
     if est.total_bytes > limit:

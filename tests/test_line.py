@@ -208,7 +208,9 @@ def test_a_line_is_refused_when_its_sections_together_exceed_the_memory_limit(mo
     sc = load_scenario(ROOT / "scenarios" / "three_sections_300_two_pantographs.toml")
     line = load_description(sc.catenary_file)
     one = resources.estimate(line.sections[0].catenary, 60.0, 2)
-    limit = one.total_bytes + 1.5 * one.model_bytes        # one fits, three do not
+    three = resources.estimate_line([s.catenary for s in line.sections], 60.0, 2)
+    assert three.total_bytes > one.total_bytes + one.model_bytes / 2   # 3 distinct sections
+    limit = (one.total_bytes + three.total_bytes) / 2      # one fits, three do not
     monkeypatch.setenv("MODALCAT_MEMORY_LIMIT_GB", repr(limit / 1e9))
     resources.check(line.sections[0].catenary, 60.0, 2)    # one section alone: accepted
     with pytest.raises(ResourceError, match="three_sections.toml.*memory limit"):

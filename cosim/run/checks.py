@@ -43,14 +43,28 @@ def check_scenario(scenario):
     sim = scenario.simulation
     duration = n_steps_for(scenario, end) * sim.macro_step_s
     sections = [s.catenary for s in cat.sections] if isinstance(cat, Line) else [cat]
-    try:                      # a line's sections are all held at once: their memory summed
+    try:                      # a line's sections are all held at once (resources.estimate_line)
         resources.check(sections, sim.f_cutoff_hz, len(scenario.pantographs),
                         sim.macro_step_s, duration,
                         where=f"{file}: simulation.f_cutoff_hz = {sim.f_cutoff_hz!r}",
-                        where_run=f"{file}: simulation.macro_step_s = {sim.macro_step_s!r}")
+                        where_run=f"{file}: simulation.macro_step_s = {sim.macro_step_s!r}",
+                        reached=_reached(cat, scenario, duration) if isinstance(cat, Line) else None)
     except resources.ResourceError as exc:
         raise InputError(str(exc)) from None
     return cat
+
+
+def _reached(line, scenario, duration_s: float) -> list:
+    """Per tension section: does a pantograph reach it during the run (from the rearmost x0
+    to the foremost x0 + speed * duration, a span of margin each way)?"""
+    x0 = [p.x0_m for p in scenario.pantographs]
+    lo, hi = min(x0), max(x0) + scenario.simulation.speed_mps * duration_s
+    out = []
+    for s in line.sections:
+        sec = s.catenary.section
+        margin = (sec.extra_spans + 1) * sec.span_length_m
+        out.append(s.start_m - margin <= hi and s.end_m + margin >= lo)
+    return out
 
 
 def check_output(out_dir, file, key):
