@@ -165,6 +165,7 @@ def test_endpoints_that_are_no_working_scheduler_end_the_study_with_one_line(tmp
     cases = {"http": http_addr, "silent": silent_addr, "refused": f"tcp://127.0.0.1:{_free_port()}",
              "no-workers": sched_addr, "stopped": stopped_addr}
     env = dict(ENV, MODALCAT_DASK_TIMEOUT_S="2")
+    procs = {}
     try:
         t0 = time.time()
         procs = {k: subprocess.Popen(_study_cmd(f, "--out", tmp_path / k, "--scheduler", a),
@@ -173,6 +174,10 @@ def test_endpoints_that_are_no_working_scheduler_end_the_study_with_one_line(tmp
         results = {k: p.communicate(timeout=60) + (p.returncode,) for k, p in procs.items()}
         elapsed = time.time() - t0
     finally:
+        for p in procs.values():                   # a hung one must not outlive the test
+            if p.poll() is None:
+                p.kill()
+                p.wait()
         http.shutdown()
         silent.close()
         os.kill(stopped.pid, signal.SIGCONT)

@@ -38,8 +38,10 @@ lengths that give that profile).
 Every variant becomes a scenario file of its own, ``DIR/variants/<id>/scenario.toml`` (with
 ``catenary.toml`` when the catenary differs from the built-in one): ``modalcat run`` on it gives
 the figures of its row.  A finished variant is kept as ``DIR/variants/<id>/result.json`` (written
-atomically), so a rerun of an interrupted study runs only what is missing; a failed variant is
-run again.  Results: ``study.csv``, ``study.json``, ``study.png`` in DIR (formats:
+atomically) with its :func:`provenance`, so a rerun of an interrupted study runs only what is
+missing or was made by other inputs or code; a failed variant is run again.  One writer per
+DIR (a lock).  The Dask side (TLS local cluster, bounded connections, quiet log):
+cosim.study.cluster; the trust model: docs/trust.md.  Results: ``study.csv``, ``study.json``, ``study.png`` in DIR (formats:
 docs/studies.md).
 """
 from __future__ import annotations
