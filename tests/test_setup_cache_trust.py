@@ -16,18 +16,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from fmu_catenary import CatenaryModel, catenary_from_dict, setup_cache
 
 from conftest import ROOT, short_catenary_dict
+from test_setup_cache import cache  # noqa: F401  (a fresh, empty set-up cache)
 
 MB = 2 ** 20
-
-
-@pytest.fixture
-def cache(tmp_path, monkeypatch):
-    """A fresh, empty set-up cache for the test (disk and memory)."""
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.delenv("MODALCAT_SETUP_CACHE", raising=False)
-    setup_cache.clear_memory()
-    yield tmp_path / "cache" / "modalcat" / "setup"
-    setup_cache.clear_memory()
 
 
 def _short():

@@ -2,7 +2,6 @@
 processes (D2); --scheduler takes tls:// and every connection is bounded in time (D3); a kept
 variant is reused only under its provenance (D4); one writer per --out; Ctrl-C and SIGTERM end
 a study with one line, the finished variants kept."""
-import asyncio
 import json
 import os
 import signal
@@ -12,7 +11,6 @@ import sys
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from pathlib import Path
 
 import pytest
 
@@ -272,7 +270,6 @@ def test_the_provenance_follows_the_fmu_file_the_catenary_and_the_scenario(tmp_p
 
 _DIGESTS = """
 import sys
-from pathlib import Path
 sys.path.insert(0, sys.argv[1])
 from cosim.study import runner
 assert runner.__file__.startswith(sys.argv[1])
@@ -388,3 +385,33 @@ def test_an_interrupted_study_says_one_line_and_keeps_the_finished_variants(tmp_
                                capture_output=True, text=True, timeout=300)
         assert again.returncode == 0 and again.stderr == "", again.stderr[-2000:]
         assert f"resumed: {len(kept)} of 11 reused" in again.stdout.splitlines()
+
+
+@pytest.mark.slow
+def test_a_scheduler_stopped_during_the_study_ends_it_with_the_finished_variants(tmp_path):
+    """D3: a scheduler stopped (SIGSTOP) while the study runs: the study notices within the
+    bound (MODALCAT_DASK_TIMEOUT_S = 3 s: asked again after 1.5 s without a result), ends with
+    one line and exit 1, and keeps the finished variants."""
+    from test_study_kill import _cluster, _results, _stop, _wait_for
+    f = _setup(tmp_path, 'monolithic = true\n[[vary]]\nkey = "simulation.speed_kmh"\n'
+               'start = 200\nstop = 300\nstep = 10\n')
+    out = tmp_path / "out"
+    address, procs = _cluster(tmp_path, "stopped")
+    try:
+        study = subprocess.Popen(_study_cmd(f, "--out", out, "--scheduler", address),
+                                 env=dict(ENV, MODALCAT_DASK_TIMEOUT_S="3"),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _wait_for(out, 1, study)
+        os.kill(procs[0].pid, signal.SIGSTOP)
+        stdout, stderr = study.communicate(timeout=60)        # the promised bound
+    finally:
+        os.kill(procs[0].pid, signal.SIGCONT)
+        _stop(procs)
+        if study.poll() is None:
+            study.kill()
+    assert study.returncode == 1, stderr[-2000:]
+    _one_line(stderr, "lost the Dask scheduler", address, "run the same command again to resume")
+    kept = _results(out)
+    assert 1 <= len(kept) < 11
+    rows = _csv(out / "study.csv")
+    assert sum(r["status"] == "missing" for r in rows) == 11 - len(kept)
