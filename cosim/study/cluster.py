@@ -131,8 +131,22 @@ def probe(address: str, security, timeout: float) -> dict:
         finally:
             comm.abort()
 
+    def run(box):
+        try:
+            box.append(("ok", asyncio.run(asyncio.wait_for(ask(), timeout))))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            box.append(("error", exc))
+
+    box = []       # in a daemon thread, joined with a bound: asyncio.run's clean-up may wait too
+    thread = threading.Thread(target=run, args=(box,), daemon=True, name="modalcat-probe")
+    thread.start()
+    thread.join(timeout + 2.0)
     try:
-        info = asyncio.run(asyncio.wait_for(ask(), timeout))
+        if not box:
+            raise TimeoutError
+        kind, info = box[0]
+        if kind == "error":
+            raise info
     except (TimeoutError, asyncio.TimeoutError):
         raise SchedulerError(f"no answer within {timeout:g} s") from None
     except OSError as exc:
