@@ -270,6 +270,7 @@ def test_the_provenance_follows_the_fmu_file_the_catenary_and_the_scenario(tmp_p
 
 _DIGESTS = """
 import sys
+from pathlib import Path
 sys.path.insert(0, sys.argv[1])
 from cosim.study import runner
 assert runner.__file__.startswith(sys.argv[1])

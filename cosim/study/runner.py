@@ -438,8 +438,17 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
                                 break
                     if stopped:
                         break
-                    try:
-                        r = fut.result()
+                    try:          # fetching the result goes through the scheduler: bounded
+                        r = fut.result(timeout=timeout if scheduler else None)
+                    except TimeoutError:
+                        try:
+                            cluster_mod.probe(scheduler, security, timeout)
+                        except cluster_mod.SchedulerError as exc:
+                            stopped = f"lost the Dask scheduler {scheduler} ({exc})"
+                            break
+                        r = {"id": fut.key.removeprefix("modalcat-"), "status": "failed",
+                             "error": f"its result did not arrive within {timeout:g} s",
+                             "figures": None, "acceptance": None, "run": None, "wall_s": None}
                     except Exception as exc:   # noqa: BLE001 - e.g. KilledWorker: the variant failed
                         if client.status != "running":     # the scheduler is gone, not the variant
                             stopped = (f"lost the connection to the Dask scheduler "
