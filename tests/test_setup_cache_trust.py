@@ -16,7 +16,6 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from fmu_catenary import CatenaryModel, catenary_from_dict, setup_cache
 
 from conftest import ROOT, short_catenary_dict
-from test_setup_cache import cache  # noqa: F401  (a fresh, empty set-up cache)
 
 MB = 2 ** 20
 
