@@ -5,7 +5,7 @@
 Prints set-up time (modes, dead loads, eigenmodes, tables), stepping time and the real-time
 factor (simulated / stepping wall time) for each time step, best of --repeat runs, plus the
 peak resident memory. The exact modal integrator makes 2 ms as accurate as 0.5 ms for the
-EN 50318 figures (tests/test_en50318.py::test_time_step_convergence_of_the_reference).
+EN 50318 figures (tests/test_run_monolithic_en50318.py::test_time_step_convergence_of_the_reference).
 """
 import argparse
 import dataclasses

@@ -23,7 +23,7 @@ Run it (10-20 s on an idle 2-core machine, most of it the 8.64 s of simulated ti
 
     python examples/libcosim_en50318.py                 # figures from libcosim
     python examples/libcosim_en50318.py --compare       # ... and against modalcat run
-    python examples/libcosim_en50318.py --json out.json # machine-readable (tests/test_libcosim.py)
+    python examples/libcosim_en50318.py --json out.json # machine-readable (tests/test_foreign_libcosim.py)
 
 ``--catenary-contact``: the pantograph in force-input mode (``internal_contact = false``) and the
 contact law in the catenary (``contact_on_catenary = true``, docs/lines.md), three plain
@@ -44,7 +44,7 @@ joint equilibrium ``modalcat run`` computes (the contact force differs by up to 
 steps, a transient that dies out); measured against ``modalcat run`` of the same scenario at
 Jacobi 1 ms, every EN 50318 figure is within 0.30 % (the actual minimum; mean and σ within
 0.02 %; tests/test_foreign_masters.py).  Our own master given the same start reproduces
-libcosim's contact force sample by sample (tests/test_libcosim.py).  Given the catenary's
+libcosim's contact force sample by sample (tests/test_foreign_libcosim.py).  Given the catenary's
 ``x0_1`` and the pantograph's static law (``catenary_reals``: ``F_static_1``, ``k_static_1``
 from the pantograph's ``F_static_contact``, ``k_static``), both FMUs start in the joint
 equilibrium with no transient (docs/use_in_your_tool.md, "The start").

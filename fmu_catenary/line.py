@@ -313,7 +313,7 @@ class LineModel:
     report 0 at its arms): after ``t_left_s`` its free vibration is not what a pantograph
     passage at a support produces, and it cannot act on any pantograph until one reaches it,
     when it is first caught up. The contact forces are therefore those of stepping every
-    section at every step (tests/test_line.py).
+    section at every step (tests/test_core_catenary_line.py).
     """
 
     def __init__(self, line: Line, f_cutoff_hz: float = DEFAULT_F_CUTOFF_HZ, n_pantographs: int = 1,

@@ -39,7 +39,7 @@ kernels, the oscillator state and step coefficients), and the table blocks only 
 sections a pantograph reaches during the run (a frozen section keeps the blocks it built).
 Measured: 100 sections of 20 spans (3 distinct: the two line ends and the middle ones), 60 Hz,
 cold set-up cache, 2000 steps: VmHWM 296 MB, estimate 0.69 GB (summed as before: 19.8 GB;
-tests/test_line_memory.py).
+tests/test_core_catenary_line_memory.py).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 /* A plain FMI 2.0 co-simulation master in C, as a native tool would be: no FMI headers, no
  * Python, only dlopen.  It loads unpacked FMUs, sets parameters, runs a Jacobi loop (get every
  * connection's source, set its destination, step every FMU from t to t + h) and writes the
- * recorded outputs after every step as CSV.  tests/test_c_host.py compiles it with the system
+ * recorded outputs after every step as CSV.  tests/test_fmus_native_host.py compiles it with the system
  * C compiler and runs it with nothing but PATH, HOME and LANG in its environment.
  *
  * usage: c_host [options]

@@ -18,7 +18,7 @@ import pytest
 from conftest import ROOT, short_catenary_dict, write_toml
 from cosim import cli
 from cosim.process import tempdirs
-from test_ssp import SHORT
+from test_ssp_export import SHORT
 
 HAS_LIBCOSIM = importlib.util.find_spec("libcosimpy") is not None
 

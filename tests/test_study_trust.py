@@ -19,7 +19,7 @@ from cosim.cli import main
 from cosim.study.variants import Variant, load_study
 from cosim.study import runner
 from cosim.study.runner import run_study
-from test_study import _csv, _setup, client  # noqa: F401  (client: a local cluster)
+from test_study_runner import _csv, _setup, client  # noqa: F401  (client: a local cluster)
 
 SWEEP = 'monolithic = true\n[[vary]]\nkey = "simulation.speed_kmh"\nvalues = [220.0, 260.0]\n'
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
@@ -393,7 +393,7 @@ def test_a_scheduler_stopped_during_the_study_ends_it_with_the_finished_variants
     """D3: a scheduler stopped (SIGSTOP) while the study runs: the study notices within the
     bound (MODALCAT_DASK_TIMEOUT_S = 3 s: asked again after 1.5 s without a result), ends with
     one line and exit 1, and keeps the finished variants."""
-    from test_study_kill import _cluster, _results, _stop, _wait_for
+    from test_study_runner_kill import _cluster, _results, _stop, _wait_for
     f = _setup(tmp_path, 'monolithic = true\n[[vary]]\nkey = "simulation.speed_kmh"\n'
                'start = 200\nstop = 300\nstep = 10\n')
     out = tmp_path / "out"

@@ -15,7 +15,7 @@ unit) when the FMU declares one; our FMUs carry it at the end of the description
     <!-- /vartable -->
 
 with the table of that FMU (from the FMU paths given, default ``cosim.fmus.build.cached_fmus()``),
-so that the documentation cannot drift from the FMUs; tests/test_ssp.py checks it.
+so that the documentation cannot drift from the FMUs; tests/test_ssp_export.py checks it.
 """
 from __future__ import annotations
 

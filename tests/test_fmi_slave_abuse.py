@@ -24,15 +24,15 @@ from cosim.fmus.build import cached_fmus
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: child prelude: FMUS[name] (test_fmus.Fmu), start(name, **params) -> an initialised
-#: test_fmus.Slave, errors(slave) -> its messages of status error, refused(f, *args) -> fmpy's
+#: child prelude: FMUS[name] (test_fmi_slave.Fmu), start(name, **params) -> an initialised
+#: test_fmi_slave.Slave, errors(slave) -> its messages of status error, refused(f, *args) -> fmpy's
 #: message if the call failed, else None
 _PRELUDE = r"""
 import ctypes, gc, json, sys
 ARGS = json.loads(sys.argv[1])
 sys.path.insert(0, ARGS["tests"])
 from fmpy.fmi1 import FMICallException
-from test_fmus import Fmu, Slave
+from test_fmi_slave import Fmu, Slave
 FMUS = {name: Fmu(path) for name, path in ARGS["fmus"].items()}
 
 def start(name, **params):

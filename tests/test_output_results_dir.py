@@ -16,7 +16,7 @@ from conftest import ROOT, scenario_toml, short_catenary_dict, write_toml
 from cosim.cli import main
 from cosim.output.results_dir import MANIFEST
 from cosim.process import tempdirs
-from test_cli_abuse import one_line_error as one_line
+from test_cli_bad_input import one_line_error as one_line
 
 RUN = ["--monolithic", "--no-plot"]
 

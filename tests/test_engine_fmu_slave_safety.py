@@ -4,7 +4,7 @@ or unpacked, a Model Exchange FMU is refused with one line, a stale unpacked cop
 FMU is not used, the FMUs refuse a step past stopTime and a state of another catenary,
 multiprocessing leaves no ``pymp-*`` behind a killed run, a pantograph that does not press the
 wire at rest is refused before stepping, and a run that mostly loses contact ends with exit 4.
-FMU calls that may crash run in child processes (test_fmu_abuse.run_child)."""
+FMU calls that may crash run in child processes (test_fmi_slave_abuse.run_child)."""
 from __future__ import annotations
 
 import json
@@ -23,8 +23,8 @@ import pytest
 from conftest import ROOT, scenario_toml, short_catenary_dict, write_toml
 from cosim.engine.fmu_slave import FMU_MAX_MB_ENV, FmuError, FmuSlave
 from cosim.fmus.build import cached_fmus
-from test_fmu_abuse import run_child
-from test_third_party import _scenario, env  # noqa: F401 (env: a fixture)
+from test_fmi_slave_abuse import run_child
+from test_system_wiring_third_party import _scenario, env  # noqa: F401 (env: a fixture)
 
 LP = "LumpedPantograph"
 
@@ -254,7 +254,7 @@ def test_multiprocessing_leaves_no_pymp_directory_behind_a_killed_run(short_tmp)
 # --------------------------------------------------------------------------- plausibility
 
 @pytest.fixture(scope="module")
-def vendor(env):   # noqa: F811 (test_third_party's fixture)
+def vendor(env):   # noqa: F811 (test_system_wiring_third_party's fixture)
     """The third-party example pantograph FMU (examples/third_party_pantograph) beside a
     3-span catenary cat3.toml."""
     return env

@@ -413,7 +413,7 @@ def test_a_line_file_is_exported_self_contained(tmp_path):
     """A line whose sections name catenary files relative to it: the package's catenary copy
     holds them inline, so it loads (from its own directory) as the same line."""
     from fmu_catenary.line import load_description
-    from test_line import line_dict
+    from test_core_catenary_line import line_dict
     d = line_dict()
     (tmp_path / "lines").mkdir()
     write_toml(tmp_path / "lines" / "sec.toml", d["tension_section"][0]["catenary"])

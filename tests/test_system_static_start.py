@@ -37,7 +37,7 @@ import json, sys
 import numpy as np
 args = json.loads(sys.argv[1])
 sys.path.insert(0, args["tests"])
-from test_fmus import Fmu, Slave
+from test_fmi_slave import Fmu, Slave
 pan = Slave(Fmu(args["fmus"]["pan"]), "pan", args["pan"])
 law = pan.get("F_static_contact", "k_static")                 # calculated parameters
 cat = Slave(Fmu(args["fmus"]["cat"]), "cat", dict(args["cat"], F_static_1=law[0], k_static_1=law[1]))
@@ -139,7 +139,7 @@ _INIT_SET = r"""
 import json, sys
 args = json.loads(sys.argv[1])
 sys.path.insert(0, args["tests"])
-from test_fmus import Fmu, Slave
+from test_fmi_slave import Fmu, Slave
 fmu, out = Fmu(args["fmu"]), {}
 for case, (law, inputs) in args["cases"].items():
     cat = Slave(fmu, case, dict(args["cat"], **law), inputs=inputs)

@@ -255,7 +255,7 @@ def test_integers_beyond_the_float_range_are_bad_input(tmp_path):
 # --------------------------------------------------------------------------- found by the fuzz tests
 
 def test_a_key_holding_a_newline_is_still_one_line(tmp_path):
-    """Found by tests/test_fuzz_readers.py: an unknown key "\\n" wrote a two-line message."""
+    """Found by tests/test_inputs_fuzz.py: an unknown key "\\n" wrote a two-line message."""
     from cosim.inputs.scenario import load_scenario
     cat = tmp_path / "c.toml"
     write_toml(cat, short_catenary_dict())

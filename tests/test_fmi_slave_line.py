@@ -24,7 +24,7 @@ from cosim.assess.evaluate import evaluate
 from fmu_catenary.line import LineModel, PenaltyHeads, line_from_dict
 
 from conftest import en_scenario, write_toml
-from test_line import F_CUT, K_C, line_dict
+from test_core_catenary_line import F_CUT, K_C, line_dict
 
 
 @pytest.fixture(scope="module")

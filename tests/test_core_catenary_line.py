@@ -1,7 +1,7 @@
 """Lines of several tension sections (fmu_catenary.line): line files, overlaps, the LineModel.
 
 Short sections (5 spans of the EN 50318:2002 catenary, modes to 30 Hz) keep these fast; the
-shipped 3 x 1.2 km scenario runs in tests/test_line_fmu.py (slow) and benchmarks/bench_line.py.
+shipped 3 x 1.2 km scenario runs in tests/test_fmi_slave_line.py (slow) and benchmarks/bench_line.py.
 """
 from __future__ import annotations
 

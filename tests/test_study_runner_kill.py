@@ -10,7 +10,7 @@ import time
 
 from cosim.study.variants import load_study
 from cosim.study.runner import run_study
-from test_study import _csv, _setup, client  # noqa: F401  (client: the module's local cluster)
+from test_study_runner import _csv, _setup, client  # noqa: F401  (client: the module's local cluster)
 
 DASK = [sys.executable, "-m", "dask"]
 
