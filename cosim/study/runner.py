@@ -1,48 +1,7 @@
-"""Studies: many variants of one scenario (grids, one-at-a-time sensitivity, Monte Carlo
-contact-wire geometry), run on Dask, assessed against EN 50318 ranges or an EN 50367 / TSI ENE
-criteria set (cosim/assess/data/).
-
-A study file (TOML; paths relative to it; unknown keys are an error)::
-
-    [study]
-    scenario = "../scenarios/en50318_2002_250.toml"   # base scenario (required)
-    mode = "grid"            # "grid": every combination of the [[vary]] values;
-                             # "one-at-a-time": the base, then each [[vary]] alone
-    monolithic = false       # step the cores directly instead of the FMUs (--monolithic too)
-
-    [acceptance]             # optional: replaces the base scenario's [acceptance] table
-    standard = "TSI ENE AC"
-
-    [[vary]]                 # any number
-    key = "simulation.speed_kmh"     # dotted scenario key, or a list of keys varied together
-    values = [200, 250, 300]         # or start = 200, stop = 320, step = 10 (stop included)
-
-    [monte_carlo]            # optional: contact-wire height errors at the droppers
-    samples = 20             # per grid point
-    seed = 1                 # sample s uses numpy.random.default_rng([seed, s])
-    height_sigma_mm = 10.0   # Gaussian sigma of the height at every dropper [mm]
-    # height_profile_csv = "profile.csv"  # instead: a measured profile, columns x [m] and
-    #                                     # height [mm] (relative to the nominal height),
-    #                                     # interpolated at the droppers; one sample, no seed
-
-    [output]
-    dir = "results/NAME"     # default results/<study file stem>, relative to the working dir
-
-Keys: ``simulation.*``, ``analysis.*``, ``acceptance.*`` as in a scenario;
-``pantograph.params.X`` / ``pantograph.x0_m`` (every pantograph) or ``pantograph.N.params.X``
-(the N-th, from 1); ``catenary.TABLE.KEY`` edits the catenary description (the base scenario's
-file, or the built-in one), e.g. ``catenary.contact_wire.tension_N``.  The height errors go to
-the catenary's ``droppers.height_offsets_m`` (the dead-load initialisation then finds the dropper
-lengths that give that profile).
-
-Every variant becomes a scenario file of its own, ``DIR/variants/<id>/scenario.toml`` (with
-``catenary.toml`` when the catenary differs from the built-in one): ``modalcat run`` on it gives
-the figures of its row.  A finished variant is kept as ``DIR/variants/<id>/result.json`` (written
-atomically) with its :func:`provenance`, so a rerun of an interrupted study runs only what is
-missing or was made by other inputs or code; a failed variant is run again.  One writer per
-DIR (a lock).  The Dask side (TLS local cluster, bounded connections, quiet log):
-cosim.study.cluster; the trust model: docs/trust.md.  Results: ``study.csv``, ``study.json``, ``study.png`` in DIR (formats:
-docs/studies.md).
+"""Running a study on Dask: its variants (cosim.study.variants, which documents the study
+file) on a local TLS cluster of one single-threaded worker per core or on a scheduler given
+by address (cosim.study.cluster), each variant reused only under its provenance, the results
+written as study.csv, study.json and study.png (one writer per output directory).
 """
 from __future__ import annotations
 
