@@ -719,7 +719,7 @@ class CatenaryModel:
         e32 = np.dot(self._screen_B, x32, out=self._screen_e)
         thr = np.dot(nrm, self._screen_ct, out=self._screen_thr)  # c_j ||eta_K|| + t_j ||eta_T||
         thr += self._screen_min
-        return np.flatnonzero(np.less(e32, thr, out=self._screen_hit))
+        return np.less(e32, thr, out=self._screen_hit).nonzero()[0]   # 1-D: no ravel
 
     def _step_reference(self, dt, x, F, contact):
         """``step`` as plainly written: the reference of the buffered ``step``."""
