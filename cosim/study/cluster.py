@@ -188,7 +188,11 @@ def connect_client(address: str, security, timeout: float):
 
 def local_cluster(n_workers: int, config: dict, plugin):
     """(client, cluster): a LocalCluster of ``n_workers`` single-threaded worker processes on
-    127.0.0.1 over TLS with :func:`local_security`, no dashboard; HTTP servers on loopback."""
+    127.0.0.1 over TLS with :func:`local_security`, no dashboard; HTTP servers on loopback.
+    The worker processes write to the study's terminal, so they log only CRITICAL records: a
+    worker outliving the scheduler by a heartbeat at the cluster's stop logs an ERROR with a
+    traceback (seen in 1 of about 10 interrupted-then-resumed studies); a failed variant is
+    reported through its result, not a worker's log."""
     import dask
     from distributed import Client, LocalCluster
     sec = local_security()
@@ -196,7 +200,8 @@ def local_cluster(n_workers: int, config: dict, plugin):
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", protocol="tls", security=sec,
                                dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
-                               scheduler_kwargs={"dashboard": False}, silence_logs=40)
+                               scheduler_kwargs={"dashboard": False},
+                               silence_logs=logging.CRITICAL)
         client = Client(cluster, security=sec)
     client.register_plugin(plugin)
     return client, cluster
