@@ -422,10 +422,21 @@ def _clean_log(message: str) -> str:
     return " ".join(message.split())
 
 
+_PYTHONFMU_RE = re.compile(rb'generationTool\s*=\s*"PythonFMU')
+
+
 def pythonfmu_resources_problem(fmu: zipfile.ZipFile) -> str | None:
-    """None, or what the resources of the pythonfmu FMU *fmu* lack.  pythonfmu 0.7's binary
-    crashes the host process, before any message, when ``resources/slavemodule.txt`` or the
-    slave module it names is missing; so look before loading one."""
+    """None, or what the resources of *fmu*, when pythonfmu made it, lack (None for any other
+    FMU, and for one whose modelDescription is missing or beyond MODEL_DESCRIPTION_MAX_BYTES:
+    FmuSlave refuses those itself).  pythonfmu 0.7's binary crashes the host process, before
+    any message, when ``resources/slavemodule.txt`` or the slave module it names is missing;
+    so look before loading one."""
+    try:
+        info = fmu.getinfo("modelDescription.xml")
+    except KeyError:
+        return None
+    if info.file_size > MODEL_DESCRIPTION_MAX_BYTES or not _PYTHONFMU_RE.search(fmu.read(info)):
+        return None
     names = set(fmu.namelist())
     fix = "its binary would crash this process; rebuild the FMU (pythonfmu build)"
     if "resources/slavemodule.txt" not in names:

@@ -30,8 +30,7 @@ def _check_pythonfmu_resources(file: str, k: int, fmu: str) -> None:
         return
     try:
         with zipfile.ZipFile(fmu) as z:
-            md = z.read("modelDescription.xml") if "modelDescription.xml" in z.namelist() else b""
-            problem = pythonfmu_resources_problem(z) if b'generationTool="PythonFMU' in md else None
+            problem = pythonfmu_resources_problem(z)
     except (OSError, zipfile.BadZipFile):
         return                      # not readable as an FMU: FmuSlave says so when it loads
     if problem is not None:

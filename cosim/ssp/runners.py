@@ -96,20 +96,14 @@ def fmpy_parameter_set(ssp_path: str | os.PathLike):
 def check_package_fmus(ssp_path: str | os.PathLike) -> None:
     """Raise InputError naming the package and the FMU when a pythonfmu FMU in it lacks
     resources/slavemodule.txt or the module it names (its binary would crash the process)."""
-    import io
-    import re
-
     from cosim.engine.fmu_slave import pythonfmu_resources_problem
     from cosim.errors import InputError
     with zipfile.ZipFile(ssp_path) as zf:
         for entry in zf.namelist():
             if not entry.endswith(".fmu"):
                 continue
-            with zipfile.ZipFile(io.BytesIO(zf.read(entry))) as fmu:
-                md = (fmu.read("modelDescription.xml")
-                      if "modelDescription.xml" in fmu.namelist() else b"")
-                problem = (pythonfmu_resources_problem(fmu)
-                           if re.search(rb'generationTool\s*=\s*"PythonFMU', md) else None)
+            with zf.open(entry) as fh, zipfile.ZipFile(fh) as fmu:   # seekable, not read whole
+                problem = pythonfmu_resources_problem(fmu)
             if problem is not None:
                 raise InputError.at(ssp_path, entry, reason=problem)
 
