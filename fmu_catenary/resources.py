@@ -76,7 +76,8 @@ def mode_count(length_m: float, tension_N: float, EI_Nm2: float, mass_kg_per_m: 
     omega = 2 * math.pi * f_cutoff_hz
     a = math.sqrt((-s + math.sqrt(s * s + 4 * mass_kg_per_m * omega ** 2 / EI_Nm2)) / 2)
     b = math.sqrt(a * a + s)
-    return max(0, math.floor(a * (length_m - 2 / b) / math.pi))
+    count = a * (length_m - 2 / b) / math.pi
+    return max(0, math.floor(min(count, 2.0 ** 62)))   # a cutoff of 1e308 Hz: inf, refused as too many
 
 
 @dataclass(frozen=True)

@@ -260,3 +260,12 @@ def test_stitch_wire_evens_out_the_elasticity():
     # droppers under the stitch wire are shorter than those under the messenger at the same place
     near = np.abs(st.dropper_x - 120.0) < 9.0
     assert np.all(st.dropper_length_m[near] < plain.dropper_length_m[near])
+
+
+def test_a_cutoff_beyond_any_mode_count_is_refused_as_too_many_modes():
+    """f_cutoff_hz = 1e308 (the FMU parameter has no upper bound): omega^2 overflows to inf;
+    the estimate refuses it by the mode limit (ResourceError), it never overflows an int."""
+    from fmu_catenary import resources
+    assert resources.mode_count(720.0, 20000.0, 195.0, 1.35, 60.0) == 680   # the seed's count
+    with pytest.raises(resources.ResourceError, match="more than the limit"):
+        resources.check([load_catenary()], 1e308, 1, 1e-3, 1.0, where="w", where_run="r")
