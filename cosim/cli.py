@@ -19,7 +19,6 @@ from cosim.engine.algorithms import ORDERINGS
 from cosim.engine.fmu_slave import cleanup_extracted
 from cosim.fmus.build import build_fmus, source_hash
 from cosim.inputs.overrides import overridden, parse_assignment
-from cosim.output.animation import write_animation
 from cosim.process import tempdirs
 from cosim.process.signals import handle_signals, received_signal
 from cosim.output.results_dir import check_owned
@@ -27,10 +26,6 @@ from cosim.process.tempdirs import multiprocessing_tempdir
 from cosim.run.checks import (LOST_CONTACT_EXIT, check_animation, check_output, check_scenario,
                               lost_contact)
 from cosim.run.monolithic import check_monolithic
-from cosim.ssp.export import export_ssp, jacobi_step
-from cosim.study.cluster import parse_address, scheduler_security
-from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
-from cosim.study.variants import load_study
 from cosim.version import installed_version
 from modalcat.api import run_loaded
 
@@ -96,6 +91,8 @@ def _matplotlib_config_dir() -> None:
 
 
 def _run_checked(args, scenario, cat, out) -> int:
+    if args.animate:
+        from cosim.output.animation import write_animation
     result = run_loaded(scenario, monolithic=args.monolithic,
                         compare_monolithic=args.compare_monolithic, master=args.master,
                         catenary=cat)
@@ -238,6 +235,7 @@ def _build(args) -> int:
 
 
 def _export_ssp(args) -> int:
+    from cosim.ssp.export import export_ssp, jacobi_step    # here: xml and urllib, ~3 MB
     with overridden(args.scenario, _settings(args)) as scenario:
         path = export_ssp(scenario, args.out)
     _step, warning = jacobi_step(scenario)
@@ -251,6 +249,10 @@ def _export_ssp(args) -> int:
 
 
 def _study(args) -> int:
+    # here, not at the top: a `run` needs neither (multiprocessing, ~2 MB)
+    from cosim.study.cluster import parse_address, scheduler_security
+    from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
+    from cosim.study.variants import load_study
     scheduler = security = None
     workers = _workers(args.workers)
     if args.scheduler is not None:

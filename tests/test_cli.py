@@ -148,3 +148,13 @@ def test_version_and_exit_codes_in_help(tmp_path):
         status = text[text.index("exit status:"):]
         for code in ("0", "1", "2", "3", "4", "130", "143"):
             assert re.search(rf"\b{code}\b", status), (code, status)
+
+
+def test_the_command_line_loads_the_study_and_ssp_stacks_only_for_their_commands():
+    """`modalcat run` pays in memory only for what a run uses (issue 20: peak memory no higher):
+    importing the CLI loads neither Dask, multiprocessing, nor the SSP writer's xml/urllib/ssl."""
+    code = ("import sys, cosim.cli; heavy = ('distributed', 'dask', 'multiprocessing', 'ssl', "
+            "'xml.sax', 'urllib.request', 'cosim.study.runner', 'cosim.ssp.export', "
+            "'cosim.output.animation', 'matplotlib'); print(' '.join(m for m in heavy if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == []
