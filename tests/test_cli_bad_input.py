@@ -26,7 +26,7 @@ from fmu_catenary.modes import BeamModes
 
 def scenario_text(h=1e-3, fc=20.0, duration=0.35, F_static=120.0):
     return scenario_toml(macro_step_s=h, f_cutoff_hz=fc, duration_s=duration, F_static=F_static,
-                         end_m="24.0")
+                         start_m="0.0", end_m="24.0")      # from the support at 0 m
 
 
 @pytest.fixture
@@ -464,3 +464,15 @@ def test_fifty_processes_load_both_fmus_without_abnormal_exit(tmp_path):
                for i in range(50)}
     assert len(metrics) == 1
     assert list((tmp_path / "tmp").iterdir()) == []
+
+
+@pytest.mark.parametrize("path", PATHS)
+def test_an_analysis_window_without_a_support_is_refused_before_the_run(case, path):
+    """The uplift at the supports is taken over the registration arms of the window (the 3-span
+    section has them at 0, 60, 120, 180 m): a window 20-24 m holds none, so both paths refuse
+    it with one line naming the key and the nearest arms, and write nothing (the co-simulation
+    used to report 0 mm, the monolithic path to end in a traceback)."""
+    s = write(case, scenario_toml(duration_s=0.35, start_m="20.0", end_m="24.0"))
+    r = modalcat("run", s, "--no-plot", "--out", case / "out", *path, case=case)
+    one_line_error(r, "analysis.end_m = 24.0", "no registration arm", "0 m and 60 m")
+    assert not (case / "out").exists()

@@ -66,7 +66,24 @@ def check_scenario(scenario):
                         reached=_reached(cat, scenario, duration) if isinstance(cat, Line) else None)
     except resources.ResourceError as exc:
         raise InputError(str(exc)) from None
+    _check_window_has_support(scenario, cat)
     return cat
+
+
+def _check_window_has_support(scenario, cat) -> None:
+    """InputError if the analysis window holds no registration arm: the uplift at the supports
+    (one of the EN 50318 figures) has nothing to be taken over."""
+    a = scenario.analysis
+    xs = sorted(float(x) for x in cat.support_x)
+    if any(a.start_m <= x <= a.end_m for x in xs):
+        return
+    below = [x for x in xs if x < a.start_m]
+    above = [x for x in xs if x > a.end_m]
+    near = " and ".join(f"{x:g} m" for x in (below[-1:] + above[:1]))
+    raise InputError.at(str(scenario.path), "analysis.end_m", a.end_m,
+                        f"the analysis window {a.start_m:g}-{a.end_m:g} m holds no registration "
+                        f"arm (the nearest at {near}), so the uplift at the supports has none "
+                        "to be taken over: widen the window to include one")
 
 
 def _reached(line, scenario, duration_s: float) -> list:
