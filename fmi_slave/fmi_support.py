@@ -48,6 +48,7 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import operator
 import os
 import re
 import sys
@@ -186,6 +187,9 @@ class SlaveSupport(Fmi2Slave):
 
     STATE_KEY = "~core"
     _instance = None     # weak reference to the newest instance of the class (class methods)
+    #: False: every fmi2GetReal / fmi2SetReal through the per-variable getters and setters (the
+    #: reference path the tests compare the fast one with, see _accessor)
+    FAST_ACCESS = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -193,6 +197,10 @@ class SlaveSupport(Fmi2Slave):
         self.set_string = _SetString(self)
         self._mode = INSTANTIATED
         self._tables: dict = {}
+        # fast Real access once initialised (_accessor): tuple of value references -> what
+        # reads (writes) their attributes; only names are kept, never values
+        self._fast_get: dict = {}
+        self._fast_set: dict = {}
         self._set_early: set = set()   # value references set before exitInitializationMode
         self._time = self._t_start = 0.0
         self.n_errors = 0              # calls refused since fmi2Instantiate (output n_errors)
@@ -203,10 +211,10 @@ class SlaveSupport(Fmi2Slave):
         instance (no reference cycle: the instance is freed by fmi2FreeInstance)."""
         ref, name = weakref.ref(self), var.local_name
         if var.getter is None:
-            var.getter = lambda: getattr(ref(), name)
+            var.getter = _plain(lambda: getattr(ref(), name), name)
         if (var.setter is None and hasattr(self, name)
                 and var.variability != Fmi2Variability.constant):
-            var.setter = lambda value: setattr(ref(), name, value)
+            var.setter = _plain(lambda value: setattr(ref(), name, value), name)
         super().register_variable(var, nested=False)
 
     def register_table(self, rows, getters: dict) -> None:
@@ -265,6 +273,8 @@ class SlaveSupport(Fmi2Slave):
     def _set_mode(self, mode: str) -> None:
         self._mode = mode
         self._tables.clear()   # setters after initialisation: inputs only
+        self._fast_get.clear()
+        self._fast_set.clear()
 
     def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
         self._require(INSTANTIATED, "fmi2SetupExperiment")
@@ -308,7 +318,7 @@ class SlaveSupport(Fmi2Slave):
                 except Exception:  # reported by exit_initialization_mode
                     pass
             return getattr(slave, name)
-        return get
+        return _plain(get, name)
 
     # --- errors -------------------------------------------------------------------------------
     def _log_error(self, msg: str) -> None:
@@ -426,6 +436,24 @@ class SlaveSupport(Fmi2Slave):
                 if isinstance(v, vtype) and (is_get or (v.setter is not None and (
                     not locked or v.causality == Fmi2Causality.input)))}
 
+    def _learn(self, is_get: bool, vrs) -> None:
+        """Remember how to access the Real variables vrs directly as attributes, if their getters
+        (setters) are plain (:func:`_plain`) and the instance is initialised: the next access to
+        the same value references then skips the per-variable getter calls."""
+        if not (self.FAST_ACCESS and vrs and self._mode in (INITIALIZED, TERMINATED)):
+            return
+        names = []
+        for vr in vrs:
+            fn = self._tables[(Real, is_get)].get(vr)
+            name = getattr(fn, "attribute", None)
+            if name is None:
+                return
+            names.append(name)
+        if is_get:
+            self._fast_get[tuple(vrs)] = (operator.attrgetter(*names), len(names) == 1)
+        else:
+            self._fast_set[tuple(vrs)] = tuple(names)
+
     def _refused(self, vtype, is_get: bool, vrs) -> str:
         """Why one of the value references vrs cannot be read (written) now."""
         for vr in vrs:
@@ -443,11 +471,24 @@ class SlaveSupport(Fmi2Slave):
         return f"valueReferences {list(vrs)!r}"
 
 
+def _plain(fn, attribute: str):
+    """Mark the getter (setter) fn as one that only reads (writes) the instance attribute
+    ``attribute`` once the instance is initialised, so _accessor may access it directly."""
+    fn.attribute = attribute
+    return fn
+
+
 def _accessor(name: str, vtype, is_get: bool):
     """Fmi2Slave.<name> through a table of getters (setters) built on first use per mode (the
     base method does an isinstance test and an attribute lookup per value: a measurable share of
     a macro step). A value reference that may not be used now is refused with a message; any
-    failure is logged and reported to the host (``_raise_to_host``), no value being set."""
+    failure is logged and reported to the host (``_raise_to_host``), no value being set.
+
+    Real variables, once initialised: the value references of a successful call are remembered
+    (``_learn``) with the attribute names behind their plain getters (setters); the next call
+    with the same references reads (writes) those attributes at once, one attrgetter for a
+    read. The same values as through the getters, in any call order: only the names are
+    cached, and the cache is emptied at every change of mode (fmi2SetFMUstate included)."""
     conv = {Real: float, Integer: int, Boolean: bool, String: str}[vtype]
     key = (vtype, is_get)
 
@@ -458,20 +499,44 @@ def _accessor(name: str, vtype, is_get: bool):
                 fns = self._tables[key] = self._table(vtype, is_get)
             try:
                 if is_get:
-                    return [conv(fns[vr]()) for vr in args[0]]
-                setters = [fns[vr] for vr in args[0]]
+                    values = [conv(fns[vr]()) for vr in args[0]]
+                else:
+                    setters = [fns[vr] for vr in args[0]]
             except KeyError:
                 raise ValueError(self._refused(vtype, is_get, args[0])) from None
-            for setter, value in zip(setters, args[1]):
-                setter(value)
-            if self._mode in (INSTANTIATED, INITIALIZATION):
-                self._set_early.update(args[0])
-            return None
+            if not is_get:
+                for setter, value in zip(setters, args[1]):
+                    setter(value)
+                if self._mode in (INSTANTIATED, INITIALIZATION):
+                    self._set_early.update(args[0])
+            if vtype is Real:
+                self._learn(is_get, args[0])
+            return values if is_get else None
         except Exception as exc:
             self._raise_to_host(f"{name}: {describe(exc)}")
 
-    method.__name__ = method.__qualname__ = name
-    return method
+    if vtype is Real and is_get:
+        def fast(self, vrs):
+            hit = self._fast_get.get(tuple(vrs))
+            if hit is not None:
+                getter, single = hit
+                try:
+                    return [float(getter(self))] if single else list(map(float, getter(self)))
+                except Exception:
+                    pass          # reported by the plain path
+            return method(self, vrs)
+    elif vtype is Real:
+        def fast(self, vrs, values):
+            names = self._fast_set.get(tuple(vrs))
+            if names is None or len(values) != len(names):
+                return method(self, vrs, values)
+            for attribute, value in zip(names, values):
+                setattr(self, attribute, value)
+            return None
+    else:
+        fast = method
+    fast.__name__ = fast.__qualname__ = method.__name__ = method.__qualname__ = name
+    return fast
 
 
 for _vtype in (Real, Integer, Boolean, String):

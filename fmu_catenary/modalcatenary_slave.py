@@ -37,13 +37,15 @@ class ModalCatenary(SlaveSupport):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._F_out_names = {n: [F_contact(k, part) for part in ("", "_wire1", "_wire2")
-                                 for k in range(1, n + 1)] for n in range(1, N_MAX + 1)}
+        # the outputs after a step for n contact points, in the order _outputs sets them:
+        # w_1..w_n, v_1..v_n, F_contact_1..n, F_contact_1..n_wire1, .._wire2, .._next, then the
+        # section's uplift_max, n_slack, n_slack_real
+        self._out_names = {n: [f"{name}_{k}" for name in ("w", "v") for k in range(1, n + 1)]
+                           + [F_contact(k, part) for part in ("", "_wire1", "_wire2", "_next")
+                              for k in range(1, n + 1)]
+                           + ["uplift_max", "n_slack", "n_slack_real"] for n in range(1, N_MAX + 1)}
         self._F_prev = None      # total forces of the previous communication point
         self._y_hist = None      # (heads y_k, dt) of the last catenary-side contact step
-        # output names for n contact points: w_1..w_n, v_1..v_n
-        self._wv_names = {n: [f"w_{k}" for k in range(1, n + 1)] + [f"v_{k}" for k in range(1, n + 1)]
-                          for n in range(1, N_MAX + 1)}
         self._input_getter = (None, None)   # (n, getter of x_1..x_n, F_1..F_n)
         self._x_names = [f"x_{k}" for k in range(1, N_MAX + 1)]
         self._F_names = [f"F_{k}" for k in range(1, N_MAX + 1)]
@@ -55,9 +57,8 @@ class ModalCatenary(SlaveSupport):
         self._built_with = None
         self._time = 0.0
         # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
-        static = self._wv_names[N_MAX] + [F_contact(k, part) for k in range(1, N_MAX + 1)
-                                          for part in ("", "_wire1", "_wire2", "_next")]
-        self.register_table(variables(F_MAX_N), {name: self._output_getter(name) for name in static})
+        self.register_table(variables(F_MAX_N), {name: self._output_getter(name)
+                                                 for name in self._out_names[N_MAX][:-3]})
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -168,10 +169,14 @@ class ModalCatenary(SlaveSupport):
             self._input_getter = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
         xF = self._input_getter[1](self)    # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
         F = xF[n:]
-        ys = [getattr(self, name) for name in self._y_names[:n]] if self.contact_on_catenary else [0.0]
-        vys = [getattr(self, name) for name in self._vy_names[:n]] if self.contact_on_catenary else [0.0]
-        if not (math.isfinite(sum(xF) + sum(ys) + sum(vys)) and -F_MAX_N <= min(F)
-                and max(F) <= F_MAX_N):
+        if self.contact_on_catenary:
+            ys = [getattr(self, name) for name in self._y_names[:n]]
+            vys = [getattr(self, name) for name in self._vy_names[:n]]
+            total = sum(xF) + sum(ys) + sum(vys)
+        else:
+            ys = vys = (0.0,)
+            total = sum(xF)
+        if not (math.isfinite(total) and -F_MAX_N <= min(F) and max(F) <= F_MAX_N):
             for k in range(1, n + 1):
                 msg = (check_value("input", f"x_{k}", getattr(self, f"x_{k}"), -math.inf,
                                    math.inf, "m")
@@ -188,29 +193,26 @@ class ModalCatenary(SlaveSupport):
         return None
 
     def _outputs(self) -> None:
+        """The outputs after a step (or at the static start) from one probe of the model, set
+        in one update of the instance's attributes (names per contact-point count:
+        self._out_names)."""
         model = self._model
         if self._arms is None:
             x = model.support_x
             self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
         w, v, uplift = model.probe(self._xF[0], self._arms)
-        for name, value in zip(self._wv_names[len(w)], w.tolist() + v.tolist()):
-            setattr(self, name, value)
-        self.uplift_max = max(uplift.tolist(), default=0.0)
-        self.n_slack = slack = model.n_slack
-        self.n_slack_real = float(slack)
         if isinstance(model, LineModel):
             Fw = model.F_wire
-            values = Fw.sum(axis=1).tolist() + Fw[:, 0].tolist() + Fw[:, 1].tolist()
+            F, F1, F2 = Fw.sum(axis=1).tolist(), Fw[:, 0].tolist(), Fw[:, 1].tolist()
         else:
-            F = list(self._xF[1])
-            values = F + F + [0.0] * len(F)
-        for name, value in zip(self._F_out_names[len(w)], values):
-            setattr(self, name, value)
-        F_now = values[:len(w)]
-        prev = F_now if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev
-        for k, (f, p) in enumerate(zip(F_now, prev), start=1):
-            setattr(self, f"F_contact_{k}_next", 2.0 * f - p)
-        self._F_prev = F_now
+            F = F1 = list(self._xF[1])
+            F2 = [0.0] * len(F)
+        prev = F if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev
+        self._F_prev = F
+        slack = model.n_slack
+        vars(self).update(zip(self._out_names[len(F)], [
+            *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)],
+            max(uplift.tolist(), default=0.0), slack, float(slack)]))
 
     def _advance(self, dt: float) -> None:
         if self.contact_on_catenary:

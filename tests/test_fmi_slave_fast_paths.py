@@ -1,0 +1,149 @@
+"""The co-simulation fast paths against their plain paths (issue 20).
+
+The slaves' fast Real access (fmi_slave.fmi_support._accessor: once initialised, the attribute
+names behind the value references of an fmi2GetReal / fmi2SetReal are kept, and the next call
+with the same references reads or writes those attributes at once) against the per-variable
+getters and setters (``SlaveSupport.FAST_ACCESS = False``): the same values, bit for bit, under
+any call order a foreign host may use, and the same co-simulated series.
+
+The FMUs run in this process (pythonfmu's binary calls into this interpreter), so the Python
+instance behind each FMU instance is at hand, and its class decides its path.
+"""
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import pytest
+
+from cosim.engine.fmu_slave import FmuSlave
+from cosim.fmus.build import cached_fmus
+from fmi_slave.fmi_support import SlaveSupport
+import fmu_catenary.modalcatenary_slave  # noqa: F401  (the FMUs loaded here then run this module)
+
+from conftest import scenario_toml, short_catenary_dict, write_toml
+
+DT = 1e-3
+
+
+def python_instance(slave: FmuSlave) -> SlaveSupport:
+    """The Python object behind the FMU instance: the newest instance of its own class (one of
+    this tree's SlaveSupport classes; after fmi2Reset, the new one)."""
+    classes = {type(o) for o in gc.get_objects()
+               if isinstance(o, SlaveSupport) and o.instance_name == slave.name}
+    assert len(classes) == 1, "the FMU does not run this tree's fmi_support in this process"
+    return classes.pop()._instance()
+
+
+def catenary(path, name: str, fast: bool, catenary_file) -> tuple[FmuSlave, SlaveSupport]:
+    s = FmuSlave(path, name)
+    inst = python_instance(s)
+    type(inst).FAST_ACCESS = fast          # the instance's own class (one per instance)
+    s.set("catenary_file", str(catenary_file))
+    s.set("f_cutoff_hz", 20.0)
+    return s, inst
+
+
+def test_fast_real_access_reads_what_the_getters_read_in_any_call_order(tmp_path):
+    """Two catenary instances, one on each path, take the same calls: reads before any step,
+    inputs set after a read, reads without a step between them (the outputs stay those of the
+    last step, the inputs read back are the new ones), steps with changed inputs, other and
+    reordered sets of value references, fmi2GetFMUstate / fmi2SetFMUstate, fmi2Reset and a new
+    initialisation. Every value read is the same on both, bit for bit; the fast instance did
+    take its fast path and the plain one never did."""
+    cat_file = write_toml(tmp_path / "short.toml", short_catenary_dict())
+    path = cached_fmus()["ModalCatenary"]
+    (a, fa), (b, fb) = (catenary(path, "fast", True, cat_file),
+                        catenary(path, "plain", False, cat_file))
+    outs = [n for n, v in a.variables.items() if v.causality == "output" and v.type == "Real"]
+    ins = ["x_1", "F_1"]
+    groups = [outs, ["w_1"], ["uplift_max", "w_1", "x_1"], ins, ins[::-1] + outs[:3]]
+
+    def both(action):
+        ra, rb = action(a), action(b)
+        if ra is not None:
+            assert np.array_equal(ra, rb, equal_nan=True), (ra, rb)
+        return ra
+
+    def read(names):
+        return both(lambda s: s.get_reals(s.real_refs(names)).copy())
+
+    def init():
+        both(lambda s: s.setup_experiment(0.0))
+        both(lambda s: s.enter_initialization_mode())
+        both(lambda s: s.set_reals(s.real_refs(ins), np.array([5.0, 120.0])))
+        both(lambda s: s.exit_initialization_mode())
+
+    def step(t, x, F):
+        both(lambda s: s.set_reals(s.real_refs(ins), np.array([x, F])))
+        both(lambda s: s.do_step(t, DT))
+
+    init()
+    start = [read(g) for g in groups]                 # first reads: the plain path learns
+    assert all(np.array_equal(r, read(g)) for r, g in zip(start, groups))
+    both(lambda s: s.set_reals(s.real_refs(ins), np.array([5.07, 131.0])))
+    after = read(outs + ins)                          # a set without a step: outputs as before
+    assert np.array_equal(after[:len(outs)], start[0]) and list(after[-2:]) == [5.07, 131.0]
+    t = 0.0
+    for k in range(40):
+        step(t, 5.0 + 70.0 * (k + 1) * DT, 120.0 + 60.0 * np.sin(0.3 * k))
+        t += DT
+        for g in groups[k % 3:]:
+            read(g)
+    state = a._fmu.getFMUstate(), b._fmu.getFMUstate()
+    saved = read(outs)
+    first = []
+    for k in range(10):
+        step(t + k * DT, 8.0 + 0.07 * k, 150.0 - k)
+        first.append(read(outs))
+    a._fmu.setFMUstate(state[0])
+    b._fmu.setFMUstate(state[1])
+    a._t = b._t = t
+    assert np.array_equal(read(outs), saved)          # the restored outputs, not the cached
+    for k in range(10):
+        step(t + k * DT, 8.0 + 0.07 * k, 150.0 - k)
+        assert np.array_equal(read(outs), first[k])
+    assert fa._fast_get and fa._fast_set and not fb._fast_get and not fb._fast_set
+    for s in (a, b):
+        s._fmu.reset()
+        s._t = 0.0
+    fa, fb = python_instance(a), python_instance(b)  # reset: new Python instances
+    for s in (a, b):
+        s.set("catenary_file", str(cat_file))
+        s.set("f_cutoff_hz", 20.0)
+    init()
+    assert all(np.array_equal(read(g), r) for g, r in zip(groups, start))
+    step(0.0, 5.07, 131.0)
+    read(outs)
+    assert fa._fast_get and fa._fast_set and not fb._fast_get and not fb._fast_set
+    for s in (a, b):
+        s.close()
+
+
+def test_cosimulated_series_are_the_same_with_and_without_fast_access(tmp_path, monkeypatch):
+    """A one-pantograph co-simulation (Gauss-Seidel and Jacobi) through the FMUs with every
+    slave on its plain path gives the same time series as on the fast path, bit for bit."""
+    from cosim.inputs.scenario import load_scenario
+    from cosim.run.cosimulation import run_scenario_cosim
+
+    write_toml(tmp_path / "cat.toml", short_catenary_dict())
+    fmus = cached_fmus()
+    learned = []                 # per _learn call: does the instance keep a fast entry now?
+    plain_learn = SlaveSupport._learn
+
+    def learn(self, is_get, vrs):
+        plain_learn(self, is_get, vrs)
+        learned.append(bool(self._fast_get or self._fast_set))
+    monkeypatch.setattr(SlaveSupport, "_learn", learn)
+    for master in ("gauss-seidel", "jacobi"):
+        (tmp_path / "s.toml").write_text(scenario_toml(duration_s="0.6", end_m="40.0", master=master))
+        runs = {}
+        for fast in (True, False):
+            monkeypatch.setattr(SlaveSupport, "FAST_ACCESS", fast)
+            learned.clear()
+            runs[fast] = run_scenario_cosim(load_scenario(tmp_path / "s.toml"), fmus)
+            assert any(learned) is fast             # each run took the path it was given
+        a, b = runs[True], runs[False]
+        assert len(a.t) == 601
+        for name in ("t", "x", "F", "w", "y_head", "uplift", "n_slack"):
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
