@@ -120,30 +120,72 @@ def test_fast_real_access_reads_what_the_getters_read_in_any_call_order(tmp_path
         s.close()
 
 
-def test_cosimulated_series_are_the_same_with_and_without_fast_access(tmp_path, monkeypatch):
-    """A one-pantograph co-simulation (Gauss-Seidel and Jacobi) through the FMUs with every
-    slave on its plain path gives the same time series as on the fast path, bit for bit."""
+def test_cosimulated_series_are_the_same_on_the_fast_and_the_plain_paths(tmp_path, monkeypatch):
+    """A one-pantograph co-simulation (Gauss-Seidel and Jacobi) through the FMUs on the plain
+    paths (every slave through its getters and setters, the master through set_reals, do_step
+    and get_reals) gives the same time series as on the fast paths (the slaves' fast Real
+    access; in Gauss-Seidel the master's FmuSlave.stepper), bit for bit; each run took the
+    paths it was given."""
+    from cosim.engine.master import Master
     from cosim.inputs.scenario import load_scenario
     from cosim.run.cosimulation import run_scenario_cosim
 
     write_toml(tmp_path / "cat.toml", short_catenary_dict())
     fmus = cached_fmus()
-    learned = []                 # per _learn call: does the instance keep a fast entry now?
-    plain_learn = SlaveSupport._learn
+    learned, steppers = [], []   # per _learn call: a fast entry kept?; steppers made
+    plain_learn, plain_stepper = SlaveSupport._learn, FmuSlave.stepper
 
     def learn(self, is_get, vrs):
         plain_learn(self, is_get, vrs)
         learned.append(bool(self._fast_get or self._fast_set))
+
+    def stepper(self, in_refs, out_refs):
+        steppers.append(self.name)
+        return plain_stepper(self, in_refs, out_refs)
     monkeypatch.setattr(SlaveSupport, "_learn", learn)
+    monkeypatch.setattr(FmuSlave, "stepper", stepper)
     for master in ("gauss-seidel", "jacobi"):
-        (tmp_path / "s.toml").write_text(scenario_toml(duration_s="0.6", end_m="40.0", master=master))
+        (tmp_path / "s.toml").write_text(scenario_toml(duration_s="0.6", end_m="40.0",
+                                                       master=master))
         runs = {}
         for fast in (True, False):
             monkeypatch.setattr(SlaveSupport, "FAST_ACCESS", fast)
+            monkeypatch.setattr(Master, "STEPPERS", fast)
             learned.clear()
+            steppers.clear()
             runs[fast] = run_scenario_cosim(load_scenario(tmp_path / "s.toml"), fmus)
-            assert any(learned) is fast             # each run took the path it was given
+            assert any(learned) is fast
+            assert len(steppers) == (2 if fast and master == "gauss-seidel" else 0)
         a, b = runs[True], runs[False]
         assert len(a.t) == 601
         for name in ("t", "x", "F", "w", "y_head", "uplift", "n_slack"):
             assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+
+
+def test_a_failing_step_is_reported_alike_by_the_stepper_and_the_plain_calls(tmp_path,
+                                                                          monkeypatch):
+    """A catenary given a contact force beyond its input limit from the 8th step on refuses
+    that step (fmi2Discard): the master's FmuError names the slave, the communication point
+    and the slave's own message, the same on both paths, and the master stops there."""
+    from cosim.engine.computed import Function, Position
+    from cosim.engine.fmu_slave import FmuError
+    from cosim.engine.master import Master
+
+    cat_file = write_toml(tmp_path / "short.toml", short_catenary_dict())
+    messages = {}
+    for fast in (True, False):
+        monkeypatch.setattr(Master, "STEPPERS", fast)
+        s = FmuSlave(cached_fmus()["ModalCatenary"], "cat")
+        s.set("catenary_file", str(cat_file))
+        s.set("f_cutoff_hz", 20.0)
+        m = Master([s], DT, ordering="gauss-seidel", reads=[("cat", "w_1")], computed=[
+            (Position(5.0, 70.0, lead=DT), [("cat", "x_1")]),
+            (Function(lambda t: 120.0 if t < 6.5 * DT else 2e4, name="F"), [("cat", "F_1")])])
+        m.initialize(planned_steps=20)
+        with pytest.raises(FmuError) as info:
+            m.run(20)
+        messages[fast] = str(info.value)
+        assert m.n == 7
+        s.close()
+    assert messages[True] == messages[False]
+    assert messages[True].startswith("cat at t=0.007000 s: ") and "F_1 = 20000.0" in messages[True]

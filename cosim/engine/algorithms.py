@@ -7,12 +7,14 @@ A registry maps the names the scenario files and the CLI use (``[simulation] mas
 The master hands ``macro_step`` one tuple per slave, in stepping order (see
 ``cosim.engine.master.Master._advance``): ``(plan, set_inputs or None, input refs, gather
 indices or None, input buffer, computed inputs, do_step, read Reals or None, read Integers or
-None)``; ``current`` names the plan being worked on when a slave fails.
+None, stepper or None)``; a stepper ``(t, h)`` sets the inputs from the input buffer, steps and
+reads the Reals in one call (``FmuSlave.stepper``); ``current`` names the plan being worked on
+when a slave fails.
 """
 from __future__ import annotations
 
 __all__ = ["CouplingAlgorithm", "Jacobi", "GaussSeidel", "ALGORITHMS", "ORDERINGS", "register",
-           "algorithm", "set_inputs"]
+           "algorithm", "fill_inputs", "set_inputs"]
 
 
 class CouplingAlgorithm:
@@ -22,6 +24,8 @@ class CouplingAlgorithm:
     #: step (what a pantograph stepped first reports, the catenary then sees); False: every
     #: slave takes the outputs at t_n.
     sequential = False
+    #: True: macro_step uses the slaves' steppers (set, step and read in one call) if given
+    steppers = False
 
     def __init__(self):
         self.current = None
@@ -30,15 +34,20 @@ class CouplingAlgorithm:
         raise NotImplementedError
 
 
+def fill_inputs(gather, buf, exprs, t: float, take, values) -> None:
+    """Gather a slave's linked inputs from the value vector into its input buffer (computed
+    inputs evaluated at t)."""
+    take(gather, out=buf)
+    for slot, expr, idx in exprs:
+        buf[slot] = expr(t, *values[idx])
+
+
 def set_inputs(call, t: float, take, values) -> None:
-    """Gather a slave's linked inputs from the value vector (computed inputs evaluated at t)
-    and set them with one fmi2SetReal."""
+    """Gather a slave's linked inputs (fill_inputs) and set them with one fmi2SetReal."""
     _, set_in, in_refs, gather, buf, exprs, *_ = call
     if set_in is not None:
         if gather is not None:
-            take(gather, out=buf)
-            for slot, expr, idx in exprs:
-                buf[slot] = expr(t, *values[idx])
+            fill_inputs(gather, buf, exprs, t, take, values)
         set_in(in_refs, buf)
 
 
@@ -51,7 +60,7 @@ class Jacobi(CouplingAlgorithm):
         for call in calls:
             self.current = call[0]
             set_inputs(call, t, take, values)
-        for p, _, _, _, _, _, do_step, read, read_int in calls:
+        for p, _, _, _, _, _, do_step, read, read_int, _ in calls:
             self.current = p
             do_step(t, h)
             if read is not None:
@@ -65,15 +74,21 @@ class GaussSeidel(CouplingAlgorithm):
     outputs at t_n+1 of the slaves already stepped in this macro step, at t_n of the others."""
     name = "gauss-seidel"
     sequential = True
+    steppers = True
 
     def macro_step(self, calls, t, h, take, values):
         for call in calls:
-            self.current = call[0]
-            set_inputs(call, t, take, values)
-            _, _, _, _, _, _, do_step, read, read_int = call
-            do_step(t, h)
-            if read is not None:
-                read()
+            p, set_in, in_refs, gather, buf, exprs, do_step, read, read_int, stepper = call
+            self.current = p
+            if stepper is not None:         # set, step and read in one call
+                if gather is not None:
+                    fill_inputs(gather, buf, exprs, t, take, values)
+                stepper(t, h)
+            else:
+                set_inputs(call, t, take, values)
+                do_step(t, h)
+                if read is not None:
+                    read()
             if read_int is not None:
                 read_int()
 

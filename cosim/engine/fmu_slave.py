@@ -727,6 +727,36 @@ class FmuSlave:
             raise self._error(_status_exception("fmi2GetReal", status), self._t) from None
         return refs.values
 
+    def stepper(self, in_refs: RealRefs | None, out_refs: RealRefs | None):
+        """A call ``step(t, h)`` for a step loop: ``set_reals(in_refs, in_refs.values)``,
+        ``do_step(t, h)``, ``get_reals(out_refs)`` (None: skipped), with their errors, in one
+        Python call. The values go from and to the refs' own buffers."""
+        c_double = ctypes.c_double
+
+        def step(t: float, h: float) -> None:
+            comp = self._c_component
+            what, when = "fmi2SetReal", self._t
+            try:
+                if in_refs is not None:
+                    status = self._c_set_real(comp, in_refs._c_vrs, in_refs._c_n,
+                                              in_refs._c_values)
+                    if status > 1:
+                        raise _status_exception(what, status)
+                what, when = "fmi2DoStep", t
+                status = self._c_do_step(comp, c_double(t), c_double(h), _C_TRUE)
+                if status > 1:
+                    raise _status_exception(what, status)
+                self._t = when = t + h
+                if out_refs is not None:
+                    what = "fmi2GetReal"
+                    status = self._c_get_real(comp, out_refs._c_vrs, out_refs._c_n,
+                                              out_refs._c_values)
+                    if status > 1:
+                        raise _status_exception(what, status)
+            except Exception as exc:
+                raise self._error(exc, when) from None
+        return step
+
     def int_refs(self, names: Sequence[str]) -> IntRefs:
         """Precompute the Integer value references of *names* (FmuError if one is not Integer)."""
         return IntRefs(names, [self.check(n, type="Integer").vr for n in names])

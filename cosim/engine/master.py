@@ -420,6 +420,19 @@ class Master:
         if self.progress is not None:
             self.progress(1.0)
 
+    #: False: the step loop sets, steps and reads each slave through set_reals, do_step and
+    #: get_reals (the reference path the tests compare the steppers with)
+    STEPPERS = True
+
+    def _stepper(self, p: _Plan):
+        """The slave's stepper (FmuSlave.stepper) for the step loop, or None (plain calls): it
+        needs the Reals read straight into the value vector."""
+        make = getattr(p.slave, "stepper", None)
+        if not (self.STEPPERS and self.algorithm.steppers) or make is None or (
+                p.out_refs is not None and not p.out_shared):
+            return None
+        return make(p.step_refs if p.in_refs is not None else None, p.out_refs)
+
     def _advance(self, n_steps: int, progress, every: int, total: int) -> None:
         if self._failed is not None:
             raise FmuError(f"master at t={self.time:.6f} s: a slave failed before, "
@@ -431,13 +444,13 @@ class Master:
         observers = [o.observe for o in self.observers]
         # per slave, in stepping order, its bound methods and buffers fetched once: (plan,
         # set_reals or None, input refs, gather, input buffer, exprs, do_step, read Reals or
-        # None, read Integers or None); the reads are calls without arguments
+        # None, read Integers or None, stepper or None); the reads are calls without arguments
         calls = [(p, p.slave.set_reals if p.in_refs is not None else None, p.step_refs,
                   p.step_gather, p.step_buf, p.exprs, p.slave.do_step,
                   _reader(values, p.slave.get_reals, p.out_refs,
                           None if p.out_shared else slice(p.out_lo, p.out_hi)),
                   _reader(values, p.slave.get_integers, p.int_refs,
-                          slice(p.int_lo, p.int_hi))) for p in self._plans]
+                          slice(p.int_lo, p.int_hi)), self._stepper(p)) for p in self._plans]
         take = values.take
         macro_step = self.algorithm.macro_step
         n = self._n
