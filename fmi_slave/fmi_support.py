@@ -181,6 +181,7 @@ class SlaveSupport(Fmi2Slave):
     Subclasses set ``STATE_KEY`` (not an identifier, so never an attribute or variable name) and
     implement ``_initialize() -> str | None`` (start at exit_initialization_mode: None or why
     not), ``_advance(dt)``, ``_outputs()``, ``_ready()`` (initialisation succeeded),
+    ``_check_inputs() -> str | None`` (the inputs a step takes: None or why not),
     ``_core_state() -> dict`` and ``_restore_core(extra: dict)``; ``_time`` is the FMU time and
     ``_t_start`` the start time [s]. Every Real variable's description ends with its unit.
     """
@@ -347,7 +348,7 @@ class SlaveSupport(Fmi2Slave):
         """Check, then ``_advance(dt)`` the core and copy its ``_outputs()``; a failure is logged
         and answered with False (fmi2Discard), the state unchanged."""
         try:
-            msg = self._check_step(current_time, step_size)
+            msg = self._check_time(current_time, step_size) or self._check_inputs()
             if msg is None:
                 t, dt = float(current_time), float(step_size)
                 self._advance(dt)
@@ -359,9 +360,9 @@ class SlaveSupport(Fmi2Slave):
         self._log_error(msg)
         return False
 
-    def _check_step(self, t, dt) -> str | None:
-        """None, or why do_step(t, dt) cannot be taken (subclasses add their input checks)."""
-        return self._check_time(t, dt)
+    def _check_inputs(self) -> str | None:
+        """None, or why the current inputs cannot be taken by a step (subclasses check theirs)."""
+        return None
 
     def _check_time(self, t, dt) -> str | None:
         """None, or why a do_step(t, dt) cannot be taken."""

@@ -54,6 +54,7 @@ class ModalCatenary(SlaveSupport):
         self._y = [0.0]
         self._arms = None
         self._model = None
+        self._line = False          # the model is a LineModel (several tension sections)
         self._built_with = None
         self._time = 0.0
         # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
@@ -157,6 +158,7 @@ class ModalCatenary(SlaveSupport):
         except ValueError as exc:  # CatenaryInputError names file, key and value
             raise ValueError(f"parameter catenary_file = {self.catenary_file!r}: {exc}") from None
         self._model, self._built_with = model, key
+        self._line = isinstance(model, LineModel)
         self.section_start, self.section_end = model.section_start_m, model.section_end_m
         self.wave_speed = model.wave_speed_mps
         self.n_modes_contact, self.n_modes_messenger = model.n_modes_contact, model.n_modes_messenger
@@ -201,7 +203,7 @@ class ModalCatenary(SlaveSupport):
             x = model.support_x
             self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
         w, v, uplift = model.probe(self._xF[0], self._arms)
-        if isinstance(model, LineModel):
+        if self._line:
             Fw = model.F_wire
             F, F1, F2 = Fw.sum(axis=1).tolist(), Fw[:, 0].tolist(), Fw[:, 1].tolist()
         else:
@@ -210,9 +212,10 @@ class ModalCatenary(SlaveSupport):
         prev = F if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev
         self._F_prev = F
         slack = model.n_slack
+        uplift = uplift.tolist()
         vars(self).update(zip(self._out_names[len(F)], [
             *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)],
-            max(uplift.tolist(), default=0.0), slack, float(slack)]))
+            max(uplift) if uplift else 0.0, slack, float(slack)]))
 
     def _advance(self, dt: float) -> None:
         if self.contact_on_catenary:
@@ -231,9 +234,6 @@ class ModalCatenary(SlaveSupport):
 
     def _ready(self) -> bool:
         return self._model is not None
-
-    def _check_step(self, t, dt) -> str | None:
-        return self._check_time(t, dt) or self._check_inputs()
 
     # --- FMU state ------------------------------------------------------------------------
     def _core_state(self) -> dict:

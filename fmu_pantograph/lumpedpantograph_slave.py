@@ -127,9 +127,6 @@ class LumpedPantograph(SlaveSupport):
     def _ready(self) -> bool:
         return self._core is not None
 
-    def _check_step(self, t, dt) -> str | None:
-        return self._check_time(t, dt) or self._check_inputs()
-
     def _check_inputs(self) -> str | None:
         """None, or why an input (finite, within its physical bound) cannot be taken."""
         w, F = self.w_wire, self.F_contact_in
