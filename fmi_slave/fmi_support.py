@@ -188,9 +188,10 @@ class SlaveSupport(Fmi2Slave):
 
     STATE_KEY = "~core"
     _instance = None     # weak reference to the newest instance of the class (class methods)
-    #: False: every fmi2GetReal / fmi2SetReal through the per-variable getters and setters (the
-    #: reference path the tests compare the fast one with, see _accessor)
-    FAST_ACCESS = True
+    #: False: the plain reference paths the tests compare the fast ones with: every
+    #: fmi2GetReal / fmi2SetReal through the per-variable getters and setters (see _accessor),
+    #: and the subclasses' general code where they keep a special case
+    FAST_PATHS = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -441,7 +442,7 @@ class SlaveSupport(Fmi2Slave):
         """Remember how to access the Real variables vrs directly as attributes, if their getters
         (setters) are plain (:func:`_plain`) and the instance is initialised: the next access to
         the same value references then skips the per-variable getter calls."""
-        if not (self.FAST_ACCESS and vrs and self._mode in (INITIALIZED, TERMINATED)):
+        if not (self.FAST_PATHS and vrs and self._mode in (INITIALIZED, TERMINATED)):
             return
         names = []
         for vr in vrs:

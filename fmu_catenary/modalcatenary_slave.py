@@ -37,13 +37,11 @@ class ModalCatenary(SlaveSupport):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        # the outputs after a step for n contact points, in the order _outputs sets them:
-        # w_1..w_n, v_1..v_n, F_contact_1..n, F_contact_1..n_wire1, .._wire2, .._next, then the
-        # section's uplift_max, n_slack, n_slack_real
+        # the outputs of n contact points, in the order _outputs sets them: w_1..w_n,
+        # v_1..v_n, F_contact_1..n, F_contact_1..n_wire1, .._wire2, .._next
         self._out_names = {n: [f"{name}_{k}" for name in ("w", "v") for k in range(1, n + 1)]
                            + [F_contact(k, part) for part in ("", "_wire1", "_wire2", "_next")
-                              for k in range(1, n + 1)]
-                           + ["uplift_max", "n_slack", "n_slack_real"] for n in range(1, N_MAX + 1)}
+                              for k in range(1, n + 1)] for n in range(1, N_MAX + 1)}
         self._F_prev = None      # total forces of the previous communication point
         self._y_hist = None      # (heads y_k, dt) of the last catenary-side contact step
         self._input_getter = (None, None)   # (n, getter of x_1..x_n, F_1..F_n)
@@ -59,7 +57,7 @@ class ModalCatenary(SlaveSupport):
         self._time = 0.0
         # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
         self.register_table(variables(F_MAX_N), {name: self._output_getter(name)
-                                                 for name in self._out_names[N_MAX][:-3]})
+                                                 for name in self._out_names[N_MAX]})
         hook_exit(self.modelName)
 
     # --- FMI plumbing ---------------------------------------------------------------------
@@ -195,9 +193,10 @@ class ModalCatenary(SlaveSupport):
         return None
 
     def _outputs(self) -> None:
-        """The outputs after a step (or at the static start) from one probe of the model, set
-        in one update of the instance's attributes (names per contact-point count:
-        self._out_names)."""
+        """The outputs after a step (or at the static start) from one probe of the model: per
+        contact point in one update of the instance's attributes (names per contact-point
+        count: self._out_names); one contact point on one section (FAST_PATHS) by plain
+        attribute stores, the same values without the lists."""
         model = self._model
         if self._arms is None:
             x = model.support_x
@@ -211,11 +210,18 @@ class ModalCatenary(SlaveSupport):
             F2 = [0.0] * len(F)
         prev = F if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev
         self._F_prev = F
-        slack = model.n_slack
+        if len(F) == 1 and not self._line and self.FAST_PATHS:
+            (self.w_1,), (self.v_1,) = w.tolist(), v.tolist()
+            self.F_contact_1 = self.F_contact_1_wire1 = F[0]
+            self.F_contact_1_wire2 = 0.0
+            self.F_contact_1_next = 2.0 * F[0] - prev[0]
+        else:
+            vars(self).update(zip(self._out_names[len(F)], [
+                *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)]]))
         uplift = uplift.tolist()
-        vars(self).update(zip(self._out_names[len(F)], [
-            *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)],
-            max(uplift) if uplift else 0.0, slack, float(slack)]))
+        self.uplift_max = max(uplift) if uplift else 0.0
+        self.n_slack = slack = model.n_slack
+        self.n_slack_real = float(slack)
 
     def _advance(self, dt: float) -> None:
         if self.contact_on_catenary:

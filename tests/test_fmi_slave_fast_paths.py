@@ -3,7 +3,7 @@
 The slaves' fast Real access (fmi_slave.fmi_support._accessor: once initialised, the attribute
 names behind the value references of an fmi2GetReal / fmi2SetReal are kept, and the next call
 with the same references reads or writes those attributes at once) against the per-variable
-getters and setters (``SlaveSupport.FAST_ACCESS = False``): the same values, bit for bit, under
+getters and setters (``SlaveSupport.FAST_PATHS = False``): the same values, bit for bit, under
 any call order a foreign host may use, and the same co-simulated series.
 
 The FMUs run in this process (pythonfmu's binary calls into this interpreter), so the Python
@@ -38,7 +38,7 @@ def python_instance(slave: FmuSlave) -> SlaveSupport:
 def catenary(path, name: str, fast: bool, catenary_file) -> tuple[FmuSlave, SlaveSupport]:
     s = FmuSlave(path, name)
     inst = python_instance(s)
-    type(inst).FAST_ACCESS = fast          # the instance's own class (one per instance)
+    type(inst).FAST_PATHS = fast          # the instance's own class (one per instance)
     s.set("catenary_file", str(catenary_file))
     s.set("f_cutoff_hz", 20.0)
     return s, inst
@@ -149,7 +149,7 @@ def test_cosimulated_series_are_the_same_on_the_fast_and_the_plain_paths(tmp_pat
                                                        master=master))
         runs = {}
         for fast in (True, False):
-            monkeypatch.setattr(SlaveSupport, "FAST_ACCESS", fast)
+            monkeypatch.setattr(SlaveSupport, "FAST_PATHS", fast)
             monkeypatch.setattr(Master, "STEPPERS", fast)
             learned.clear()
             steppers.clear()
