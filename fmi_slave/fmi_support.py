@@ -448,7 +448,7 @@ class SlaveSupport(Fmi2Slave):
         for vr in vrs:
             fn = self._tables[(Real, is_get)].get(vr)
             name = getattr(fn, "attribute", None)
-            if name is None:
+            if name is None or hasattr(type(self), name):    # not a plain instance attribute
                 return
             names.append(name)
         if is_get:
@@ -530,10 +530,9 @@ def _accessor(name: str, vtype, is_get: bool):
     elif vtype is Real:
         def fast(self, vrs, values):
             names = self._fast_set.get(tuple(vrs))
-            if names is None or len(values) != len(names):
+            if names is None:
                 return method(self, vrs, values)
-            for attribute, value in zip(names, values):
-                setattr(self, attribute, value)
+            vars(self).update(zip(names, values))     # _learn: plain instance attributes
             return None
     else:
         fast = method
