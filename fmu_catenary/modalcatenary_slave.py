@@ -163,8 +163,15 @@ class ModalCatenary(SlaveSupport):
 
     def _check_inputs(self) -> str | None:
         """None if the inputs of the served pantographs are finite (they are then kept in
-        self._xF for the step), else the message naming the first bad one."""
+        self._xF for the step), else the message naming the first bad one. One contact point
+        with forces given (FAST_PATHS): its two inputs tested at once."""
         n = self.n_pantographs
+        if n == 1 and not self.contact_on_catenary and self.FAST_PATHS:
+            x, F = self.x_1, self.F_1
+            if math.isfinite(x) and -F_MAX_N <= F <= F_MAX_N:     # NaN fails too
+                self._xF = ((x,), (F,))
+                self._y = self._vy = (0.0,)
+                return None
         if self._input_getter[0] != n:
             self._input_getter = (n, operator.attrgetter(*self._x_names[:n], *self._F_names[:n]))
         xF = self._input_getter[1](self)    # x_1..x_n, F_1..F_n: floats set by fmi2SetReal
