@@ -12,7 +12,8 @@ logger callback that collects the slave's own log messages, and offers
 * the hot path: :meth:`FmuSlave.real_refs` precomputes a :class:`RealRefs` (ctypes value-reference
   array and value buffer, both allocated once); :meth:`FmuSlave.set_reals` /
   :meth:`FmuSlave.get_reals` then make exactly one FMI call each, with no dictionary look-up,
-  string work or allocation;
+  string work or allocation; :meth:`FmuSlave.stepper` makes the three of a slave's macro step
+  (fmi2SetReal, fmi2DoStep, fmi2GetReal) in one Python call;
 * the lifecycle: ``setup_experiment``, ``enter_initialization_mode``,
   ``exit_initialization_mode``, ``do_step``, ``terminate``, ``close`` (terminate + free instance +
   release the extracted directory); usable as a context manager.

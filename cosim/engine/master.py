@@ -19,7 +19,9 @@ Values
     outputs (and of t) and sets the result on one or several inputs.  After each slave's step
     its outputs of interest are read with one ``get_reals`` call into the master's value vector;
     before each step the slave's linked inputs are gathered from that vector and set with one
-    ``set_reals`` call.
+    ``set_reals`` call.  In Gauss–Seidel a slave with a ``stepper`` (FmuSlave) is set, stepped
+    and read by that one Python call, the same three FMI calls (``Master.STEPPERS = False``:
+    the plain calls).
 
 Orderings (coupling algorithms: cosim.engine.algorithms, a registry of classes)
     ``"jacobi"``: the inputs of all slaves are computed from the outputs at t_n, then every slave
@@ -69,7 +71,9 @@ class SlaveLike(Protocol):
 
     ``check`` returns the variable's description, whose ``type`` is "Real", "Integer", ...;
     ``refs_share_buffers``: True if ``real_refs(names, buffer=view)`` makes refs whose value
-    buffer is that view (fmi2GetReal then writes into it, fmi2SetReal reads from it)."""
+    buffer is that view (fmi2GetReal then writes into it, fmi2SetReal reads from it). Optional:
+    ``stepper(in_refs, out_refs)`` -> ``step(t, h)`` doing set_reals, do_step and get_reals
+    from and into the refs' buffers (used where the Reals are read into the value vector)."""
     name: str
     refs_share_buffers: bool
 
