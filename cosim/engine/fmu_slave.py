@@ -733,14 +733,16 @@ class FmuSlave:
         ``do_step(t, h)``, ``get_reals(out_refs)`` (None: skipped), with their errors, in one
         Python call. The values go from and to the refs' own buffers."""
         c_double = ctypes.c_double
+        ins = None if in_refs is None else (in_refs._c_vrs, in_refs._c_n, in_refs._c_values)
+        outs = None if out_refs is None else (out_refs._c_vrs, out_refs._c_n,
+                                              out_refs._c_values)
 
         def step(t: float, h: float) -> None:
             comp = self._c_component
             what, when = "fmi2SetReal", self._t
             try:
-                if in_refs is not None:
-                    status = self._c_set_real(comp, in_refs._c_vrs, in_refs._c_n,
-                                              in_refs._c_values)
+                if ins is not None:
+                    status = self._c_set_real(comp, *ins)
                     if status > 1:
                         raise _status_exception(what, status)
                 what, when = "fmi2DoStep", t
@@ -748,10 +750,9 @@ class FmuSlave:
                 if status > 1:
                     raise _status_exception(what, status)
                 self._t = when = t + h
-                if out_refs is not None:
+                if outs is not None:
                     what = "fmi2GetReal"
-                    status = self._c_get_real(comp, out_refs._c_vrs, out_refs._c_n,
-                                              out_refs._c_values)
+                    status = self._c_get_real(comp, *outs)
                     if status > 1:
                         raise _status_exception(what, status)
             except Exception as exc:
