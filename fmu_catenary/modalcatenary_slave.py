@@ -209,20 +209,24 @@ class ModalCatenary(SlaveSupport):
             x = model.support_x
             self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
         w, v, uplift = model.probe(self._xF[0], self._arms)
-        if self._line:
-            Fw = model.F_wire
-            F, F1, F2 = Fw.sum(axis=1).tolist(), Fw[:, 0].tolist(), Fw[:, 1].tolist()
-        else:
-            F = F1 = list(self._xF[1])
-            F2 = [0.0] * len(F)
-        prev = F if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev
-        self._F_prev = F
-        if len(F) == 1 and not self._line and self.FAST_PATHS:
+        restart = self._F_prev is None or self._mode == INITIALIZATION
+        if len(w) == 1 and not self._line and self.FAST_PATHS:
+            f = self._xF[1][0]
+            prev = f if restart else self._F_prev[0]
+            self._F_prev = [f]
             (self.w_1,), (self.v_1,) = w.tolist(), v.tolist()
-            self.F_contact_1 = self.F_contact_1_wire1 = F[0]
+            self.F_contact_1 = self.F_contact_1_wire1 = f
             self.F_contact_1_wire2 = 0.0
-            self.F_contact_1_next = 2.0 * F[0] - prev[0]
+            self.F_contact_1_next = 2.0 * f - prev
         else:
+            if self._line:
+                Fw = model.F_wire
+                F, F1, F2 = Fw.sum(axis=1).tolist(), Fw[:, 0].tolist(), Fw[:, 1].tolist()
+            else:
+                F = F1 = list(self._xF[1])
+                F2 = [0.0] * len(F)
+            prev = F if restart else self._F_prev
+            self._F_prev = F
             vars(self).update(zip(self._out_names[len(F)], [
                 *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)]]))
         uplift = uplift.tolist()
