@@ -42,6 +42,7 @@ relative to the nominal contact-wire height; ``contact_height`` includes the sta
 """
 from __future__ import annotations
 
+import importlib
 import math
 import sys
 import time
@@ -55,6 +56,20 @@ from .contract import DEFAULT_F_CUTOFF_HZ
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
 from .resources import check as check_resources
+
+
+def _find_c_einsum():
+    """numpy's C einsum without the Python wrapper of np.einsum (which costs ~1 us a call, a
+    fifth of the step's product); np.einsum where numpy has it under neither name."""
+    for name in ("numpy._core.multiarray", "numpy.core.multiarray"):
+        try:
+            return importlib.import_module(name).c_einsum
+        except (ImportError, AttributeError):
+            pass
+    return np.einsum
+
+
+c_einsum = _find_c_einsum()
 
 
 def expm_stack(A):
@@ -490,7 +505,7 @@ class CatenaryModel:
         self._blocks = OrderedDict()            # block index -> (rows, 2, n + 1), least recent first
         self._shared_blocks = setup_cache.shared_tables(self._setup_key)
         self._max_blocks = self.n_pantographs + 2   # a pantograph reads one block at a time
-        self._last_block = None                 # block of the last lookup (most recent already)
+        self._last = (None, None)               # (block, its rows as (2 rows, n + 1)) of the last lookup
         self._x_exp = 40.0 / float(self.contact.b.min(initial=np.inf))   # exp(-b x) < 5e-18 beyond [m]
         self._V = np.hstack([self.kernel_Vc, self.kernel_Vs])   # (B + 1, r): grid side of both kernels
 
@@ -512,7 +527,6 @@ class CatenaryModel:
             if self._shared_blocks is not None:
                 setup_cache.share_table(self._setup_key, b, blk)
         self._blocks[b] = blk
-        self._last_block = b
         return blk
 
     def _block_shape(self, b):
@@ -552,18 +566,18 @@ class CatenaryModel:
         t2 = t * t
         t3 = t2 * t
         b = min(g // self._block_rows, self._n_blocks - 1)
-        if b == self._last_block:
-            blk = self._blocks[b]
-        else:
+        last_b, rows = self._last
+        if b != last_b:                        # else: the most recent block already
             blk = self._blocks.get(b)
             if blk is None:
                 blk = self._table_block(b)
             else:
                 self._blocks.move_to_end(b)
-            self._last_block = b
-        r = g - b * self._block_rows
+            rows = blk.reshape(-1, self.n + 1)  # a view: row 2 r + k = blk[r, k]
+            self._last = (b, rows)
+        r = 2 * (g - b * self._block_rows)
         h = np.array((2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2))
-        return np.dot(h, blk[r:r + 2].reshape(4, self.n + 1))
+        return np.dot(h, rows[r:r + 4])
 
     def shape_at(self, x) -> np.ndarray:
         """Contact-wire height per eigenmode coordinate at section position x: (n,)."""
@@ -600,10 +614,19 @@ class CatenaryModel:
         self._screen_min = self._e_min + 1e-30
         self._screen_nrm = np.empty(2)
         self._screen_all = np.arange(nd)
+        self._screen_none = np.zeros(0, dtype=int)
         self._screen_x = np.empty(K, dtype=np.float32)
         self._screen_e = np.empty(nd, dtype=np.float32)
         self._screen_thr = np.empty(nd)
         self._screen_hit = np.empty(nd, dtype=bool)
+        # the reference of the first proof: eta_r, its margin (< 0: none) and the norm bounds
+        L = self._ref_k = max(1, self.n // 6)
+        self._ref_b = (1.001 * float(np.linalg.norm(self.B_drop[:, :L], axis=1).max(initial=0.0)),
+                       1.001 * float(np.linalg.norm(self.B_drop[:, L:], axis=1).max(initial=0.0)))
+        self._ref_eta = np.empty(self.n)
+        self._ref_d = np.empty(self.n)
+        self._ref_dL, self._ref_dH = self._ref_d[:L], self._ref_d[L:]
+        self._ref_m = -1.0
 
     eta = property(lambda self: self._X[0].copy(), doc="eigen-coordinates of the motion about the static state")
     deta = property(lambda self: self._X[1].copy(), doc="their rates")
@@ -677,12 +700,13 @@ class CatenaryModel:
         if contact is None:                                   # forces given (FMU)
             F = np.asarray(F, dtype=float).reshape(len(P))
             np.dot(F, P, out=X[3])
-            new = np.einsum("ijn,jn->in", Cf, X, out=Y[:2])    # [eta, deta] at the end of the step
+            new = c_einsum("ijn,jn->in", Cf, X, out=Y[:2])     # [eta, deta] at the end of the step
         else:                                                 # forces solved with the step
-            new = np.einsum("ijn,jn->in", Cf3, X[:3], out=Y[:2])   # end forces excluded
-            Pb1 = P * b1
-            Cpp = Pb1 @ P.T
-            w_free = P @ new[0] + ws
+            new = c_einsum("ijn,jn->in", Cf3, X[:3], out=Y[:2])    # end forces excluded
+            Pb1 = np.multiply(P, b1)
+            Cpp = np.dot(Pb1, P.T)
+            w_free = np.dot(P, new[0])
+            w_free += ws
             F = np.asarray(contact(w_free, Cpp), dtype=float)
             np.dot(F, P, out=X[3])
             new += np.multiply(bd, X[3], out=self._bd_f)
@@ -701,25 +725,50 @@ class CatenaryModel:
     def _limit_candidates(self, eta) -> np.ndarray:
         """Indices of the droppers that may be at their compression limit in state eta (e = B
         eta < e_min); every other dropper is proven within its law, cheaply (the caller checks
-        the candidates in float64). The elongations are
-        split at the K lowest eigenmodes: e_j = B_jK eta_K + B_jT eta_T. The first part is
-        computed in float32 (within c_j ||eta_K||, c_j = 1.1 (K + 3) 2^-24 ||B_jK||: rounding of
-        B, eta and the K-term sum), the second bounded by ||B_jT|| ||eta_T|| (Cauchy-Schwarz),
-        so e32_j >= e_min_j + c_j ||eta_K|| + ||B_jT|| ||eta_T|| (+ 1e-30 m for underflow)
-        proves e_j >= e_min_j. The lowest modes carry the motion: with K = n/3 the bound is
-        within a few tenths of a millimetre, and a sixth of the float64 B's memory is read."""
+        the candidates in float64). Two proofs, the first one first:
+
+        - Against the reference state eta_r (the last screened state without candidates) and a
+          margin m_r proven for it (e_j(eta_r) - e_min_j > m_r >= 0 for every j): e_j(eta) =
+          e_j(eta_r) + B_j d, d = eta - eta_r, and split at the L = n/6 lowest eigenmodes,
+          |B_j d| <= ||B_jL|| ||d_L|| + ||B_jH|| ||d_H|| (Cauchy-Schwarz). With b_L = 1.001
+          max_j ||B_jL|| and b_H likewise (the 0.1 % covers the round-off of d and of the norms,
+          ~1e-13 relative), b_L ||d_L|| + b_H ||d_H|| < m_r gives |B_j d| < m_r for every j:
+          no candidate, and no product with B. In the EN 50318 run this decides most steps.
+        - The screen proper: the elongations are split at the K = n/3 lowest eigenmodes: e_j =
+          B_jK eta_K + B_jT eta_T. The first part is computed in float32 (within c_j ||eta_K||,
+          c_j = 1.1 (K + 3) 2^-24 ||B_jK||: rounding of B, eta and the K-term sum), the second
+          bounded by ||B_jT|| ||eta_T|| (Cauchy-Schwarz), so e32_j >= thr_j = e_min_j + c_j
+          ||eta_K|| + ||B_jT|| ||eta_T|| (+ 1e-30 m for underflow) proves e_j >= e_min_j, with
+          e_j - e_min_j > e32_j - thr_j (a float64 difference, exact to 2^-53 relative, which
+          the 1.001 above covers): the smallest, if >= 0, is m_r of eta as the next reference.
+          The lowest modes carry the motion: with K = n/3 the bound is within a few tenths of
+          a millimetre, and a sixth of the float64 B's memory is read.
+
+        A NaN or infinite eta passes neither (every dropper is a candidate)."""
+        m_ref = self._ref_m
+        if m_ref > 0.0:
+            np.subtract(eta, self._ref_eta, out=self._ref_d)
+            dL, dH = self._ref_dL, self._ref_dH
+            if math.sqrt(np.dot(dL, dL)) * self._ref_b[0] + math.sqrt(np.dot(dH, dH)) * self._ref_b[1] < m_ref:
+                return self._screen_none
         K = self._screen_k
         nrm = self._screen_nrm
         nrm[0] = math.sqrt(np.dot(eta[:K], eta[:K]))
         nrm[1] = math.sqrt(np.dot(eta[K:], eta[K:]))
         if not nrm[0] + nrm[1] < 1e30:                        # float32 could overflow (or NaN)
+            self._ref_m = -1.0
             return self._screen_all
         x32 = self._screen_x
         x32[...] = eta[:K]
         e32 = np.dot(self._screen_B, x32, out=self._screen_e)
         thr = np.dot(nrm, self._screen_ct, out=self._screen_thr)  # c_j ||eta_K|| + t_j ||eta_T||
         thr += self._screen_min
-        return np.less(e32, thr, out=self._screen_hit).nonzero()[0]   # 1-D: no ravel
+        margin = np.subtract(e32, thr, out=thr)               # proven e_j - e_min_j > margin_j
+        self._ref_m = m = float(margin.min())
+        if m >= 0.0:                                          # eta: the next reference
+            self._ref_eta[...] = eta
+            return self._screen_none
+        return np.less(margin, 0.0, out=self._screen_hit).nonzero()[0]   # 1-D: no ravel
 
     def _step_reference(self, dt, x, F, contact):
         """``step`` as plainly written: the reference of the buffered ``step``."""
