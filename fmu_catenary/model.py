@@ -27,8 +27,9 @@ building it. A dropper at its compression limit adds a corrective force pair; th
 set of such droppers is found by an active-set iteration on the END-of-step state, so the dropper
 states always agree with the state they produce (no energy pumping). Whether any dropper is at
 its limit is first decided by a cheap screen with a proven error bound (``_limit_candidates``:
-the lowest third of the eigenmodes in float32, a Cauchy-Schwarz bound for the rest), and only
-its candidates are checked in float64.
+a Cauchy-Schwarz bound of the change since the last screened state, else the lowest 3/4 of the
+eigenmodes in float32 and a Cauchy-Schwarz bound for the rest), and only its candidates are
+checked in float64.
 
 Set-up. The modes, dead loads and eigenmodes are computed once per catenary content and cutoff
 and cached (``setup_cache``: in the process and on disk). The eigenproblem K v = lambda M v is
@@ -607,7 +608,7 @@ class CatenaryModel:
     def _init_screen(self):
         """Arrays and buffers of the dropper screen (``_limit_candidates``)."""
         nd = len(self.i_drop)
-        K = self._screen_k = max(1, self.n // 3)
+        K = self._screen_k = max(1, 3 * self.n // 4)
         self._screen_B = self.B_drop[:, :K].astype(np.float32)
         self._screen_ct = np.stack([1.1 * (K + 3) * 2.0 ** -24 * np.linalg.norm(self.B_drop[:, :K], axis=1),
                                     1.001 * np.linalg.norm(self.B_drop[:, K:], axis=1)])
@@ -686,7 +687,7 @@ class CatenaryModel:
 
         The same operations as ``_step_reference`` (the reference the tests compare with), into
         buffers: the end state is written into a second state array, which then becomes the
-        state, so a step copies one row instead of three and allocates little.
+        state, so a step copies at most one row and allocates little.
         """
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
@@ -701,6 +702,7 @@ class CatenaryModel:
             F = np.asarray(F, dtype=float).reshape(len(P))
             np.dot(F, P, out=X[3])
             new = c_einsum("ijn,jn->in", Cf, X, out=Y[:2])     # [eta, deta] at the end of the step
+            Y[2] = X[3]
         else:                                                 # forces solved with the step
             new = c_einsum("ijn,jn->in", Cf3, X[:3], out=Y[:2])    # end forces excluded
             Pb1 = np.multiply(P, b1)
@@ -708,13 +710,12 @@ class CatenaryModel:
             w_free = np.dot(P, new[0])
             w_free += ws
             F = np.asarray(contact(w_free, Cpp), dtype=float)
-            np.dot(F, P, out=X[3])
-            new += np.multiply(bd, X[3], out=self._bd_f)
+            fP = np.dot(F, P, out=Y[2])
+            new += np.multiply(bd, fP, out=self._bd_f)
         maybe = self._limit_candidates(new[0])
         if len(maybe) and (self.B_drop[maybe] @ new[0] < self._e_min[maybe]).any():
             e = self.B_drop @ new[0]                          # droppers at their limit
             return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
-        Y[2] = X[3]
         self._X, self._Y = Y, X
         if self._any_slack:
             self.g_slack[:] = 0.0
@@ -734,15 +735,16 @@ class CatenaryModel:
           max_j ||B_jL|| and b_H likewise (the 0.1 % covers the round-off of d and of the norms,
           ~1e-13 relative), b_L ||d_L|| + b_H ||d_H|| < m_r gives |B_j d| < m_r for every j:
           no candidate, and no product with B. In the EN 50318 run this decides most steps.
-        - The screen proper: the elongations are split at the K = n/3 lowest eigenmodes: e_j =
+        - The screen proper: the elongations are split at the K = 3n/4 lowest eigenmodes: e_j =
           B_jK eta_K + B_jT eta_T. The first part is computed in float32 (within c_j ||eta_K||,
           c_j = 1.1 (K + 3) 2^-24 ||B_jK||: rounding of B, eta and the K-term sum), the second
           bounded by ||B_jT|| ||eta_T|| (Cauchy-Schwarz), so e32_j >= thr_j = e_min_j + c_j
           ||eta_K|| + ||B_jT|| ||eta_T|| (+ 1e-30 m for underflow) proves e_j >= e_min_j, with
           e_j - e_min_j > e32_j - thr_j (a float64 difference, exact to 2^-53 relative, which
           the 1.001 above covers): the smallest, if >= 0, is m_r of eta as the next reference.
-          The lowest modes carry the motion: with K = n/3 the bound is within a few tenths of
-          a millimetre, and a sixth of the float64 B's memory is read.
+          The lowest modes carry the motion; K = 3n/4 (3/8 of the float64 B's memory read)
+          keeps the margin tight enough that a reference lasts about five steps in the EN 50318
+          run (K = n/3: three; measured).
 
         A NaN or infinite eta passes neither (every dropper is a candidate)."""
         m_ref = self._ref_m
@@ -800,8 +802,7 @@ class CatenaryModel:
 
     def _slack_step(self, dt, e, F, P, Pb1, Cpp, w_free, contact):
         """End of a step in which droppers reach their compression limit: the state is still
-        that of the start (row 3: the end-of-step modal force), e the dropper elongations of the
-        uncorrected end state. Finds the active set and writes the corrected end state."""
+        that of the start, e the dropper elongations of the uncorrected end state. Finds the active set and writes the corrected end state."""
         Cf, b1, d1, Cf3, bd = self._coefficients(dt)
         X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
         m0 = self._limit + k * e                              # tension margins above the limits

@@ -53,7 +53,6 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
         params, kc = builtin_pantograph(p.params, sim.speed_kmh)
         pants.append(LumpedPantograph(params))
         k_c.append(kc)
-    k_c = np.array(k_c)
     # start pressed against the wire at static equilibrium (fixed point of wire and pantograph)
     F = np.zeros(len(pants))
     for _ in range(20):
@@ -68,8 +67,10 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
     res.record(0, 0.0, x0, F, w, [pt.y_head for pt in pants], model.support_uplift(), model.n_slack)
     wall0 = time.perf_counter()
     every = max(1, n // 100)
-    y_free, comp = np.zeros(len(pants)), np.zeros(len(pants))
-    heads = np.arange(len(pants))     # one contact point per head
+    # per head: free end-of-step height and compliance (lists: a contact of one point reads
+    # them as Python floats)
+    y_free, comp = [0.0] * len(pants), [0.0] * len(pants)
+    heads = list(range(len(pants)))   # one contact point per head
 
     def contact(w_free, C):
         return solve_contacts(y_free, comp, heads, w_free, C, k_c)
@@ -79,16 +80,22 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
     arms = np.arange(len(model.support_x))
     starts = x0.tolist()
 
+    ts = np.arange(1, n + 1) * h             # the samples' times and positions, as in the loop
+    res.t[1:], res.x[1:] = ts, x0 + v * ts[:, None]
+    F_out, w_out, y_out, up_out, slack_out = res.F, res.w, res.y_head, res.uplift, res.n_slack
+    step, probe = model.step, model.probe
     for i in range(1, n + 1):
         t = i * h
-        x = tuple(xk + v * t for xk in starts)  # a tuple: the catenary's shapes at x are reused
+        x = tuple([xk + v * t for xk in starts])  # a tuple: the catenary's shapes at x are reused
         for k, pt in enumerate(pants):
             y_free[k], comp[k] = pt.predict(h)
-        F = model.step(h, x, contact=contact)
-        for pt, Fk in zip(pants, F):
+        F = step(h, x, contact=contact)
+        for pt, Fk in zip(pants, F.tolist()):
             pt.step(h, Fk)
-        w, _, uplift = model.probe(x, arms)    # heights and uplift from one product
-        res.record(i, t, x, F, w, [pt.y_head for pt in pants], uplift, model.n_slack)
+        w, _, uplift = probe(x, arms)          # heights and uplift from one product
+        F_out[i], w_out[i], up_out[i] = F, w, uplift   # RunResult.record (t and x above)
+        y_out[i] = [pt.y_head for pt in pants]
+        slack_out[i] = model.n_slack
         if observer is not None:
             observer(i, t, model, x)
         if progress and i % every == 0:
