@@ -1,15 +1,18 @@
-"""The fast stepping paths against their references (issue 20): the buffered catenary step and
-its float32 dropper screen against ``CatenaryModel._step_reference``, the affine pantograph step
-against the Newmark formulas, table blocks read from disk against built ones, the contact solve's
-first pass against the complementarity conditions, and the EN 50318 figures against dc35a39."""
+"""The fast stepping paths against their references (issue 20): the buffered catenary step (alone
+and in the monolithic run) and its dropper screen (both proofs) against
+``CatenaryModel._step_reference`` and the float64 elongations, the affine pantograph step against
+the Newmark formulas, table blocks read from disk against built ones, the contact solve's first
+pass against the complementarity conditions, and the EN 50318 figures against dc35a39."""
 import numpy as np
 import pytest
 
+from cosim.inputs.scenario import load_scenario
+from cosim.run.monolithic import run_monolithic
 from fmu_catenary import CatenaryModel, catenary_from_dict, setup_cache
 from fmu_catenary.line import solve_contacts
 from fmu_pantograph import LumpedPantograph, load_pantograph
 
-from conftest import short_catenary_dict
+from conftest import scenario_toml, short_catenary_dict, write_toml
 
 DT = 1e-3
 
@@ -84,6 +87,64 @@ def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cach
         clear += len(maybe) == 0
         near += bool(np.any(np.abs(e - e_min) < 1e-5 * np.abs(e_min)))
     assert clear > 50 and near > 50
+
+
+def test_the_screens_bound_against_its_reference_never_passes_a_dropper_beyond_its_limit(cache):
+    """The first proof of _limit_candidates (the change since the last screened state without
+    candidates, bounded by Cauchy-Schwarz) against the float64 elongations: a reference state is
+    screened, its margin m_r is below every dropper's true margin; then states eta_r + d, d
+    random or aimed at the dropper nearest its limit (d = -s B_j^T, the worst case of the
+    bound) and scaled to put it from well inside to just beyond its limit: every dropper
+    beyond is a candidate, and the bound alone decides many of the states inside."""
+    m = CatenaryModel(short())
+    rng = np.random.default_rng(21)
+    B, e_min = m.B_drop, m._e_min
+    decided = beyond_total = 0
+    for _ in range(300):
+        eta_r = rng.standard_normal(m.n) * rng.uniform(1e-4, 3e-2) / (1.0 + np.arange(m.n) / 20.0) ** 2
+        m._ref_m = -1.0                                      # no reference yet
+        if len(m._limit_candidates(eta_r)) or not m._ref_m > 0:
+            continue                                         # not a reference (candidates)
+        m_r = m._ref_m
+        assert np.all(B @ eta_r - e_min > m_r)               # its margin is proven
+        j = int(np.argmin(B @ eta_r - e_min))
+        if rng.random() < 0.5:
+            d = -B[j] / np.linalg.norm(B[j])                 # straight at dropper j's limit
+        else:
+            d = rng.standard_normal(m.n) / (1.0 + np.arange(m.n) / 20.0) ** 2
+            d *= -np.sign(B[j] @ d)
+        to_limit = (B[j] @ eta_r - e_min[j]) / -(B[j] @ d)   # d * to_limit: j exactly at e_min
+        for scale in (rng.uniform(0.0, 1.0), 1.0 - 1e-9, 1.0 + 1e-9, rng.uniform(1.0, 2.0)):
+            eta = eta_r + scale * to_limit * d
+            m._ref_eta[...] = eta_r
+            m._ref_m = m_r
+            maybe = m._limit_candidates(eta)
+            beyond = np.flatnonzero(B @ eta < e_min)
+            assert np.all(np.isin(beyond, maybe))            # every dropper beyond is a candidate
+            beyond_total += len(beyond) > 0
+            decided += m._ref_m == m_r and len(maybe) == 0   # by the bound alone
+    assert decided > 50 and beyond_total > 100
+
+
+def test_monolithic_run_with_the_fast_catenary_step_equals_the_reference_run(tmp_path, cache, monkeypatch):
+    """run_monolithic (its loop writes the samples itself, t and x at once) with the buffered
+    catenary step and with ``CatenaryModel.reference``, at a static force high enough that
+    droppers reach their limit: the same series to 1e-12 of each one's scale, and t_i = i h,
+    x_i = x0 + v t_i exactly, as RunResult.record stored them."""
+    write_toml(tmp_path / "cat.toml", short_catenary_dict())
+    (tmp_path / "s.toml").write_text(scenario_toml(F_static="250.0"))
+    sc = load_scenario(tmp_path / "s.toml")
+    fast = run_monolithic(sc)
+    monkeypatch.setattr(CatenaryModel, "reference", True)
+    ref = run_monolithic(sc)
+    assert ref.n_slack.max() > 0 and np.array_equal(fast.n_slack, ref.n_slack)
+    for name in ("F", "w", "y_head", "uplift"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        assert np.all(np.abs(a - b) <= 1e-12 * np.abs(b).max()), name
+    h, v = sc.simulation.macro_step_s, sc.simulation.speed_mps
+    i = np.arange(len(fast.t))
+    assert np.array_equal(fast.t, i * h)
+    assert np.array_equal(fast.x[:, 0], sc.pantographs[0].x0_m + v * (i * h))
 
 
 def wire(i, losses):
