@@ -869,8 +869,7 @@ class CatenaryModel:
     def contact_height(self, x):
         """(w [m], v [m/s]) of the contact wire at section positions x (static profile included)."""
         P, ws = self._at(x)
-        wv = self._X[:2] @ P.T                                # (2, n_p): heights, velocities
-        return wv[0] + ws, wv[1]
+        return np.dot(P, self._X[0]) + ws, np.dot(P, self._X[1])   # (not one matrix product: probe)
 
     def support_uplift(self, arms=None):
         """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
@@ -879,9 +878,10 @@ class CatenaryModel:
         return B @ self._X[0]
 
     def probe(self, x, arms):
-        """(w, v) = contact_height(x) and support_uplift(arms) from one matrix product: the
-        per-step outputs of a co-simulation slave. ``arms``: an index array kept by the caller
-        (the stacked shape rows are cached for that array object and the last x)."""
+        """(w, v) = contact_height(x) and support_uplift(arms), the heights and uplifts from one
+        matrix-vector product: the per-step outputs of a co-simulation slave. ``arms``: an index
+        array kept by the caller (the stacked shape rows are cached for that array object and
+        the last x)."""
         P, ws = self._at(x)
         key, Q = self._probe_cache
         if key is None or key[0] is not P or key[1] is not arms:
@@ -890,9 +890,11 @@ class CatenaryModel:
                 Q[len(P):] = self.B_arm[np.asarray(arms, dtype=int)]
             Q[:len(P)] = P
             self._probe_cache = ((P, arms), Q)
-        r = np.dot(Q, self._X[:2].T)            # (n_p + n_arms, 2): displacements, rates
-        n_p = len(P)
-        return r[:n_p, 0] + ws, r[:n_p, 1], r[n_p:, 0]
+        X, n_p = self._X, len(P)
+        r = np.dot(Q, X[0])     # matrix-vector products: with the rates as a second column
+        w = r[:n_p]             # it would be a matrix product, which copies Q first (5x the work)
+        w += ws
+        return w, np.dot(P, X[1]), r[n_p:]
 
     @property
     def n_slack(self) -> int:
