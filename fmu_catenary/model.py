@@ -640,8 +640,12 @@ class CatenaryModel:
         if x is not cache[0]:
             xs = x if type(x) is tuple else tuple(_positions(x).tolist())
             if xs != cache[0]:
-                ext = self._shape_ext(xs[0])[None, :] if len(xs) == 1 else np.array([self._shape_ext(xk) for xk in xs])
-                cache = (xs, ext[:, :self.n], ext[:, self.n])
+                if len(xs) == 1:
+                    ext = self._shape_ext(xs[0])
+                    cache = (xs, ext[None, :self.n], ext[self.n:])
+                else:
+                    ext = np.array([self._shape_ext(xk) for xk in xs])
+                    cache = (xs, ext[:, :self.n], ext[:, self.n])
             elif xs is x:
                 cache = (x, *cache[1:])         # the same values: hit by identity next time
             self._at_cache = cache

@@ -94,8 +94,11 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
             pt.step(h, Fk)
         w, _, uplift = probe(x, arms)          # heights and uplift from one product
         F_out[i], w_out[i], up_out[i] = F, w, uplift   # RunResult.record (t and x above)
-        y_out[i] = [pt.y_head for pt in pants]
-        slack_out[i] = model.n_slack
+        for k, pt in enumerate(pants):
+            y_out[i, k] = pt.y_head
+        slack = model.n_slack
+        if slack:                                       # (the rows start at 0)
+            slack_out[i] = slack
         if observer is not None:
             observer(i, t, model, x)
         if progress and i % every == 0:
