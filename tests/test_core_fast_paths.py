@@ -57,18 +57,28 @@ def test_buffered_catenary_step_equals_the_reference_step(cache, contact):
     assert np.all(np.abs(fast - ref) <= 1e-12 * scale)
 
 
+def moving_load_state(rng, n, top):
+    """A random modal state of amplitude up to ``top``, decaying as 1/omega^2 along the modes
+    (as under a moving load)."""
+    return rng.standard_normal(n) * rng.uniform(1e-4, top) / (1.0 + np.arange(n) / 20.0) ** 2
+
+
+def screen_case(seed):
+    """The short catenary's model, a random generator, the dropper rows B and limits e_min."""
+    m = CatenaryModel(short())
+    return m, np.random.default_rng(seed), m.B_drop, m._e_min
+
+
 def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cache):
     """_limit_candidates(eta) names every dropper beyond its limit (e < e_min) and none whose
     margin exceeds twice its bound: the float32 elongations of
     the lowest K modes stay within c_j ||eta_K|| of the float64 ones and the rest within
     t_j ||eta_T||. Random states (amplitudes decaying as 1/omega^2 along the modes, as under a
     moving load), many scaled so that a dropper sits within 1e-5 of its limit elongation."""
-    m = CatenaryModel(short())
-    rng = np.random.default_rng(20)
-    B, e_min = m.B_drop, m._e_min
+    m, rng, B, e_min = screen_case(20)
     near = clear = 0
     for _ in range(400):
-        eta = rng.standard_normal(m.n) * rng.uniform(1e-4, 1e-1) / (1.0 + np.arange(m.n) / 20.0) ** 2
+        eta = moving_load_state(rng, m.n, 1e-1)
         e = B @ eta
         j = int(np.argmin(e))
         if e[j] < 0 and rng.random() < 0.5:                   # dropper j onto its limit
@@ -80,6 +90,7 @@ def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cach
         assert np.all(np.abs(m._screen_B @ eta[:K].astype(np.float32) - e_K) <= c * np.linalg.norm(eta[:K]))
         assert np.all(np.abs(e - e_K) <= t * np.linalg.norm(eta[K:]))
         bound = c * np.linalg.norm(eta[:K]) + t * np.linalg.norm(eta[K:])
+        m._ref_m = -1.0                                      # the screen proper (no reference)
         maybe = m._limit_candidates(eta)
         beyond = np.flatnonzero(e < e_min)
         assert np.all(np.isin(beyond, maybe))                # every dropper beyond is a candidate
@@ -96,12 +107,10 @@ def test_the_screens_bound_against_its_reference_never_passes_a_dropper_beyond_i
     random or aimed at the dropper nearest its limit (d = -s B_j^T, the worst case of the
     bound) and scaled to put it from well inside to just beyond its limit: every dropper
     beyond is a candidate, and the bound alone decides many of the states inside."""
-    m = CatenaryModel(short())
-    rng = np.random.default_rng(21)
-    B, e_min = m.B_drop, m._e_min
+    m, rng, B, e_min = screen_case(21)
     decided = beyond_total = 0
     for _ in range(300):
-        eta_r = rng.standard_normal(m.n) * rng.uniform(1e-4, 3e-2) / (1.0 + np.arange(m.n) / 20.0) ** 2
+        eta_r = moving_load_state(rng, m.n, 3e-2)
         m._ref_m = -1.0                                      # no reference yet
         if len(m._limit_candidates(eta_r)) or not m._ref_m > 0:
             continue                                         # not a reference (candidates)
@@ -111,7 +120,7 @@ def test_the_screens_bound_against_its_reference_never_passes_a_dropper_beyond_i
         if rng.random() < 0.5:
             d = -B[j] / np.linalg.norm(B[j])                 # straight at dropper j's limit
         else:
-            d = rng.standard_normal(m.n) / (1.0 + np.arange(m.n) / 20.0) ** 2
+            d = moving_load_state(rng, m.n, 1.0)
             d *= -np.sign(B[j] @ d)
         to_limit = (B[j] @ eta_r - e_min[j]) / -(B[j] @ d)   # d * to_limit: j exactly at e_min
         for scale in (rng.uniform(0.0, 1.0), 1.0 - 1e-9, 1.0 + 1e-9, rng.uniform(1.0, 2.0)):
