@@ -738,7 +738,7 @@ class CatenaryModel:
           |B_j d| <= ||B_jL|| ||d_L|| + ||B_jH|| ||d_H|| (Cauchy-Schwarz). With b_L = 1.001
           max_j ||B_jL|| and b_H likewise (the 0.1 % covers the round-off of d and of the norms,
           ~1e-13 relative), b_L ||d_L|| + b_H ||d_H|| < m_r gives |B_j d| < m_r for every j:
-          no candidate, and no product with B. In the EN 50318 run this decides most steps.
+          no candidate, and no product with B. In the EN 50318 run it decides 4 steps of 5.
         - The screen proper: the elongations are split at the K = 3n/4 lowest eigenmodes: e_j =
           B_jK eta_K + B_jT eta_T. The first part is computed in float32 (within c_j ||eta_K||,
           c_j = 1.1 (K + 3) 2^-24 ||B_jK||: rounding of B, eta and the K-term sum), the second
@@ -806,7 +806,8 @@ class CatenaryModel:
 
     def _slack_step(self, dt, e, F, P, Pb1, Cpp, w_free, contact):
         """End of a step in which droppers reach their compression limit: the state is still
-        that of the start, e the dropper elongations of the uncorrected end state. Finds the active set and writes the corrected end state."""
+        that of the start, e the dropper elongations of the uncorrected end state. Finds the
+        active set and writes the corrected end state."""
         Cf, b1, d1, Cf3, bd = self._coefficients(dt)
         X, B, k = self._X, self.B_drop, self.cat.droppers.stiffness_N_per_m
         m0 = self._limit + k * e                              # tension margins above the limits
