@@ -416,3 +416,24 @@ def test_a_scheduler_stopped_during_the_study_ends_it_with_the_finished_variants
     assert 1 <= len(kept) < 11
     rows = _csv(out / "study.csv")
     assert sum(r["status"] == "missing" for r in rows) == 11 - len(kept)
+
+
+def test_a_signal_inside_a_deferred_block_is_raised_when_the_block_ends():
+    """A study's result is written and counted as one step (cosim.process.signals.deferred): a
+    SIGTERM arriving between the two is raised only after both, once, with its number."""
+    from cosim.process import signals as sig_mod
+    old = sig_mod.handle_signals()
+    done = []
+    try:
+        with pytest.raises(sig_mod.Interrupted) as exc:
+            with sig_mod.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                done.append("written")
+                done.append("counted")
+        assert done == ["written", "counted"] and exc.value.signum == signal.SIGTERM
+        with sig_mod.deferred():              # received before the block: not raised again
+            done.append("later")
+        assert done[-1] == "later"
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -2,10 +2,8 @@
 and remembers the signal whatever code it lands in (exit status 128 + signum)."""
 from __future__ import annotations
 
+import contextlib
 import signal
-
-
-
 
 
 class Interrupted(KeyboardInterrupt):
@@ -49,3 +47,17 @@ def raise_if_interrupted() -> None:
     if _Signals.received is not None:
         raise Interrupted(_Signals.received)
 
+
+
+@contextlib.contextmanager
+def deferred():
+    """A block a signal does not cut in two: a SIGINT / SIGTERM arriving inside it is raised as
+    Interrupted when the block ends (e.g. a result file written and counted, or neither)."""
+    armed, before = _Signals.armed, _Signals.received
+    _Signals.armed = False
+    try:
+        yield
+    finally:
+        _Signals.armed = armed
+    if armed and before is None and _Signals.received is not None:     # it came in the block
+        raise Interrupted(_Signals.received)

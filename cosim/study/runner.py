@@ -33,7 +33,7 @@ from cosim.assess.tables import failed_criteria, verdict_cell
 from cosim.study.variants import Study
 from cosim.process.files import atomic_write_text
 from cosim.engine.fmu_slave import cleanup_extracted
-from cosim.process import tempdirs
+from cosim.process import signals, tempdirs
 from cosim.assess.evaluate import evaluate
 from cosim.inputs.scenario import load_scenario
 from cosim.run.checks import check_scenario
@@ -420,9 +420,11 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
                              "figures": None, "acceptance": None, "run": None, "wall_s": None}
                     if r["status"] == "ok":
                         r["provenance"] = keys[r["id"]]
-                    results[r["id"]] = r
-                    atomic_write_text(study.out_dir / "variants" / r["id"] / "result.json", json.dumps(r, indent=1))
-                    failed += r["status"] != "ok"
+                    with signals.deferred():     # kept on disk and counted, or neither
+                        atomic_write_text(study.out_dir / "variants" / r["id"] / "result.json",
+                                          json.dumps(r, indent=1))
+                        results[r["id"]] = r
+                        failed += r["status"] != "ok"
                     if progress:
                         progress(sum(x["status"] == "ok" for x in results.values()), failed)
                     if plot and n == len(futures) - 1:      # one left: a core is free
