@@ -250,9 +250,7 @@ def _export_ssp(args) -> int:
 
 def _study(args) -> int:
     # here, not at the top: a `run` needs neither (multiprocessing, ~2 MB)
-    from cosim.study.cluster import parse_address, scheduler_security
-    from cosim.study.runner import StudyProgress, format_summary, run_study, start_fork_server
-    from cosim.study.variants import load_study
+    from cosim.study.cluster import parse_address, scheduler_security, start_fork_server
     scheduler = security = None
     workers = _workers(args.workers)
     if args.scheduler is not None:
@@ -260,7 +258,9 @@ def _study(args) -> int:
         security = scheduler_security(scheduler, args.tls_ca_file, args.tls_cert, args.tls_key)
     else:
         scheduler_security("tcp://", args.tls_ca_file, args.tls_cert, args.tls_key)
-        start_fork_server()         # the local workers' imports, while the study is read
+        start_fork_server()         # the local workers' imports, while this process imports its own
+    from cosim.study.runner import StudyProgress, format_summary, run_study
+    from cosim.study.variants import load_study
     tempdirs.clean_temp_leftovers()
     study = load_study(args.study, monolithic=True if args.monolithic else None, out_dir=args.out)
     if study.out_dir.exists() and not study.out_dir.is_dir():

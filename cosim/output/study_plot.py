@@ -157,6 +157,22 @@ def _parameters(fig, study, doc):
         ax.grid(alpha=0.25, axis="y")
 
 
+# space between the panels [fraction of a panel's height]: what tight_layout finds for each kind
+_HSPACE = {"speed_sweep": 0.10, "monte_carlo": 0.34, "parameters": 0.31}
+
+
+def _layout(fig, hspace: float) -> None:
+    """The margins tight_layout finds for these figures, without its own draw of the whole
+    figure (~0.1-0.2 s): fixed ones [in] for the tick and axis labels and the titles, and on
+    the right the widest legend (only the legends are laid out for it)."""
+    w, h = fig.get_size_inches()
+    renderer = fig.canvas.get_renderer()
+    legend_in = max((ax.get_legend().get_window_extent(renderer).width for ax in fig.axes
+                     if ax.get_legend() is not None), default=0.0) / fig.dpi
+    fig.subplots_adjust(left=0.75 / w, right=max(0.5, 1.0 - (legend_in + 0.2) / w),
+                        bottom=0.6 / h, top=1.0 - 0.88 / h, hspace=hspace)
+
+
 def write_study_png(path, study, doc, dpi: int = 100) -> None:
     """Write study.png for ``doc`` (the study.json document)."""
     kind = study.kind
@@ -175,7 +191,7 @@ def write_study_png(path, study, doc, dpi: int = 100) -> None:
         _parameters(fig, study, doc)
     fig.suptitle(f"{study.name} ({doc['summary']['ok']} of {len(doc['variants'])} variants)",
                  fontsize=11)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
+    _layout(fig, _HSPACE[kind])
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     _atomic_write_bytes(path, buf.getvalue())

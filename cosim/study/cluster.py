@@ -11,6 +11,10 @@
   every half of it, so a non-Dask, silent, stopped or worker-less endpoint ends the study;
 - :class:`QuietDaskLog`: Dask's log (reconnection tracebacks, warnings) goes to a file while a
   study runs, not to the terminal.
+
+The local workers are forked from a fork server that imports what a variant needs once
+(:func:`start_fork_server`); this module imports only the standard library at its top, so that
+``modalcat study`` starts that server before it imports anything else.
 """
 from __future__ import annotations
 
@@ -31,6 +35,9 @@ _ADDRESS = re.compile(r"(?:(tcp|tls)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za
                       r":(\d{1,5})")
 _local_security: list = []          # [Security] made in the background by prepare_security()
 _security_thread: list = []
+# what a variant imports, imported once by the fork server the local workers are forked from
+WORKER_IMPORTS = ("cosim.study.worker_preload", "distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2",
+                  "cosim.study.runner", "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic")
 
 
 def timeout_s() -> float:
@@ -110,6 +117,25 @@ def local_security():
         raise InputError.at(CLI, "modalcat study", reason="the local cluster's TLS needs the "
                             f"'cryptography' package ({sec}); pip install cryptography") from None
     return sec
+
+
+def start_fork_server() -> bool:
+    """Start this process's multiprocessing fork server with WORKER_IMPORTS imported, unless it
+    runs already: the local workers are forked from it, ready to run a variant (spawned, each
+    would import all that itself: ~1.5 s of CPU a worker, the two at once on shared cores).
+    It imports in the background, for ~1.5 s that the start of the local cluster waits for:
+    call it first (``modalcat study`` does, before it imports the study's own modules and
+    reads the study); the local cluster of cosim.study.runner calls it anyway.  Starts the
+    local cluster's certificate too (:func:`prepare_security`).  False where the platform has
+    no fork server (the workers are then spawned)."""
+    import multiprocessing
+    from multiprocessing import forkserver
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return False
+    prepare_security()
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
+    forkserver.ensure_running()
+    return True
 
 
 class SchedulerError(Exception):
@@ -192,7 +218,9 @@ def local_cluster(n_workers: int, config: dict, plugin):
     The worker processes write to the study's terminal, so they log only CRITICAL records: a
     worker outliving the scheduler by a heartbeat at the cluster's stop logs an ERROR with a
     traceback (seen in 1 of about 10 interrupted-then-resumed studies); a failed variant is
-    reported through its result, not a worker's log."""
+    reported through its result, not a worker's log.  Each worker starts with ``plugin`` (a
+    WorkerPlugin of a module of its own: it is pickled by name), not registered later: a round
+    trip less before the first variant."""
     import dask
     from distributed import Client, LocalCluster
     sec = local_security()
@@ -201,9 +229,8 @@ def local_cluster(n_workers: int, config: dict, plugin):
                                host="127.0.0.1", protocol="tls", security=sec,
                                dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
                                scheduler_kwargs={"dashboard": False},
-                               silence_logs=logging.CRITICAL)
+                               silence_logs=logging.CRITICAL, plugins=(plugin,))
         client = Client(cluster, security=sec)
-    client.register_plugin(plugin)
     return client, cluster
 
 

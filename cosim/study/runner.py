@@ -11,7 +11,6 @@ import csv
 import hashlib
 import io
 import json
-import multiprocessing
 import os
 import shutil
 import sys
@@ -20,7 +19,6 @@ from pathlib import Path
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from multiprocessing import forkserver
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -53,9 +51,7 @@ __all__ = ["run_study", "run_variant", "format_summary", "start_fork_server"]
 _WORKER_DIR: list = []
 WORKER_TABLES_MB = 256      # shape-table blocks a worker keeps for the next variants [MB]
 WORKER_PREFIX = "modalcat-worker-"      # its directory in $TMPDIR (cosim.process.tempdirs.TEMP_PREFIXES)
-# what a variant imports, imported once by the fork server the local workers are forked from
-WORKER_IMPORTS = ("cosim.study.worker_preload", "distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study.runner",
-                  "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic")
+start_fork_server = cluster_mod.start_fork_server      # part of this module's API too
 
 
 def _init_worker() -> None:
@@ -261,21 +257,6 @@ class StudyProgress:
             self.stream.flush()
 
 
-def start_fork_server() -> bool:
-    """Start this process's multiprocessing fork server with WORKER_IMPORTS imported, unless it
-    runs already: the local workers are forked from it, ready to run a variant (spawned, each
-    would import all that itself: ~1.5 s of CPU a worker, the two at once on shared cores).
-    It imports in the background: call it early (``modalcat study`` does, before reading the
-    study); the LocalCluster of run_study calls it anyway.  False where the platform has no
-    fork server (the workers are then spawned)."""
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return False
-    cluster_mod.prepare_security()      # the local cluster's certificate, in the background too
-    multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
-    forkserver.ensure_running()
-    return True
-
-
 # the local cluster: a few long tasks ordered by priority, so no work stealing; the statistical
 # profiler and the health checks of every process far less often than their defaults (10 ms,
 # 20 ms, 100 ms, 500 ms), which take the GIL from the stepping
@@ -287,15 +268,8 @@ LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.work-stealing": False,
 
 
 def _worker_cleanup_plugin():
-    """A Dask WorkerPlugin whose teardown is _cleanup_worker: a forked worker process ends with
-    os._exit, which runs no atexit handler."""
-    from distributed import WorkerPlugin   # here: dask/distributed take ~1.4 s to import
-
-    class Cleanup(WorkerPlugin):
-        name = "modalcat-cleanup"
-
-        def teardown(self, worker):
-            _cleanup_worker()
+    """The WorkerPlugin whose teardown is _cleanup_worker (cosim.study.worker_plugin)."""
+    from cosim.study.worker_plugin import Cleanup   # here: dask/distributed take ~0.4 s to import
     return Cleanup()
 
 
