@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import textwrap
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -13,7 +14,7 @@ from matplotlib.figure import Figure
 from cosim.assess.tables import failed_criteria, verdict_cell
 from cosim.process.files import atomic_write_bytes as _atomic_write_bytes
 
-__all__ = ["write_study_png"]
+__all__ = ["study_figure", "write_study_png"]
 
 
 def _ok_rows(doc):
@@ -121,7 +122,8 @@ def _monte_carlo(fig, study, doc):
     for r in rows:
         for c in failed_criteria(r["acceptance"]):
             counts[c] = counts.get(c, 0) + 1
-    fails = ("; failed: " + ", ".join(f"{c} in {n}" for c, n in counts.items())) if counts else ""
+    fails = ("\n" + textwrap.fill("failed: " + ", ".join(f"{c} in {n}" for c, n in counts.items()), 100)
+             if counts else "")
     axes[0].set_title(f"Monte Carlo: {what}{fails}", fontsize=10)
 
 
@@ -163,18 +165,20 @@ _HSPACE = {"speed_sweep": 0.10, "monte_carlo": 0.34, "parameters": 0.31}
 
 def _layout(fig, hspace: float) -> None:
     """The margins tight_layout finds for these figures, without its own draw of the whole
-    figure (~0.1-0.2 s): fixed ones [in] for the tick and axis labels and the titles, and on
-    the right the widest legend (only the legends are laid out for it)."""
+    figure (~0.1-0.2 s): fixed ones [in] for the tick and axis labels and the titles (a line
+    more at the top for each further line of the first panel's title), and on the right the
+    widest legend (only the legends are laid out for it)."""
     w, h = fig.get_size_inches()
     renderer = fig.canvas.get_renderer()
     legend_in = max((ax.get_legend().get_window_extent(renderer).width for ax in fig.axes
                      if ax.get_legend() is not None), default=0.0) / fig.dpi
-    fig.subplots_adjust(left=0.75 / w, right=max(0.5, 1.0 - (legend_in + 0.2) / w),
-                        bottom=0.6 / h, top=1.0 - 0.88 / h, hspace=hspace)
+    title_lines = fig.axes[0].get_title().count("\n") + 1
+    fig.subplots_adjust(left=0.75 / w, right=max(0.5, 1.0 - (legend_in + 0.2) / w), bottom=0.6 / h,
+                        top=1.0 - (0.88 + 0.17 * (title_lines - 1)) / h, hspace=hspace)
 
 
-def write_study_png(path, study, doc, dpi: int = 100) -> None:
-    """Write study.png for ``doc`` (the study.json document)."""
+def study_figure(study, doc, dpi: int = 100) -> Figure:
+    """The figure of study.png for ``doc`` (the study.json document), on an Agg canvas."""
     kind = study.kind
     n = len(study.keys) if kind == "parameters" else 3
     fig = Figure(figsize=(10.0, max(7.0, 2.6 * n)), dpi=dpi)
@@ -192,6 +196,11 @@ def write_study_png(path, study, doc, dpi: int = 100) -> None:
     fig.suptitle(f"{study.name} ({doc['summary']['ok']} of {len(doc['variants'])} variants)",
                  fontsize=11)
     _layout(fig, _HSPACE[kind])
+    return fig
+
+
+def write_study_png(path, study, doc, dpi: int = 100) -> None:
+    """Write study.png for ``doc`` (the study.json document)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    study_figure(study, doc, dpi).savefig(buf, format="png")
     _atomic_write_bytes(path, buf.getvalue())
