@@ -38,3 +38,38 @@ def test_a_local_study_leaves_no_worker_directory_in_tmpdir(tmp_path):
     doc = json.loads((tmp_path / "out" / "study.json").read_text())
     assert doc["summary"]["ok"] == 3
     assert not [p.name for p in tmp.iterdir() if p.name.startswith("modalcat-worker-")]
+
+
+def _planned_end(costs, slots):
+    """The end of the greedy schedule of ``costs`` in this order on ``slots`` workers (each
+    next one to the worker free first)."""
+    free = [0] * slots
+    for c in costs:
+        free[free.index(min(free))] += c
+    return max(free)
+
+
+def test_the_submission_order_plans_the_speed_sweep_to_end_within_one_percent_of_the_best_split(tmp_path):
+    """The shipped sweep's 13 variants on 2 workers: the longest first ends with the last (short)
+    variant alone; the submission order is a permutation of the variants that, scheduled
+    greedily, ends within 1 % of the best split of their costs in two (found by trying every
+    subset), 6 % before the longest first, and never later than it on 3 and 4 workers."""
+    from cosim.study.runner import OVERHEAD_STEPS, submission_order
+    from cosim.study.variants import load_study
+    study = load_study(ROOT / "studies" / "speed_sweep_en50318_2002.toml", out_dir=tmp_path / "o")
+    costs = {v.id: v.steps + OVERHEAD_STEPS for v in study.variants}
+    longest_first = sorted(costs.values(), reverse=True)
+    total = sum(costs.values())
+    best_split = min(max(s, total - s) for s in (
+        sum(c for i, c in enumerate(longest_first) if mask >> i & 1) for mask in range(1 << 13)))
+    order = submission_order(study.variants, 2)
+    assert sorted(v.id for v in order) == sorted(costs)
+    planned = _planned_end([costs[v.id] for v in order], 2)
+    assert planned <= 1.01 * best_split
+    assert _planned_end(longest_first, 2) > 1.05 * planned          # 6 %: 0.3 s of 5.5 s
+    for slots in (3, 4):
+        order = submission_order(study.variants, slots)
+        assert sorted(v.id for v in order) == sorted(costs)
+        assert _planned_end([costs[v.id] for v in order], slots) <= _planned_end(longest_first, slots)
+    one = submission_order(study.variants, 1)                   # one worker: the longest first
+    assert [costs[v.id] for v in one] == longest_first

@@ -10,6 +10,7 @@ import contextlib
 import csv
 import hashlib
 import io
+import itertools
 import json
 import os
 import shutil
@@ -257,14 +258,54 @@ class StudyProgress:
             self.stream.flush()
 
 
-# the local cluster: a few long tasks ordered by priority, so no work stealing; the statistical
-# profiler and the health checks of every process far less often than their defaults (10 ms,
-# 20 ms, 100 ms, 500 ms), which take the GIL from the stepping
+# the local cluster: a few long tasks ordered by priority (submission_order), so no work
+# stealing, and a worker holds only the variant it runs (the next one goes to the worker free
+# first, as submission_order plans it); the statistical profiler and the health checks of every
+# process far less often than their defaults (10 ms, 20 ms, 100 ms, 500 ms), which take the GIL
+# from the stepping
 LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.work-stealing": False,
+                        "distributed.scheduler.worker-saturation": 1.0,
                         "distributed.worker.profile.enabled": False,
                         "distributed.admin.tick.interval": "1s",
                         "distributed.worker.memory.monitor-interval": "1s",
                         "distributed.admin.system-monitor.interval": "5s"}
+
+
+OVERHEAD_STEPS = 600    # a variant's cost beyond its macro steps (scenario, FMUs, evaluation),
+                        # in macro steps: ~0.05 s of the ~0.08 ms a step costs through the FMUs
+MAX_PLANNED = 32        # variants whose order is planned beyond the longest first
+
+
+def submission_order(variants: list, slots: int) -> list:
+    """``variants`` in the order to submit them to ``slots`` single-threaded workers that each
+    take the next one when they are free: the longest first (most macro steps), then pairs
+    swapped while that makes the planned end earlier (cost of a variant: its macro steps +
+    OVERHEAD_STEPS).  The longest first alone leaves the last variant on one worker while the
+    others wait (13 variants on 2 workers: ~0.6 s of the speed sweep's ~5.5 s).  Up to
+    MAX_PLANNED variants; beyond, and for fewer variants than slots, the longest first."""
+    order = sorted(variants, key=lambda v: -v.steps)
+    if slots < 2 or not slots < len(order) <= MAX_PLANNED:
+        return order
+    cost = [v.steps + OVERHEAD_STEPS for v in order]
+
+    def end(idx):
+        free = [0] * slots
+        for i in idx:
+            free[free.index(min(free))] += cost[i]
+        return max(free)
+
+    idx = list(range(len(order)))
+    best, better = end(idx), True
+    while better:                       # integer costs: every swap taken ends strictly earlier
+        better = False
+        for a, b in itertools.combinations(range(len(idx)), 2):
+            idx[a], idx[b] = idx[b], idx[a]
+            e = end(idx)
+            if e < best:
+                best, better = e, True
+            else:
+                idx[a], idx[b] = idx[b], idx[a]
+    return [order[i] for i in idx]
 
 
 def _worker_cleanup_plugin():
@@ -313,8 +354,9 @@ def run_study(study: Study, *, scheduler: str | None = None, security=None,
     single-threaded worker processes, stopped at the end (while the results are written).
     ``client``: a ``distributed.Client`` to use instead (left open).  One writer per output
     directory: a second study on it fails at once (InputError).  A variant is reused when a
-    kept result.json has its :func:`provenance`.  The variants are submitted the longest
-    first (most macro steps), so that the workers finish together.  ``progress(done,
+    kept result.json has its :func:`provenance`.  The variants are submitted so that the
+    workers finish together: on the local cluster in :func:`submission_order`, else the
+    longest first (most macro steps).  ``progress(done,
     failed)`` is called as variants finish.  Ctrl-C / SIGTERM (KeyboardInterrupt) or a lost
     scheduler stop the study: the finished variants are kept and the files written, the
     others "missing", and ``summary["interrupted"]`` says why.  Returns the study.json
@@ -356,8 +398,10 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
                     mine = (client, cluster)
                 watch = timeout / 2 if scheduler else None     # an external scheduler is probed
                 finished = queue.SimpleQueue()
+                order = submission_order(todo, (n_workers or os.cpu_count() or 1)
+                                         if own and not scheduler else 0)
                 futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
-                                         priority=v.steps) for v in todo]
+                                         priority=len(order) - k) for k, v in enumerate(order)]
                 for fut in futures:
                     fut.add_done_callback(finished.put)
                 for n in range(1, len(futures) + 1):
