@@ -336,15 +336,12 @@ def _close(client, cluster, timeout: float) -> None:
             cluster.close(timeout=timeout)
 
 
-PLOT_MODULE = "cosim.output.study_plot"
-
-
 def _import_plotting() -> threading.Thread:
-    """Import matplotlib (~0.3 s) in a background thread, while the last variant runs on a
-    cluster not started here (join it before importing anything else: no two imports at
-    once); a local cluster's start has imported it already, while it waited for its fork
-    server."""
-    thread = threading.Thread(target=__import__, args=(PLOT_MODULE,), daemon=True)
+    """Import matplotlib (~0.4 s) in a background thread: while a local cluster starts (it
+    waits ~1 s for the imports of its fork server; the modules it imports meanwhile, TLS and
+    HTTP, are none of matplotlib's), else while the last variant runs.  Join it before
+    importing anything else."""
+    thread = threading.Thread(target=__import__, args=("cosim.output.study_plot",), daemon=True)
     thread.start()
     return thread
 
@@ -399,9 +396,8 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
             own, mine = client is None, (None, None)
             try:
                 if own:
-                    if plot and not scheduler:     # matplotlib (~0.4 s), while the local
-                        import cosim.output.study_plot  # noqa: F401  cluster waits ~1 s for
-                        #                                 the imports of its fork server
+                    if plot and not scheduler:     # while the local cluster waits ~1 s for
+                        importing = _import_plotting()     # the imports of its fork server
                     client, cluster = _client(scheduler, n_workers, security)
                     mine = (client, cluster)
                 watch = timeout / 2 if scheduler else None     # an external scheduler is probed
@@ -451,7 +447,7 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
                     failed += r["status"] != "ok"
                     if progress:
                         progress(sum(x["status"] == "ok" for x in results.values()), failed)
-                    if plot and n == len(futures) - 1 and PLOT_MODULE not in sys.modules:
+                    if plot and n == len(futures) - 1 and importing is None:
                         importing = _import_plotting()      # one left: a core is free
             except KeyboardInterrupt as exc:      # Ctrl-C, SIGTERM (cosim.process.signals)
                 signum = getattr(exc, "signum", signal.SIGINT)
