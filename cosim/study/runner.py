@@ -10,8 +10,8 @@ import contextlib
 import csv
 import hashlib
 import io
+import itertools
 import json
-import multiprocessing
 import os
 import shutil
 import sys
@@ -20,7 +20,6 @@ from pathlib import Path
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from multiprocessing import forkserver
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -53,9 +52,7 @@ __all__ = ["run_study", "run_variant", "format_summary", "start_fork_server"]
 _WORKER_DIR: list = []
 WORKER_TABLES_MB = 256      # shape-table blocks a worker keeps for the next variants [MB]
 WORKER_PREFIX = "modalcat-worker-"      # its directory in $TMPDIR (cosim.process.tempdirs.TEMP_PREFIXES)
-# what a variant imports, imported once by the fork server the local workers are forked from
-WORKER_IMPORTS = ("cosim.study.worker_preload", "distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2", "cosim.study.runner",
-                  "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic")
+start_fork_server = cluster_mod.start_fork_server      # part of this module's API too
 
 
 def _init_worker() -> None:
@@ -261,41 +258,59 @@ class StudyProgress:
             self.stream.flush()
 
 
-def start_fork_server() -> bool:
-    """Start this process's multiprocessing fork server with WORKER_IMPORTS imported, unless it
-    runs already: the local workers are forked from it, ready to run a variant (spawned, each
-    would import all that itself: ~1.5 s of CPU a worker, the two at once on shared cores).
-    It imports in the background: call it early (``modalcat study`` does, before reading the
-    study); the LocalCluster of run_study calls it anyway.  False where the platform has no
-    fork server (the workers are then spawned)."""
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return False
-    cluster_mod.prepare_security()      # the local cluster's certificate, in the background too
-    multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_IMPORTS))
-    forkserver.ensure_running()
-    return True
-
-
-# the local cluster: a few long tasks ordered by priority, so no work stealing; the statistical
-# profiler and the health checks of every process far less often than their defaults (10 ms,
-# 20 ms, 100 ms, 500 ms), which take the GIL from the stepping
+# the local cluster: a few long tasks ordered by priority (submission_order), so no work
+# stealing, and a worker holds only the variant it runs (the next one goes to the worker free
+# first, as submission_order plans it); the statistical profiler and the health checks of every
+# process far less often than their defaults (10 ms, 20 ms, 100 ms, 500 ms), which take the GIL
+# from the stepping
 LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.work-stealing": False,
+                        "distributed.scheduler.worker-saturation": 1.0,
                         "distributed.worker.profile.enabled": False,
                         "distributed.admin.tick.interval": "1s",
                         "distributed.worker.memory.monitor-interval": "1s",
                         "distributed.admin.system-monitor.interval": "5s"}
 
 
+OVERHEAD_STEPS = 600    # a variant's cost beyond its macro steps (scenario, FMUs, evaluation),
+                        # in macro steps: ~0.05 s of the ~0.08 ms a step costs through the FMUs
+MAX_PLANNED = 32        # variants whose order is planned beyond the longest first
+
+
+def submission_order(variants: list, slots: int) -> list:
+    """``variants`` in the order to submit them to ``slots`` single-threaded workers that each
+    take the next one when they are free: the longest first (most macro steps), then pairs
+    swapped while that makes the planned end earlier (cost of a variant: its macro steps +
+    OVERHEAD_STEPS).  The longest first alone leaves the last variant on one worker while the
+    others wait (13 variants on 2 workers: ~0.6 s of the speed sweep's ~5.5 s).  Up to
+    MAX_PLANNED variants; beyond, and for fewer variants than slots, the longest first."""
+    order = sorted(variants, key=lambda v: -v.steps)
+    if slots < 2 or not slots < len(order) <= MAX_PLANNED:
+        return order
+    cost = [v.steps + OVERHEAD_STEPS for v in order]
+
+    def end(idx):
+        free = [0] * slots
+        for i in idx:
+            free[free.index(min(free))] += cost[i]
+        return max(free)
+
+    idx = list(range(len(order)))
+    best, better = end(idx), True
+    while better:                       # integer costs: every swap taken ends strictly earlier
+        better = False
+        for a, b in itertools.combinations(range(len(idx)), 2):
+            idx[a], idx[b] = idx[b], idx[a]
+            e = end(idx)
+            if e < best:
+                best, better = e, True
+            else:
+                idx[a], idx[b] = idx[b], idx[a]
+    return [order[i] for i in idx]
+
+
 def _worker_cleanup_plugin():
-    """A Dask WorkerPlugin whose teardown is _cleanup_worker: a forked worker process ends with
-    os._exit, which runs no atexit handler."""
-    from distributed import WorkerPlugin   # here: dask/distributed take ~1.4 s to import
-
-    class Cleanup(WorkerPlugin):
-        name = "modalcat-cleanup"
-
-        def teardown(self, worker):
-            _cleanup_worker()
+    """The WorkerPlugin whose teardown is _cleanup_worker (cosim.study.worker_plugin)."""
+    from cosim.study.worker_plugin import Cleanup   # here: dask/distributed take ~0.4 s to import
     return Cleanup()
 
 
@@ -322,8 +337,10 @@ def _close(client, cluster, timeout: float) -> None:
 
 
 def _import_plotting() -> threading.Thread:
-    """Import matplotlib (~0.3 s) in a background thread, while the last variant runs (join it
-    before importing anything else: no two imports at once)."""
+    """Import matplotlib (~0.4 s) in a background thread: while a local cluster starts (it
+    waits ~1 s for the imports of its fork server; the modules it imports meanwhile, TLS and
+    HTTP, are none of matplotlib's), else while the last variant runs.  Join it before
+    importing anything else."""
     thread = threading.Thread(target=__import__, args=("cosim.output.study_plot",), daemon=True)
     thread.start()
     return thread
@@ -339,8 +356,9 @@ def run_study(study: Study, *, scheduler: str | None = None, security=None,
     single-threaded worker processes, stopped at the end (while the results are written).
     ``client``: a ``distributed.Client`` to use instead (left open).  One writer per output
     directory: a second study on it fails at once (InputError).  A variant is reused when a
-    kept result.json has its :func:`provenance`.  The variants are submitted the longest
-    first (most macro steps), so that the workers finish together.  ``progress(done,
+    kept result.json has its :func:`provenance`.  The variants are submitted so that the
+    workers finish together: on the local cluster in :func:`submission_order`, else the
+    longest first (most macro steps).  ``progress(done,
     failed)`` is called as variants finish.  Ctrl-C / SIGTERM (KeyboardInterrupt) or a lost
     scheduler stop the study: the finished variants are kept and the files written, the
     others "missing", and ``summary["interrupted"]`` says why.  Returns the study.json
@@ -378,12 +396,16 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
             own, mine = client is None, (None, None)
             try:
                 if own:
+                    if plot and not scheduler:     # while the local cluster waits ~1 s for
+                        importing = _import_plotting()     # the imports of its fork server
                     client, cluster = _client(scheduler, n_workers, security)
                     mine = (client, cluster)
                 watch = timeout / 2 if scheduler else None     # an external scheduler is probed
                 finished = queue.SimpleQueue()
+                order = submission_order(todo, (n_workers or os.cpu_count() or 1)
+                                         if own and not scheduler else 0)
                 futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
-                                         priority=v.steps) for v in todo]
+                                         priority=len(order) - k) for k, v in enumerate(order)]
                 for fut in futures:
                     fut.add_done_callback(finished.put)
                 for n in range(1, len(futures) + 1):
@@ -427,8 +449,8 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
                         failed += r["status"] != "ok"
                     if progress:
                         progress(sum(x["status"] == "ok" for x in results.values()), failed)
-                    if plot and n == len(futures) - 1:      # one left: a core is free
-                        importing = _import_plotting()
+                    if plot and n == len(futures) - 1 and importing is None:
+                        importing = _import_plotting()      # one left: a core is free
             except KeyboardInterrupt as exc:      # Ctrl-C, SIGTERM (cosim.process.signals)
                 signum = getattr(exc, "signum", signal.SIGINT)
                 stopped, by_signal = f"interrupted by {signal.Signals(signum).name}", True
