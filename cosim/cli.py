@@ -10,31 +10,37 @@ import sys
 import tempfile
 from pathlib import Path
 
-from fmu_catenary import CatenaryInputError
-from fmu_catenary.resources import MEMORY_LIMIT_ENV
-from fmu_pantograph import PantographInputError
-
-from cosim.errors import InputError, OperationError
 from cosim.engine.algorithms import ORDERINGS
-from cosim.engine.fmu_slave import cleanup_extracted
-from cosim.fmus.build import build_fmus, source_hash
-from cosim.inputs.overrides import overridden, parse_assignment
+from cosim.errors import InputError, OperationError
 from cosim.process import tempdirs
 from cosim.process.signals import handle_signals, received_signal
-from cosim.output.results_dir import check_owned
 from cosim.process.tempdirs import multiprocessing_tempdir
-from cosim.run.checks import (LOST_CONTACT_EXIT, check_animation, check_output, check_scenario,
-                              lost_contact)
-from cosim.run.monolithic import check_monolithic
 from cosim.version import installed_version
-from modalcat.api import run_loaded
 
-#: The bad-input errors, exit status 2 (the exceptions and exit statuses: cosim/errors.py).
-BAD_INPUT = (InputError, CatenaryInputError, PantographInputError)
+# Each command imports what it runs (below, in its function): the top stays light, so that
+# `modalcat study` starts its workers' fork server before the heavy imports, and a `run` loads
+# neither Dask nor the SSP writer.  What a command imports is not reloaded: Python caches it.
+
+#: the environment variable of --memory-limit-gb (fmu_catenary.resources.MEMORY_LIMIT_ENV,
+#: equal by test; named here so that the help needs no import of the core)
+MEMORY_LIMIT_ENV = "MODALCAT_MEMORY_LIMIT_GB"
+
+
+def bad_input_errors() -> tuple:
+    """The bad-input errors, exit status 2 (the exceptions and exit statuses: cosim/errors.py)."""
+    from fmu_catenary import CatenaryInputError
+    from fmu_pantograph import PantographInputError
+    return (InputError, CatenaryInputError, PantographInputError)
+
+
+def __getattr__(name):          # cosim.cli.BAD_INPUT, as before, imported when asked for
+    if name == "BAD_INPUT":
+        return bad_input_errors()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _run(args) -> int:
-
+    from cosim.inputs.overrides import overridden
     if args.memory_limit_gb is not None:     # read by every model set-up of this process
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit_gb)
     tempdirs.clean_temp_leftovers()
@@ -43,6 +49,9 @@ def _run(args) -> int:
 
 
 def _run_scenario(args, scenario) -> int:
+    from cosim.output.results_dir import check_owned
+    from cosim.run.checks import check_animation, check_output, check_scenario
+    from cosim.run.monolithic import check_monolithic
     if args.strict:
         _check_strict(scenario.acceptance.standard, scenario.path, "acceptance.standard")
     cat = check_scenario(scenario)
@@ -66,6 +75,7 @@ def _run_scenario(args, scenario) -> int:
 
 def _settings(args) -> dict:
     """The ``--set KEY=VALUE`` options as {dotted key: value} (the last of a key wins)."""
+    from cosim.inputs.overrides import parse_assignment
     return dict(parse_assignment(text) for text in args.set or ())
 
 
@@ -91,6 +101,8 @@ def _matplotlib_config_dir() -> None:
 
 
 def _run_checked(args, scenario, cat, out) -> int:
+    from cosim.run.checks import LOST_CONTACT_EXIT, lost_contact
+    from modalcat.api import run_loaded
     if args.animate:
         from cosim.output.animation import write_animation
     result = run_loaded(scenario, monolithic=args.monolithic,
@@ -224,6 +236,7 @@ def _add_strict(parser) -> None:
 
 
 def _build(args) -> int:
+    from cosim.fmus.build import build_fmus
     try:
         paths = build_fmus(Path(args.out))
     except OSError as exc:
@@ -235,6 +248,7 @@ def _build(args) -> int:
 
 
 def _export_ssp(args) -> int:
+    from cosim.inputs.overrides import overridden
     from cosim.ssp.export import export_ssp, jacobi_step    # here: xml and urllib, ~3 MB
     with overridden(args.scenario, _settings(args)) as scenario:
         path = export_ssp(scenario, args.out)
@@ -331,6 +345,7 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
 
     def __call__(self, parser, namespace, values, option_string=None):
+        from cosim.fmus.build import source_hash
         print(f"modalcat {installed_version()} (FMU sources {source_hash()})")
         parser.exit()
 
@@ -413,7 +428,9 @@ def main(argv=None) -> int:
     finally:
         if owns_process:
             handle_signals(armed=False)   # the clean-up below is not interrupted
-            cleanup_extracted()
+            fmus = sys.modules.get("cosim.engine.fmu_slave")   # FMUs unpacked only if loaded
+            if fmus is not None:
+                fmus.cleanup_extracted()
         else:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
@@ -432,7 +449,7 @@ def _failure(exc) -> int:
         print(f"modalcat: interrupted by {signal.Signals(signum).name}; no results written, "
               "temporary files removed", file=sys.stderr)
         return 128 + signum
-    if isinstance(exc, BAD_INPUT):
+    if isinstance(exc, bad_input_errors()):
         print(f"modalcat: error: {exc}", file=sys.stderr)
         return 2
     if isinstance(exc, KeyboardInterrupt):

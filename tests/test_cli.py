@@ -152,9 +152,21 @@ def test_version_and_exit_codes_in_help(tmp_path):
 
 def test_the_command_line_loads_the_study_and_ssp_stacks_only_for_their_commands():
     """`modalcat run` pays in memory only for what a run uses (issue 20: peak memory no higher):
-    importing the CLI loads neither Dask, multiprocessing, nor the SSP writer's xml/urllib/ssl."""
+    importing the CLI loads neither Dask, multiprocessing, nor the SSP writer's xml/urllib/ssl,
+    nor even numpy or the cores: each command imports what it runs (a study starts its workers'
+    fork server first)."""
     code = ("import sys, cosim.cli; heavy = ('distributed', 'dask', 'multiprocessing', 'ssl', "
             "'xml.sax', 'urllib.request', 'cosim.study.runner', 'cosim.ssp.export', "
-            "'cosim.output.animation', 'matplotlib'); print(' '.join(m for m in heavy if m in sys.modules))")
+            "'cosim.output.animation', 'matplotlib', 'numpy', 'scipy', 'fmu_catenary', 'fmpy'); "
+            "print(' '.join(m for m in heavy if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == []
+
+
+def test_the_memory_limit_variable_named_by_the_cli_is_the_cores():
+    """--memory-limit-gb sets the variable the core's resource check reads (named in the CLI
+    without importing the core)."""
+    from cosim import cli
+    from fmu_catenary import resources
+    assert cli.MEMORY_LIMIT_ENV == resources.MEMORY_LIMIT_ENV
+    assert cli.BAD_INPUT == cli.bad_input_errors()
