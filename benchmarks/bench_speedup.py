@@ -4,7 +4,8 @@
 
 Each measurement is a fresh `modalcat run` process of one tree (PYTHONPATH = that tree, the
 CLI entry point read from the tree's pyproject.toml, so any layout of the package works), the
-two trees alternating, best of --repeat:
+two trees alternating, in the order A B, then B A (the second of a pair ran up to 10 % slower
+on the line: two identical trees read 0.90x), best of --repeat:
 
 - mono:  scenarios/en50318_2002_250.toml --monolithic --no-plot: stepping = run.wall_s of
   metrics.json (the time-stepping loop; set-up, I/O excluded), and the whole command;
@@ -137,9 +138,12 @@ def main() -> int:
             for k in runs:                                   # warm-up: FMUs, set-up cache
                 for side, tree in trees.items():
                     run_cli(tree, k, Path(tmp) / side / k)
-            for _ in range(args.repeat):
+            for rep in range(args.repeat):
+                order = list(trees.items())
+                if rep % 2:          # ABBA: neither tree always runs second (page cache, clocks)
+                    order.reverse()
                 for k in runs:
-                    for side, tree in trees.items():
+                    for side, tree in order:
                         r = run_cli(tree, k, Path(tmp) / side / k)
                         b = best[(side, k)]
                         b["figures"] = r.pop("figures")
