@@ -23,11 +23,14 @@ cutoff frequency.  That is exact for the EN 50318:2002 catenary: 680 + 568 modes
 Memory (float64 arrays of ``model.CatenaryModel``; n = all modes): the set-up peaks in the
 coupled eigenproblem at about 2.4 n^2 values plus ~2.5 MB (wire modes, kernels); stepping adds
 the shape-table blocks kept around the pantographs, (2 n_p + 2) blocks of (span/0.2 m + 1) x 2 x
-(n + 1) values.  The process peak is the base of a run's process (~110 MB: Python, numpy, scipy,
-fmpy, the cosim modules) plus 1.25 times the array peak (allocator).  Measured peak RSS (VmHWM,
-cold set-up) of ``modalcat run --monolithic`` on the EN 50318:2002 section (10 spans, 60 Hz,
-17280 steps): 164 MB, estimate 0.19 GB; a bare model of 25 spans: 255 MB, estimate 0.33 GB.
-The estimate errs on the safe side (above the measured peak, by up to ~30 %).
+(n + 1) values, beside what the model keeps (``_held_bytes``); the eigenproblem's temporaries
+are freed before the first block is built, so the array peak is the larger of the two phases.
+The process peak is the base of a run's process (~110 MB: Python, numpy, scipy, fmpy, the cosim
+modules) plus 1.25 times the array peak (allocator) plus the recorder.  Measured peak RSS
+(VmHWM, cold set-up, 2026-12-17) of ``modalcat run --monolithic`` on the EN 50318:2002 section
+(10 spans, 60 Hz, 17280 steps): 126-132 MB, through the FMUs 145 MB, estimate 0.16 GB; a bare
+model of 25 spans: 255 MB, estimate 0.32 GB.  The estimate errs on the safe side (above the
+measured peak, by up to ~30 %).
 
 A line (several tension sections, ``line.LineModel``: one ``CatenaryModel`` each) is estimated
 by what it really holds (:func:`estimate_line`): sections with identical values share one
@@ -38,7 +41,7 @@ built one after another); every section adds its own small state (the grid side 
 kernels, the oscillator state and step coefficients), and the table blocks only in the
 sections a pantograph reaches during the run (a frozen section keeps the blocks it built).
 Measured: 100 sections of 20 spans (3 distinct: the two line ends and the middle ones), 60 Hz,
-cold set-up cache, 2000 steps: VmHWM 296 MB, estimate 0.69 GB (summed as before: 19.8 GB;
+cold set-up cache, 2000 steps: VmHWM 296 MB, estimate 0.69 GB (summed section by section: 14 GB;
 tests/test_core_catenary_line_memory.py).
 """
 from __future__ import annotations
@@ -86,7 +89,7 @@ class Estimate:
     modes_contact: int
     modes_messenger: int
     modes_stitch: int           # all stitch-wire coordinates (modes + 2 end heights each)
-    model_bytes: float          # model peak (set-up + table blocks), above the interpreter base
+    model_bytes: float          # model peak (set-up or stepping with its table blocks), above the base
     steps: int = 0              # macro steps of the run (0: no run given)
     recorder_bytes: float = 0.0  # recorded series and their CSV output
 
@@ -113,10 +116,11 @@ def estimate(cat: Catenary, f_cutoff_hz: float, n_pantographs: int = 1,
         n_st = (s.n_spans - 1) * (2 + mode_count(sw.length_m, sw.tension_N, sw.EI_Nm2,
                                                  sw.mass_kg_per_m, f_cutoff_hz))
     n = n_c + n_m + n_st
-    block_rows = max(2, round(s.span_length_m / TABLE_DX_M)) + 1
     setup = 8.0 * EIGEN_VALUES_PER_N2 * n * n + SETUP_FIXED_BYTES
-    blocks = 8.0 * (2 * n_pantographs + 2) * block_rows * 2 * (n + 1)
-    model = OVERHEAD * (setup + blocks)
+    held, own, block = _held_bytes(cat, Estimate(n_c, n_m, n_st, 0.0))
+    stepping = held + own + (2 * n_pantographs + 2) * block
+    model = OVERHEAD * max(setup, stepping)      # the eigenproblem's arrays are gone when
+                                                 # the table blocks are built, while stepping
     steps, recorder = 0, 0.0
     if macro_step_s and duration_s:
         steps = max(1, math.floor(duration_s / macro_step_s + 1e-9))

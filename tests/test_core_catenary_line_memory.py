@@ -45,7 +45,7 @@ def _scenario(tmp_path, n_sections, n_spans, duration=2.0):
 def test_a_long_line_of_identical_sections_is_not_refused(tmp_path, monkeypatch):
     """100 sections of 20 spans (three distinct: the two ends and the middle ones) and a short
     run: the estimate counts 3 set-ups and blocks in the 2 sections reached, well under 1.5 GB
-    (summed section by section it was 19.8 GB); run to the line's end, every section holds
+    (summed section by section: 14 GB); run to the line's end, every section holds
     blocks and the estimate grows by what they take."""
     from cosim.inputs.scenario import load_scenario
     from cosim.run.checks import check_scenario
@@ -57,7 +57,7 @@ def test_a_long_line_of_identical_sections_is_not_refused(tmp_path, monkeypatch)
     summed = sum(resources.estimate(c, 60.0).model_bytes for c in cats)
     short = resources.estimate_line(cats, 60.0, reached=[i < 2 for i in range(100)])
     full = resources.estimate_line(cats, 60.0)
-    assert summed > 19e9 and short.total_bytes < 1.0e9
+    assert summed > 13e9 and short.total_bytes < 1.0e9
     block = 8.0 * (round(60.0 / resources.TABLE_DX_M) + 1) * 2 * (short.n_modes // 100 + 1)
     assert full.model_bytes - short.model_bytes == pytest.approx(
         resources.OVERHEAD * 98 * 4 * block, rel=0.02)        # 98 more sections x 4 blocks
