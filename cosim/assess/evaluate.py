@@ -91,13 +91,13 @@ def window_figures(result, scenario, line):
             in_window = (result.x[:, k] >= lo) & (result.x[:, k] <= hi)
             fig["uplift_max_mm"] = (metrics.uplift_max_mm(result.uplift, support_x=result.support_x,
                                                           start_m=lo, end_m=hi, time_mask=in_window)
-                                    if per_arm and _holds_support(result.support_x, lo, hi) else None)
+                                    if per_arm and holds_support(result.support_x, lo, hi) else None)
             pants.append({"name": pname, **{key: fig[key] for key in metrics.FIGURES}})
         windows.append({"name": name, "start_m": lo, "end_m": hi, "pantographs": pants})
     return windows or None
 
 
-def _holds_support(support_x, lo: float, hi: float) -> bool:
+def holds_support(support_x, lo: float, hi: float) -> bool:
     """Does the window [lo, hi] m hold a registration arm (else it has no uplift figure)?"""
     sx = np.asarray(support_x, dtype=float)
     return bool(((sx >= lo) & (sx <= hi)).any())

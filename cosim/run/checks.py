@@ -13,6 +13,7 @@ from fmu_catenary.line import Line, extent, load_description
 from fmu_pantograph import PantographInputError
 
 from cosim.process import tempdirs
+from cosim.assess.evaluate import holds_support
 from cosim.errors import InputError
 from cosim.run.results import n_steps_for
 from cosim.inputs.scenario import check_against_catenary
@@ -74,9 +75,9 @@ def _check_window_has_support(scenario, cat) -> None:
     """InputError if the analysis window holds no registration arm: the uplift at the supports
     (one of the EN 50318 figures) has nothing to be taken over."""
     a = scenario.analysis
-    xs = sorted(float(x) for x in cat.support_x)
-    if any(a.start_m <= x <= a.end_m for x in xs):
+    if holds_support(cat.support_x, a.start_m, a.end_m):
         return
+    xs = sorted(float(x) for x in cat.support_x)
     below = [x for x in xs if x < a.start_m]
     above = [x for x in xs if x > a.end_m]
     near = " and ".join(f"{x:g} m" for x in (below[-1:] + above[:1]))
