@@ -205,7 +205,7 @@ def _standard_parameters(standard, items) -> dict:
 
 
 def _add_evaluate_parser(sub) -> None:
-    from cosim.inputs.scenario import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
+    from cosim.inputs.defaults import (DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M,
                                        DEFAULT_LOWPASS_HZ)
     v = sub.add_parser("evaluate", help="assess a recorded contact-force series (ours or another "
                        "tool's CSV) with ModalCat's method (docs/evaluation.md)")

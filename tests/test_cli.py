@@ -152,10 +152,11 @@ def test_version_and_exit_codes_in_help(tmp_path):
 
 def test_the_command_line_loads_the_study_and_ssp_stacks_only_for_their_commands():
     """`modalcat run` pays in memory only for what a run uses (issue 20: peak memory no higher):
-    importing the CLI loads neither Dask, multiprocessing, nor the SSP writer's xml/urllib/ssl,
-    nor even numpy or the cores: each command imports what it runs (a study starts its workers'
-    fork server first)."""
-    code = ("import sys, cosim.cli; heavy = ('distributed', 'dask', 'multiprocessing', 'ssl', "
+    importing the CLI and reading its command line (the help names the [analysis] defaults)
+    load neither Dask, multiprocessing, nor the SSP writer's xml/urllib/ssl, nor even numpy or
+    the cores: each command imports what it runs (a study starts its workers' fork server
+    first, ~0.3 s sooner than when the parser imported the scenario reader)."""
+    code = ("import sys, cosim.cli; cosim.cli._parser().parse_args(['study', 'x.toml']); heavy = ('distributed', 'dask', 'multiprocessing', 'ssl', "
             "'xml.sax', 'urllib.request', 'cosim.study.runner', 'cosim.ssp.export', "
             "'cosim.output.animation', 'matplotlib', 'numpy', 'scipy', 'fmu_catenary', 'fmpy'); "
             "print(' '.join(m for m in heavy if m in sys.modules))")

@@ -98,6 +98,7 @@ from fmu_catenary.textfile import read_toml
 from fmu_pantograph.contract import DEFAULT_CONTACT_STIFFNESS, OVERRIDABLE
 
 from cosim.errors import InputError
+from cosim.inputs.defaults import DEFAULT_ANALYSIS_END_M, DEFAULT_ANALYSIS_START_M, DEFAULT_LOWPASS_HZ
 from cosim.assess.criteria import case_error, criteria_sets
 
 __all__ = [
@@ -118,9 +119,6 @@ MAPPING_MODES = ("force_in", "displacement_in")
 PANTOGRAPH_PARAM_KEYS = OVERRIDABLE
 _NONNEGATIVE_PARAMS = ("m2", "m3", "k1", "k2", "k3", "c1", "c2", "c3")
 _POSITIVE_PARAMS = ("m1", "contact_stiffness")
-DEFAULT_ANALYSIS_START_M = 240.0   # spans 5-6 of the built-in 10 x 60 m section
-DEFAULT_ANALYSIS_END_M = 360.0
-DEFAULT_LOWPASS_HZ = 20.0
 DEFAULT_MACRO_STEP_S = 0.5e-3
 #: Accepted macro steps [s], the step bounds the FMUs accept (finer steps resolve nothing the
 #: modes below any affordable cutoff carry; coarser ones miss the dropper spacing at speed).
