@@ -49,9 +49,11 @@ def _setup(tmp_path, study_text, cat=None):
 
 @pytest.fixture(scope="module")
 def client():
-    """One local cluster (2 single-threaded worker processes) for the studies of this module."""
+    """One local cluster (2 single-threaded worker processes) for the studies of this module,
+    listening on the loopback interface only (scheduler, workers and dashboard)."""
     from distributed import Client, LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0",
                       silence_logs=40) as cluster, Client(cluster) as c:
         yield c
 
