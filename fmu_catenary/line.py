@@ -529,6 +529,12 @@ class LineModel:
         w, v = self.contact_height(x)
         return w, v, self.support_uplift(arms)
 
+    def check_step(self, dt) -> None:
+        """CatenaryModel.check_step of every section (CatenaryInputError naming the first whose
+        droppers are too stiff for steps of dt [s])."""
+        for m in self.sections:
+            m.check_step(dt)
+
     @property
     def n_slack(self) -> int:
         """Droppers at their compression limit now, in the sections not frozen."""

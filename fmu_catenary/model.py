@@ -101,6 +101,23 @@ def _positions(x) -> np.ndarray:
     return x if x.ndim == 1 else x.reshape(-1)
 
 
+#: dropper_step_ratio below which the droppers' slack state at the end of a step is unique
+STEP_RATIO_MAX = 1.0
+
+
+def dropper_step_ratio(B_drop, b1, k) -> float:
+    """The largest eigenvalue of K = k B diag(b1) B^T [-]: the dropper stiffness k [N/m] times
+    the droppers' compliance over one step (B: dropper elongations per eigen-coordinate; b1:
+    end displacement of each eigen-oscillator per unit end force in the step, first-order hold).
+    The slack droppers at the end of a step solve a linear complementarity problem with the
+    matrix I - K; below 1 it is positive definite and the answer unique (the active set of
+    ``CatenaryModel._active_set`` finds it), at 1 or above it may have several or none."""
+    if not len(B_drop):
+        return 0.0
+    Bb = B_drop * np.sqrt(np.maximum(b1, 0.0))      # b1 > 0 (1 - sinc), the clip only for round-off
+    return float(k * np.linalg.eigvalsh(Bb @ Bb.T)[-1])
+
+
 def design_profile(section, x):
     """Design height of the contact wire at section positions x [m]: parabolic presag per span,
     plus the support rises (``section.support_rise_mm``) interpolated linearly between supports."""
@@ -678,6 +695,32 @@ class CatenaryModel:
                 self._coef_cache.clear()
             self._coef_cache[dt] = hit
         return hit
+
+    def dropper_step_ratio(self, dt) -> float:
+        """:func:`dropper_step_ratio` of these droppers in a step dt [s]."""
+        return dropper_step_ratio(self.B_drop, self._coefficients(float(dt))[1],
+                                  self.cat.droppers.stiffness_N_per_m)
+
+    def check_step(self, dt) -> None:
+        """CatenaryInputError if the droppers are too stiff for steps of dt [s] (their
+        :func:`dropper_step_ratio` >= 1), naming the stiffness and the longest step that can be
+        taken (to 0.4 %; the ratio also depends on k through the modes, so no stiffness is
+        named). Nothing to check without droppers."""
+        dt = float(dt)
+        if not len(self.i_drop) or self.dropper_step_ratio(dt) < STEP_RATIO_MAX:
+            return
+        k = self.cat.droppers.stiffness_N_per_m
+        ratio = self.dropper_step_ratio(dt)
+        lo, hi = 0.0, dt                     # the longest step below the bound (bisection, ~1 %)
+        for _ in range(8):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self.dropper_step_ratio(mid) < STEP_RATIO_MAX else (lo, mid)
+        raise CatenaryInputError(
+            f"{self.cat.source}: droppers.stiffness_N_per_m = {k:g}: too stiff for steps of "
+            f"{dt * 1e3:g} ms: a dropper's stiffness times its compliance over one step is "
+            f"{ratio:.3g} (must be < {STEP_RATIO_MAX:g}), so which droppers slacken by the end "
+            f"of a step has no unique answer; take steps of at most {lo * 1e3:.3g} ms "
+            "(simulation.macro_step_s) or softer droppers")
 
     reference = False   # True: every step by the plain reference code (tests compare the two)
 

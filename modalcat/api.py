@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 from fmu_catenary import Catenary, CatenaryInputError, CatenaryModel
-from fmu_catenary.line import load_description
+from fmu_catenary.line import build_model, load_description
 
 from cosim.assess import evaluate as assess
 from cosim.assess.tables import format_comparison, format_table
@@ -201,16 +201,19 @@ def run_loaded(scenario: Scenario, *, monolithic: bool = False, compare_monolith
 
 
 def _catenary_input_error(exc, scenario):
-    """The catenary FMU refused its set-up: the core's own one-line reason if the catenary
-    description is the cause (the same message as on the monolithic path), else None."""
+    """The catenary FMU refused its set-up or its first step: the core's own one-line reason
+    if the catenary description is the cause (a bad catenary, or droppers too stiff for the
+    macro step: the same messages as on the monolithic path), else None."""
     if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
         return None
     try:
         desc = load_description(scenario.catenary_file)
-        if not isinstance(desc, Catenary):
-            return None
-        CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
-                      n_pantographs=len(scenario.pantographs))
+        if isinstance(desc, Catenary):
+            model = CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
+                                  n_pantographs=len(scenario.pantographs))
+        else:                       # a line: only the step check (its sections were built)
+            model = build_model(desc, scenario.simulation.f_cutoff_hz, len(scenario.pantographs))
+        model.check_step(scenario.simulation.macro_step_s)
     except CatenaryInputError as cause:
         return cause
     return None

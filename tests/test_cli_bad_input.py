@@ -476,3 +476,21 @@ def test_an_analysis_window_without_a_support_is_refused_before_the_run(case, pa
     r = modalcat("run", s, "--no-plot", "--out", case / "out", *path, case=case)
     one_line_error(r, "analysis.end_m = 24.0", "no registration arm", "0 m and 60 m")
     assert not (case / "out").exists()
+
+
+@pytest.mark.parametrize("path", PATHS)
+def test_droppers_too_stiff_for_the_macro_step_are_one_line(case, path):
+    """10 MN/m droppers with 1 ms steps (60 Hz modes): the slack droppers at the end of a step
+    have no unique answer (fmu_catenary.model.dropper_step_ratio 1.21). Before: 'dropper active
+    set did not converge' at t = 0.034 s, a traceback on the monolithic path. Now one line at
+    the first step, naming the catenary file, the stiffness and the longest step, exit 2, no
+    results; 0.5 ms steps run."""
+    write_toml(case / "cat.toml", short_catenary_dict(3, {("droppers", "stiffness_N_per_m"): 1e7}))
+    def text(h):
+        return scenario_toml(macro_step_s=h, f_cutoff_hz=60.0, duration_s=0.4, F_static=120.0,
+                             start_m="0.0", end_m="24.0")
+    r = modalcat("run", write(case, text(1e-3)), "--out", case / "out", "--no-plot", *path, case=case)
+    one_line_error(r, "cat.toml", "droppers.stiffness_N_per_m = 1e+07", "simulation.macro_step_s")
+    assert not (case / "out").exists() and leftovers(case) == []
+    r = modalcat("run", write(case, text(5e-4)), "--out", case / "out", "--no-plot", *path, case=case)
+    assert r.returncode == 0, r.stderr

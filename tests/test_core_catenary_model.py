@@ -1,5 +1,6 @@
 """Catenary core against analytic solutions, statics (Eqs. 18-19) and energy."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -269,3 +270,46 @@ def test_a_cutoff_beyond_any_mode_count_is_refused_as_too_many_modes():
     assert resources.mode_count(720.0, 20000.0, 195.0, 1.35, 60.0) == 680   # the seed's count
     with pytest.raises(resources.ResourceError, match="more than the limit"):
         resources.check([load_catenary()], 1e308, 1, 1e-3, 1.0, where="w", where_run="r")
+
+
+def _stiff(k):
+    return CatenaryModel(catenary_from_dict(short_catenary_dict(3, {("droppers", "stiffness_N_per_m"): k})), 60.0)
+
+
+def test_the_dropper_step_ratio_decides_whether_the_slack_state_of_a_step_is_unique():
+    """The slack droppers at the end of a step solve the complementarity problem w = m0 +
+    (I - K) g (model._active_set), K = k B diag(b1) B^T. dropper_step_ratio is K's largest
+    eigenvalue, computed here independently from the unsymmetric product: below 1, I - K is
+    positive definite (a unique answer); at 1 or above it is not. 10 MN/m droppers at 60 Hz
+    pass at 0.5 ms and fail at 1 ms (where the active set did not converge at t = 0.034 s),
+    the default 10 kN/m passes at 1 ms by a factor of ~300."""
+    for k, dt, unique in ((1e4, 1e-3, True), (1e7, 5e-4, True), (1e7, 1e-3, False)):
+        m = _stiff(k)
+        b1 = m._coefficients(dt)[1]
+        K = k * (m.B_drop * b1) @ m.B_drop.T
+        lam = np.max(np.linalg.eigvals(K).real)
+        assert m.dropper_step_ratio(dt) == pytest.approx(lam, rel=1e-10)
+        assert (np.linalg.eigvalsh(np.eye(len(K)) - 0.5 * (K + K.T)).min() > 0) == unique
+        if unique:
+            m.check_step(dt)
+        else:
+            with pytest.raises(CatenaryInputError, match=r"droppers.stiffness_N_per_m = 1e\+07: too "
+                               r"stiff for steps of 1 ms.*at most 0.7\d+ ms \(simulation.macro_step_s\)"):
+                m.check_step(dt)
+    assert _stiff(1e4).dropper_step_ratio(1e-3) < 1 / 300
+
+
+def test_the_longest_step_named_for_stiff_droppers_is_the_ratios_bound():
+    """The step the message names is within 0.5 % below where the ratio reaches 1, and a run of
+    stiff droppers with it resolves every slackening (droppers do slacken: a 2 kN lift)."""
+    m = _stiff(1e7)
+    with pytest.raises(CatenaryInputError) as err:
+        m.check_step(1e-3)
+    dt = float(re.search(r"at most ([0-9.]+) ms", str(err.value)).group(1)) * 1e-3
+    assert m.dropper_step_ratio(dt) < 1.0 <= m.dropper_step_ratio(dt * 1.005)
+    m.check_step(dt)
+    slack = 0
+    for i in range(400):
+        m.step(dt, [90.0], [2000.0 if i < 100 else 0.0])
+        slack = max(slack, m.n_slack)
+    assert slack >= 3

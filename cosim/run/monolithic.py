@@ -45,6 +45,7 @@ def run_monolithic(scenario, progress=None, observer=None) -> RunResult:
     t_setup = time.perf_counter()
     model = build_model(cat, sim.f_cutoff_hz, n_pantographs=len(scenario.pantographs))
     setup_s = time.perf_counter() - t_setup
+    model.check_step(sim.macro_step_s)      # droppers too stiff for the step: before stepping
     v = sim.speed_mps
     h = sim.macro_step_s
     x0 = np.array([p.x0_m for p in scenario.pantographs], dtype=float)
