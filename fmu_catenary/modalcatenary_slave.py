@@ -54,7 +54,6 @@ class ModalCatenary(SlaveSupport):
         self._model = None
         self._line = False          # the model is a LineModel (several tension sections)
         self._built_with = None
-        self._dt_checked = None     # the step size check_step last accepted [s]
         self._time = 0.0
         # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
         self.register_table(variables(F_MAX_N), {name: self._output_getter(name)
@@ -157,7 +156,6 @@ class ModalCatenary(SlaveSupport):
         except ValueError as exc:  # CatenaryInputError names file, key and value
             raise ValueError(f"parameter catenary_file = {self.catenary_file!r}: {exc}") from None
         self._model, self._built_with = model, key
-        self._dt_checked = None
         self._line = isinstance(model, LineModel)
         self.section_start, self.section_end = model.section_start_m, model.section_end_m
         self.wave_speed = model.wave_speed_mps
@@ -237,9 +235,6 @@ class ModalCatenary(SlaveSupport):
         self.n_slack_real = float(slack)
 
     def _advance(self, dt: float) -> None:
-        if dt != self._dt_checked:            # droppers too stiff for this step: refused at once
-            self._model.check_step(dt)
-            self._dt_checked = dt
         if self.contact_on_catenary:
             n, hist = len(self._y), self._y_hist
             if not self.extrapolate_heads:

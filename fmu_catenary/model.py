@@ -506,6 +506,7 @@ class CatenaryModel:
         threads.pin(step_threads)
         self._init_tables()
         self._coef_cache = {}
+        self._ratio_cache = {}
         self.reset()
         self._init_screen()
 
@@ -697,15 +698,23 @@ class CatenaryModel:
         return hit
 
     def dropper_step_ratio(self, dt) -> float:
-        """:func:`dropper_step_ratio` of these droppers in a step dt [s]."""
-        return dropper_step_ratio(self.B_drop, self._coefficients(float(dt))[1],
-                                  self.cat.droppers.stiffness_N_per_m)
+        """:func:`dropper_step_ratio` of these droppers in a step dt [s] (kept per dt)."""
+        dt = float(dt)
+        ratio = self._ratio_cache.get(dt)
+        if ratio is None:
+            ratio = dropper_step_ratio(self.B_drop, self._coefficients(dt)[1],
+                                       self.cat.droppers.stiffness_N_per_m)
+            if len(self._ratio_cache) > 64:
+                self._ratio_cache.clear()
+            self._ratio_cache[dt] = ratio
+        return ratio
 
     def check_step(self, dt) -> None:
         """CatenaryInputError if the droppers are too stiff for steps of dt [s] (their
         :func:`dropper_step_ratio` >= 1), naming the stiffness and the longest step that can be
         taken (to 0.4 %; the ratio also depends on k through the modes, so no stiffness is
-        named). Nothing to check without droppers."""
+        named). Nothing to check without droppers. A step checks it when droppers reach their
+        limit (only then is the slack state solved); the monolithic run before its first step."""
         dt = float(dt)
         if not len(self.i_drop) or self.dropper_step_ratio(dt) < STEP_RATIO_MAX:
             return
@@ -864,6 +873,7 @@ class CatenaryModel:
                 """Contact forces and dropper margins given the slack correction force."""
                 Fc = np.asarray(contact(w_free + Pb1 @ f_slack, Cpp), dtype=float)
                 return Fc, margin_free + Cdp @ Fc
+        self.check_step(dt)     # droppers too stiff for dt: no unique slack state (CatenaryInputError)
         S, g, F = self._active_set(m0, b1, F, resolve)
         fP = F @ P - g @ B[S]
         X[0], X[1], X[2] = free[0] + b1 * fP, free[1] + d1 * fP, fP

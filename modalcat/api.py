@@ -201,10 +201,11 @@ def run_loaded(scenario: Scenario, *, monolithic: bool = False, compare_monolith
 
 
 def _catenary_input_error(exc, scenario):
-    """The catenary FMU refused its set-up or its first step: the core's own one-line reason
-    if the catenary description is the cause (a bad catenary, or droppers too stiff for the
-    macro step: the same messages as on the monolithic path), else None."""
-    if not (exc.slave or "").startswith("catenary") or (exc.time or 0.0) > 0.0:
+    """The catenary FMU failed: the core's own one-line reason if the catenary description is
+    the cause (a bad catenary, refused by its set-up at t = 0, or droppers too stiff for the
+    macro step, refused when they first reach their limit: the same messages as on the
+    monolithic path), else None."""
+    if not (exc.slave or "").startswith("catenary"):
         return None
     try:
         desc = load_description(scenario.catenary_file)

@@ -482,9 +482,10 @@ def test_an_analysis_window_without_a_support_is_refused_before_the_run(case, pa
 def test_droppers_too_stiff_for_the_macro_step_are_one_line(case, path):
     """10 MN/m droppers with 1 ms steps (60 Hz modes): the slack droppers at the end of a step
     have no unique answer (fmu_catenary.model.dropper_step_ratio 1.21). Before: 'dropper active
-    set did not converge' at t = 0.034 s, a traceback on the monolithic path. Now one line at
-    the first step, naming the catenary file, the stiffness and the longest step, exit 2, no
-    results; 0.5 ms steps run."""
+    set did not converge' at t = 0.034 s, a traceback on the monolithic path. Now one line
+    (before the first step on the monolithic path, when droppers first slacken through the
+    FMUs), naming the catenary file, the stiffness and the longest step, exit 2, no results;
+    0.5 ms steps run."""
     write_toml(case / "cat.toml", short_catenary_dict(3, {("droppers", "stiffness_N_per_m"): 1e7}))
     def text(h):
         return scenario_toml(macro_step_s=h, f_cutoff_hz=60.0, duration_s=0.4, F_static=120.0,
