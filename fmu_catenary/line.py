@@ -242,15 +242,21 @@ def _with_rise(cat: Catenary, rise) -> Catenary:
 
 # ---------------------------------------------------------------------------- contact laws
 
-def solve_contacts(y_free, comp, head, w_free, C, k_c):
+def solve_contacts(y_free, comp, head, w_free, C, k_c, reference=False):
     """End-of-step forces F >= 0 [N] of penalty springs k_c (per contact point) between heads and
     wires. Point c belongs to head ``head[c]``; head p: y_p = y_free_p + comp_p * (sum of its
     forces) (comp <= 0 [m/N]; 0 for a prescribed head); wires: w = w_free + C @ F [m].
-    F_c = k_c max(0, y_head[c] - w_c), solved exactly by an active-set loop."""
+    F_c = k_c max(0, y_head[c] - w_c), solved exactly by an active-set loop: with a few points
+    (<= 8) on Python floats (:func:`_solve_contacts_small`: the same steps and the same solves,
+    bit for bit), ``reference`` (or more points): on numpy arrays."""
     if len(w_free) == 1:                                  # one point: closed form
         h = int(head[0])
         F = (float(y_free[h]) - float(w_free[0])) / (1.0 / float(k_c[0]) + float(C[0][0]) - float(comp[h]))
         return np.array([max(F, 0.0)])
+    if not reference and len(w_free) <= 8:
+        F = _solve_contacts_small(y_free, comp, head, w_free, C, k_c)
+        if F is not None:                                 # else singular: numpy says so
+            return np.array(F)
     y_free, comp, k_c = (np.asarray(a, dtype=float) for a in (y_free, comp, k_c))
     head = np.asarray(head, dtype=int)
     n = len(w_free)
@@ -272,6 +278,61 @@ def solve_contacts(y_free, comp, head, w_free, C, k_c):
             return np.maximum(F, 0.0)
         active = new
     return np.maximum(F, 0.0)
+
+
+def _solve_small(A, r, a):
+    """x with A[a, a] x = r[a] (lists of Python floats), or None if singular: r / A for one
+    unknown (what LAPACK's solve gives, bit for bit), numpy's solve (LAPACK) beyond."""
+    if len(a) == 1:
+        d = A[a[0]][a[0]]
+        return [r[a[0]] / d] if d != 0.0 else None
+    try:
+        return np.linalg.solve(np.array([[A[i][j] for j in a] for i in a]),
+                               np.array([r[i] for i in a])).tolist()
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _solve_contacts_small(y_free, comp, head, w_free, C, k_c):
+    """solve_contacts' active-set loop for a few points on Python floats (the same system, the
+    same first pass and updates of the active set), or None if a system is singular."""
+    n = len(w_free)
+    head = [int(h) for h in head]
+    Cl = C.tolist() if isinstance(C, np.ndarray) else [[float(c) for c in row] for row in C]
+    ch = [float(comp[h]) for h in head]                 # comp of each point's head
+    y0 = [float(y_free[h]) for h in head]
+    w = [float(v) for v in w_free]
+    A = [[Cl[i][j] - (ch[i] if head[i] == head[j] else 0.0) for j in range(n)] for i in range(n)]
+    for i in range(n):
+        A[i][i] += 1.0 / float(k_c[i])
+    r = [y0[i] - w[i] for i in range(n)]
+    F = _solve_small(A, r, range(n))                    # first pass: every point in contact
+    if F is None or min(F) > 0.0:
+        return F
+    active = [f > 0 for f in F]
+    for _ in range(4 * n + 1):
+        a = [i for i in range(n) if active[i]]
+        F = [0.0] * n
+        if a:
+            sol = _solve_small(A, r, a)
+            if sol is None:
+                return None
+            for i, f in zip(a, sol):
+                F[i] = f
+        new = []
+        for i in range(n):
+            if F[i] > 0:
+                new.append(True)
+            elif active[i]:
+                new.append(False)
+            else:
+                on_head = sum(F[j] for j in range(n) if head[j] == head[i])
+                gap = y0[i] + ch[i] * on_head - (w[i] + sum(Cl[i][j] * F[j] for j in range(n)))
+                new.append(gap > 0)
+        if new == active and min(F) >= 0:
+            return [max(f, 0.0) for f in F]
+        active = new
+    return [max(f, 0.0) for f in F]
 
 
 def split_force(F, w, k_c):
@@ -338,8 +399,11 @@ class LineModel:
         self.wave_speed_mps = line.wave_speed_mps
         self.n_modes_contact = sum(m.n_modes_contact for m in self.sections)
         self.n_modes_messenger = sum(m.n_modes_messenger for m in self.sections)
-        self._arms_cache = (None, None)
+        self._arms_cache = self._arm_rows = (None, None)
         self._all_arms = np.arange(len(self.support_x))
+        self._reach = [tuple(r) for r in self.reach.tolist()]
+        self._start = self.start.tolist()
+        self._layouts = {}
         self.reset()
 
     # ------------------------------------------------------------------ bookkeeping
@@ -354,6 +418,7 @@ class LineModel:
         self.last_reached = np.full(ns, -np.inf)   # line time a pantograph last reached it [s]
         self.F_wire = np.zeros((self.n_pantographs, 2))
         self._points = None
+        self._sec_x = (None, None)                 # (x, {section: its local positions}) of the last step
 
     def points(self, x):
         """Contact points at line positions x: [(pantograph k, section s, local x)], in
@@ -362,16 +427,37 @@ class LineModel:
         last = self._points
         if last is not None and x is last[0]:
             return last[1]
+        xs = [float(v) for v in x] if type(x) is tuple else np.atleast_1d(np.asarray(x, dtype=float)).tolist()
         pts = []
-        for k, xk in enumerate(np.atleast_1d(np.asarray(x, dtype=float))):
-            hit = np.nonzero((self.reach[:, 0] <= xk) & (xk <= self.reach[:, 1]))[0]
-            if not math.isfinite(xk) or len(hit) == 0:
-                raise ValueError(f"x = {float(xk)!r} m: outside the line [{self.reach[0, 0]:g}, "
+        for k, xk in enumerate(xs):
+            hit = [s for s, (lo, hi) in enumerate(self._reach) if lo <= xk <= hi]
+            if not math.isfinite(xk) or not hit:
+                raise ValueError(f"x = {xk!r} m: outside the line [{self.reach[0, 0]:g}, "
                                  f"{self.reach[-1, 1]:g}] m")
-            pts += [(k, int(s), float(xk - self.start[s])) for s in hit]
+            pts += [(k, s, xk - self._start[s]) for s in hit]
         if type(x) is tuple:
             self._points = (x, pts)
         return pts
+
+    def _layout(self, pts):
+        """What a step and the outputs need to know of the points' (pantograph, section) pairs,
+        kept per pairing (it changes only where a pantograph enters or leaves a wire): by_sec
+        {section: point indices}, the index arrays, each point's wire (0 first, 1 second) ..."""
+        key = tuple((k, s) for k, s, _ in pts)
+        lay = self._layouts.get(key)
+        if lay is None:
+            by_sec = {}
+            for c, (k, s) in enumerate(key):
+                by_sec.setdefault(s, []).append(c)
+            wire = [int(c > 0 and key[c - 1][0] == k) for c, (k, _) in enumerate(key)]
+            head = np.array([k for k, _ in key])
+            lay = {"by_sec": by_sec, "order": list(by_sec), "head": head, "wire": wire,
+                   "n_x": key[-1][0] + 1, "free": [s for s in range(len(self.sections)) if s not in by_sec],
+                   "solve": {}}
+            if len(self._layouts) > 64:
+                self._layouts.clear()
+            self._layouts[key] = lay
+        return lay
 
     def _catch_up(self, s):
         """Advance a frozen section to the line time: one exact step of its free motion."""
@@ -391,7 +477,11 @@ class LineModel:
         by :func:`split_force` at the wire heights of the start of the step. Or ``contact(w_free,
         C, head, fixed=(heads, forces)) -> F`` per contact point (e.g. PenaltyHeads), solved
         jointly with the step of every section a pantograph reaches; ``fixed``: forces already
-        applied this step on other points of those heads. Per-wire forces: ``F_wire`` (n_p, 2)."""
+        applied this step on other points of those heads. Per-wire forces: ``F_wire`` (n_p, 2).
+        With ``contact`` (and not ``reference``): :meth:`_step_contact`, the same steps with the
+        bookkeeping of the points kept per pairing of pantographs and wires."""
+        if contact is not None and not self.reference:
+            return self._step_contact(dt, x, contact)
         pts = self.points(x)
         by_sec = {}
         for c, (k, s, xl) in enumerate(pts):
@@ -412,7 +502,8 @@ class LineModel:
                     w = [self._height(pts[c][1], pts[c][2]) for c in cs]
                     Fp[cs] = split_force(F[k], w, self.k_split)
         if contact is not None:
-            self._step_implicit(dt, pts, by_sec, contact, Fp)
+            self._step_implicit(dt, by_sec, np.array([k for k, _, _ in pts]),
+                                {s: tuple(pts[c][2] for c in cs) for s, cs in by_sec.items()}, contact, Fp)
         else:
             for s, cs in by_sec.items():
                 self.sections[s].step(dt, tuple(pts[c][2] for c in cs), Fp[cs])
@@ -428,39 +519,87 @@ class LineModel:
         self.time += dt
         return self._per_pantograph(pts, Fp)
 
-    def _per_pantograph(self, pts, Fp):
+    reference = False   # True: every step and probe by the plain reference code (tests compare)
+
+    def _step_contact(self, dt, x, contact):
+        """step(dt, x, contact=...) as the reference code computes it (the same calls of the
+        sections and of ``contact``, with the same arguments), the bookkeeping of the points
+        from :meth:`_layout`; each section's positions kept for :meth:`probe`."""
+        pts = self.points(x)
+        lay = self._layout(pts)
+        by_sec, frozen = lay["by_sec"], self.frozen
+        t_end = self.time + dt
+        for s in lay["order"]:
+            if frozen[s]:
+                self._catch_up(s)
+                frozen[s] = False
+            self.last_reached[s] = t_end
+        sec_x = {s: tuple([pts[c][2] for c in cs]) for s, cs in by_sec.items()}
+        self._sec_x = (x, sec_x)
+        Fp = np.zeros(len(pts))
+        self._step_implicit(dt, by_sec, lay["head"], sec_x, contact, Fp, lay["solve"])
+        for s in lay["free"]:                        # free sections: force ramped off, then frozen
+            if frozen[s]:
+                continue
+            self.sections[s].step(dt, (0.0,), (0.0,))
+            self.loaded[s] = False
+            frozen[s] = t_end - self.last_reached[s] >= self.t_left_s
+        Fl = Fp.tolist()
+        for s, cs in by_sec.items():
+            loaded = any(Fl[c] != 0.0 for c in cs)
+            self.loaded[s] = loaded
+            if loaded:
+                self.at_rest[s] = False
+        self.time += dt
+        return self._per_pantograph(pts, Fp, lay)
+
+    def _per_pantograph(self, pts, Fp, lay=None):
         """Total force per pantograph [N]; fills F_wire (first and second wire reached)."""
         n_x = pts[-1][0] + 1
         if self.F_wire.shape[0] != n_x:
             self.F_wire = np.zeros((n_x, 2))
         self.F_wire[:] = 0.0
+        if lay is not None:                              # the layout knows each point's wire
+            Fw = self.F_wire
+            for (k, _, _), wire, f in zip(pts, lay["wire"], Fp.tolist()):
+                Fw[k, wire] = f
+            return Fw.sum(axis=1)
         second = False
         for c, ((k, s, xl), f) in enumerate(zip(pts, Fp)):
             second = c > 0 and pts[c - 1][0] == k
             self.F_wire[k, int(second)] = f
         return self.F_wire.sum(axis=1)
 
-    def _step_implicit(self, dt, pts, by_sec, contact, Fp):
+    def _step_implicit(self, dt, by_sec, head, sec_x, contact, Fp, plans=None):
         """Step the reached sections one inside the other's contact callback, so that the
         innermost call sees every section's free heights and compliance and solves all contact
         points jointly. A re-solve asked for by a section whose inner sections have finished
-        their step (dropper slack found late) keeps those sections' forces (``fixed``)."""
+        their step (dropper slack found late) keeps those sections' forces (``fixed``).
+        by_sec {section: its point indices}, head: each point's pantograph, sec_x {section: its
+        positions}; ``plans``: a dict keeping each solve's index arrays (else built per solve)."""
         order = list(by_sec)
-        head = np.array([k for k, _, _ in pts])
+        plans = {} if plans is None else plans
         data, done = {}, set()
 
         def solve():
-            pending = [s for s in order if s not in done and s in data]
-            cs = [c for s in pending for c in by_sec[s]]
-            C = np.zeros((len(cs), len(cs)))
-            i = 0
-            for s in pending:
-                j = len(by_sec[s])
-                C[i:i + j, i:i + j] = data[s][1]
-                i += j
-            w_free = np.concatenate([data[s][0] for s in pending])
-            fixed = [c for c in range(len(pts)) if c not in cs]
-            Fp[cs] = contact(w_free, C, head[cs], fixed=(head[fixed], Fp[fixed]))
+            pending = tuple(s for s in order if s not in done and s in data)
+            plan = plans.get(pending)
+            if plan is None:
+                cs = [c for s in pending for c in by_sec[s]]
+                fixed = [c for c in range(len(head)) if c not in cs]
+                plan = plans[pending] = (np.array(cs), head[cs], np.array(fixed, dtype=int), head[fixed])
+            cs, head_cs, fixed, head_fixed = plan
+            if len(pending) == 1:
+                w_free, C = data[pending[0]]
+            else:
+                C = np.zeros((len(cs), len(cs)))
+                i = 0
+                for s in pending:
+                    j = len(by_sec[s])
+                    C[i:i + j, i:i + j] = data[s][1]
+                    i += j
+                w_free = np.concatenate([data[s][0] for s in pending])
+            Fp[cs] = contact(w_free, C, head_cs, fixed=(head_fixed, Fp[fixed]))
 
         def nest(i):
             s = order[i]
@@ -474,7 +613,7 @@ class LineModel:
                     solve()
                 return Fp[by_sec[s]]
 
-            self.sections[s].step(dt, tuple(pts[c][2] for c in by_sec[s]), contact=cb)
+            self.sections[s].step(dt, sec_x[s], contact=cb)
             done.add(s)
 
         nest(0)
@@ -508,26 +647,60 @@ class LineModel:
             n_wire[k] += 1
         return out
 
-    def support_uplift(self, arms=None):
-        """Dynamic uplift [m] at the registration arms (indices into support_x; all by default);
-        0 at the arms of frozen sections (not evaluated, see the class doc)."""
-        arms = self._all_arms if arms is None else arms
+    def _arm_groups(self, arms):
+        """[(section, positions in arms, its local arm indices)] of the sections with arms in
+        ``arms``, cached for the last arms object."""
         key, groups = self._arms_cache
         if key is not arms:
             a = np.asarray(arms, dtype=int)
             groups = [(s, np.nonzero(self.arm_section[a] == s)[0]) for s in range(len(self.sections))]
             groups = [(s, sel, a[sel] - self._arm0[s]) for s, sel in groups if len(sel)]
             self._arms_cache = (arms, groups)
+        return groups
+
+    def support_uplift(self, arms=None):
+        """Dynamic uplift [m] at the registration arms (indices into support_x; all by default);
+        0 at the arms of frozen sections (not evaluated, see the class doc)."""
+        arms = self._all_arms if arms is None else arms
         up = np.zeros(len(arms))
-        for s, sel, local in groups:
+        for s, sel, local in self._arm_groups(arms):
             if not self.frozen[s]:
                 up[sel] = self.sections[s].support_uplift(local)
         return up
 
     def probe(self, x, arms):
-        """(w, v, uplift at ``arms``) as CatenaryModel.probe: the slave's per-step outputs."""
-        w, v = self.contact_height(x)
-        return w, v, self.support_uplift(arms)
+        """(w, v, uplift at ``arms``) as CatenaryModel.probe: the slave's per-step outputs. Not
+        ``reference``: the same products (the same values, bit for bit) from the shapes the step
+        looked up (CatenaryModel.contact_height_each) and the arms' rows of B_arm kept."""
+        if self.reference:
+            w, v = self.contact_height(x)
+            return w, v, self.support_uplift(arms)
+        pts = self.points(x)
+        lay = self._layout(pts)
+        by_sec = lay["by_sec"]
+        last_x, sec_x = self._sec_x
+        if last_x is not x:
+            sec_x = {s: tuple([pts[c][2] for c in cs]) for s, cs in by_sec.items()}
+        hv = {}
+        for s in by_sec:
+            if self.frozen[s]:
+                self._catch_up(s)
+            hv[s] = iter(self.sections[s].contact_height_each(sec_x[s]))
+        n_p = lay["n_x"]
+        w, v = np.full(n_p, np.inf), np.zeros(n_p)
+        for k, s, _ in pts:                              # the lowest wire of each pantograph
+            wk, vk = next(hv[s])
+            if wk < w[k]:
+                w[k], v[k] = wk, vk
+        key, rows = self._arm_rows
+        if key is not arms:                              # the arms' rows of B_arm, per section
+            rows = {s: self.sections[s].B_arm[local] for s, _, local in self._arm_groups(arms)}
+            self._arm_rows = (arms, rows)
+        up = np.zeros(len(arms))
+        for s, sel, _ in self._arm_groups(arms):
+            if not self.frozen[s]:
+                up[sel] = rows[s] @ self.sections[s].eta_view
+        return w, v, up
 
     def check_step(self, dt) -> None:
         """CatenaryModel.check_step of every section (CatenaryInputError naming the first whose
@@ -568,7 +741,8 @@ class LineModel:
             unit = [1.0 if i == j else 0.0 for i in same]
             C[same, j] = self.sections[s].static_response([pts[i][2] for i in same], unit)
         y = np.asarray(y, dtype=float)
-        Fp = solve_contacts(y, np.zeros(len(y)), head, w0, C, np.full(len(pts), float(k_c)))
+        Fp = solve_contacts(y, np.zeros(len(y)), head, w0, C, np.full(len(pts), float(k_c)),
+                            reference=self.reference)
         self._apply_static(pts, Fp)
         return self._per_pantograph(pts, Fp)
 
@@ -639,13 +813,21 @@ class PenaltyHeads:
     """contact(w_free, C, head) for LineModel.step: penalty springs k_c [N/m] to heads at
     y_free + comp * (their total force) [m] (comp = 0: heads held at y, catenary-side contact)."""
 
+    reference = False   # True: numpy arrays and solve_contacts' reference solves (tests compare)
+
     def __init__(self, y_free, comp, k_c):
         self.y_free, self.comp, self.k_c = y_free, comp, k_c
 
     def __call__(self, w_free, C, head, fixed=((), ())):
+        if not self.reference:                       # the same values as Python floats
+            y, comp = [float(v) for v in self.y_free], self.comp
+            for k, f in zip(*fixed):
+                y[k] += float(comp[k]) * float(f)
+            k_c = [float(self.k_c[h]) for h in head]
+            return solve_contacts(y, comp, head, w_free, C, k_c)
         y = np.array(self.y_free, dtype=float)
         comp = np.asarray(self.comp, dtype=float)
         for k, f in zip(*fixed):                     # forces already applied elsewhere
             y[k] += comp[k] * f
         k_c = np.asarray(self.k_c, dtype=float)[head]
-        return solve_contacts(y, comp, head, w_free, C, k_c)
+        return solve_contacts(y, comp, head, w_free, C, k_c, reference=True)

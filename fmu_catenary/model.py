@@ -919,6 +919,20 @@ class CatenaryModel:
         P, ws = self._at(x)
         return np.dot(P, self._X[0]) + ws, np.dot(P, self._X[1])   # (not one matrix product: probe)
 
+    def contact_height_each(self, x):
+        """[(w [m], v [m/s])] per position of x, each as contact_height((x_k,)) gives it (the same
+        one-row products, bit for bit), from one lookup of the shapes at x (kept for a tuple:
+        a line passes the positions its step gave the section)."""
+        P, ws = self._at(x)
+        X0, X1 = self._X[0], self._X[1]
+        out = []
+        for j in range(len(P)):
+            row = P[j:j + 1]
+            out.append((float((np.dot(row, X0) + ws[j:j + 1])[0]), float(np.dot(row, X1)[0])))
+        return out
+
+    eta_view = property(lambda self: self._X[0], doc="eta without a copy (read only: the state)")
+
     def support_uplift(self, arms=None):
         """Dynamic uplift of the contact wire at the registration arms [m] (w - w_static): all of
         them, or those of the index array ``arms`` (numbered along support_x)."""

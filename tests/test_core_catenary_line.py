@@ -324,3 +324,64 @@ def test_a_bad_line_file_is_one_line_and_exit_code_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "line.toml" in err and "overlap[0].spans" in err
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- fast paths
+
+def _two_heads_run(lm, comp, steps=4000, h=5e-4, v=70.0):
+    """Two heads 100 m apart (150 m and 50 m at t = 0) through the overlap, penalty contact
+    solved in the step (PenaltyHeads) with heads at y_free + comp F: y_free oscillates by
+    +-15 mm at 7 Hz, so each head leaves and meets its wires. Per step: the forces per
+    pantograph and per wire, probe's heights, rates and every arm's uplift, n_slack."""
+    x0 = np.array([150.0, 50.0])
+    lm.set_static_heads(tuple(x0.tolist()), [0.02, 0.02], K_C)
+    y_free, comp = [0.0, 0.0], list(comp)
+    contact = PenaltyHeads(y_free, comp, [K_C, K_C])
+    arms = np.arange(len(lm.support_x))
+    out = []
+    for i in range(1, steps + 1):
+        t = i * h
+        x = tuple((x0 + v * t).tolist())            # a tuple, as the slave passes it
+        y_free[:] = [0.02 + 0.015 * np.sin(2 * np.pi * 7.0 * t + ph) for ph in (0.0, 1.0)]
+        F = lm.step(h, x, contact=contact)
+        w, vel, up = lm.probe(x, arms)
+        out.append(np.concatenate([F, lm.F_wire.ravel(), w, vel, up, [lm.n_slack],
+                                   lm.frozen, lm.loaded]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("comp", [(0.0, 0.0), (-2e-4, -1e-4)], ids=["heads held", "compliant heads"])
+def test_line_contact_step_and_probe_equal_the_reference_code(line, monkeypatch, comp):
+    """LineModel's contact step and probe (layouts per pairing, the small active-set solve on
+    Python floats, the sections' shapes and the arms' rows kept) against the plain reference
+    code (LineModel.reference, PenaltyHeads.reference: numpy's solves on the full arrays):
+    bit for bit over a run where both pantographs pass the overlap, one or both wires lose
+    contact, and sections are frozen and caught up."""
+    runs = {}
+    for ref in (True, False):
+        monkeypatch.setattr(LineModel, "reference", ref)
+        monkeypatch.setattr(PenaltyHeads, "reference", ref)
+        runs[ref] = _two_heads_run(LineModel(line, F_CUT, 2, t_left_s=0.05), comp)
+    a, b = runs[True], runs[False]
+    F_wire = a[:, 2:6]
+    assert ((F_wire[:, 0] > 0) & (F_wire[:, 1] > 0)).any()       # both wires on one head
+    assert ((F_wire[:, 0] == 0) & (F_wire[:, 2] > 0)).any()      # one head off, one on
+    assert (a[:, :2] == 0).all(axis=1).any()                     # both heads off
+    assert a[:, -4:-2].any() and not a[:, -4:-2].all()           # frozen, then not
+    assert np.array_equal(a, b)
+
+
+def test_points_are_the_reaches_of_the_wires(line):
+    """points(): per pantograph the sections whose reach holds x, in section order, with the
+    local position x - start, as the reach table gives them (NaN / outside: ValueError)."""
+    lm = LineModel(line, F_CUT, 2)
+    rng = np.random.default_rng(3)
+    lo, hi = lm.reach[0, 0], lm.reach[-1, 1]
+    for _ in range(200):
+        x = rng.uniform(lo, hi, 2)
+        want = [(k, int(s), float(xk - lm.start[s])) for k, xk in enumerate(x)
+                for s in np.nonzero((lm.reach[:, 0] <= xk) & (xk <= lm.reach[:, 1]))[0]]
+        assert lm.points(tuple(x.tolist())) == want and lm.points(x) == want
+    for bad in (np.nan, hi + 1.0, lo - 1.0):
+        with pytest.raises(ValueError, match="outside the line"):
+            lm.points((0.0, bad))

@@ -312,3 +312,45 @@ def test_en50318_figures_within_0p1_percent_of_dc35a39(en_monolithic, en_cosim_2
     for speed in (250, 300):
         _within(en_monolithic[speed][0][0], DC35A39[("monolithic", speed)])
     _within(en_cosim_250[0][0], DC35A39[("cosim", 250)])
+
+
+def _contact_system(rng, n, heads, scale=1e-4):
+    head = np.sort(rng.integers(0, heads, n))
+    A = rng.standard_normal((n, n)) * scale
+    C = A @ A.T + np.diag(rng.uniform(0.1, 1.0, n) * scale ** 2)
+    y_free, comp = rng.uniform(-0.01, 0.01, heads), -rng.uniform(0, 1e-4, heads)
+    return y_free, comp, head, rng.uniform(-0.01, 0.01, n), C, rng.uniform(2e4, 8e4, n)
+
+
+def test_small_contact_solve_equals_the_numpy_active_set():
+    """solve_contacts of 2-8 points (Python floats, LAPACK only for systems of 2 or more) against
+    its reference (numpy arrays, np.ix_): bit for bit, on random systems of 1-4 heads (held or
+    compliant), on degenerate ones (one point loses contact, all do, two points on nearly the
+    same wire position: a near-singular compliance) and a singular one (both raise)."""
+    rng = np.random.default_rng(11)
+    cases = []
+    for _ in range(400):
+        n = int(rng.integers(2, 9))
+        cases.append(_contact_system(rng, n, int(rng.integers(1, min(n, 4) + 1))))
+    for _ in range(100):                           # one or all points off: heads low
+        y_free, comp, head, w_free, C, k_c = _contact_system(rng, 2, 2)
+        cases.append((y_free - rng.choice([0.0, 0.02], 2), comp, head, w_free, C, k_c))
+        cases.append((y_free - 0.05, comp, head, w_free, C, k_c))
+        cases.append((y_free, np.zeros(2), np.array([0, 1]), w_free, C, k_c))   # held heads
+    for eps in (1e-6, 1e-9, 1e-12):                # two points of one head on one wire
+        u = rng.standard_normal(2) * 1e-2
+        C = np.outer(u, u) + eps * np.eye(2)
+        cases.append((np.array([0.01]), np.array([-1e-4]), np.array([0, 0]),
+                      np.array([0.0, 1e-4]), C, np.array([1e9, 1e9])))
+    kinds = set()
+    for y_free, comp, head, w_free, C, k_c in cases:
+        fast = solve_contacts(y_free, comp, head, w_free, C, k_c)
+        ref = solve_contacts(y_free, comp, head, w_free, C, k_c, reference=True)
+        assert np.array_equal(fast, ref)
+        kinds.add((len(w_free), int((ref > 0).sum())))
+    assert {(2, 0), (2, 1), (2, 2)} <= kinds and max(k[0] for k in kinds) == 8
+    singular = (np.array([0.01]), np.zeros(1), np.array([0, 0]), np.zeros(2),
+                np.ones((2, 2)), np.array([np.inf, np.inf]))
+    for ref in (False, True):
+        with pytest.raises(np.linalg.LinAlgError):
+            solve_contacts(*singular, reference=ref)
