@@ -247,8 +247,8 @@ def solve_contacts(y_free, comp, head, w_free, C, k_c, reference=False):
     wires. Point c belongs to head ``head[c]``; head p: y_p = y_free_p + comp_p * (sum of its
     forces) (comp <= 0 [m/N]; 0 for a prescribed head); wires: w = w_free + C @ F [m].
     F_c = k_c max(0, y_head[c] - w_c), solved exactly by an active-set loop: with a few points
-    (<= 8) on Python floats (:func:`_solve_contacts_small`: the same steps and the same solves,
-    bit for bit), ``reference`` (or more points): on numpy arrays."""
+    (<= 8) on Python floats (:func:`_solve_contacts_small`: the same steps, systems of two in
+    closed form), ``reference`` (or more points): on numpy arrays."""
     if len(w_free) == 1:                                  # one point: closed form
         h = int(head[0])
         F = (float(y_free[h]) - float(w_free[0])) / (1.0 / float(k_c[0]) + float(C[0][0]) - float(comp[h]))
@@ -282,10 +282,19 @@ def solve_contacts(y_free, comp, head, w_free, C, k_c, reference=False):
 
 def _solve_small(A, r, a):
     """x with A[a, a] x = r[a] (lists of Python floats), or None if singular: r / A for one
-    unknown (what LAPACK's solve gives, bit for bit), numpy's solve (LAPACK) beyond."""
+    unknown (what LAPACK's solve gives, bit for bit); for two, Cramer's rule (forward stable
+    for 2 x 2) where the system is well conditioned, |det| >= 0.01 ||A||_F^2 (a Frobenius
+    condition number <= 100: within some 1e-14 of LAPACK's solution); else and beyond numpy's
+    solve (LAPACK)."""
     if len(a) == 1:
         d = A[a[0]][a[0]]
         return [r[a[0]] / d] if d != 0.0 else None
+    if len(a) == 2:
+        i, j = a
+        p, q, s, t = A[i][i], A[i][j], A[j][i], A[j][j]
+        det = p * t - q * s
+        if abs(det) >= 0.01 * (p * p + q * q + s * s + t * t) and det != 0.0:   # not for NaN
+            return [(t * r[i] - q * r[j]) / det, (p * r[j] - s * r[i]) / det]
     try:
         return np.linalg.solve(np.array([[A[i][j] for j in a] for i in a]),
                                np.array([r[i] for i in a])).tolist()

@@ -354,9 +354,11 @@ def _two_heads_run(lm, comp, steps=4000, h=5e-4, v=70.0):
 def test_line_contact_step_and_probe_equal_the_reference_code(line, monkeypatch, comp):
     """LineModel's contact step and probe (layouts per pairing, the small active-set solve on
     Python floats, the sections' shapes and the arms' rows kept) against the plain reference
-    code (LineModel.reference, PenaltyHeads.reference: numpy's solves on the full arrays):
-    bit for bit over a run where both pantographs pass the overlap, one or both wires lose
-    contact, and sections are frozen and caught up."""
+    code (LineModel.reference, PenaltyHeads.reference: numpy's solves on the full arrays)
+    over a run where both pantographs pass the overlap, one or both wires lose contact, and
+    sections are frozen and caught up: the same wires in contact at every step, the same
+    frozen sections, every series within 1e-12 of its scale (the closed-form solves of two
+    unknowns differ from LAPACK's in the last bits)."""
     runs = {}
     for ref in (True, False):
         monkeypatch.setattr(LineModel, "reference", ref)
@@ -368,7 +370,8 @@ def test_line_contact_step_and_probe_equal_the_reference_code(line, monkeypatch,
     assert ((F_wire[:, 0] == 0) & (F_wire[:, 2] > 0)).any()      # one head off, one on
     assert (a[:, :2] == 0).all(axis=1).any()                     # both heads off
     assert a[:, -4:-2].any() and not a[:, -4:-2].all()           # frozen, then not
-    assert np.array_equal(a, b)
+    assert np.array_equal(a[:, :6] > 0, b[:, :6] > 0) and np.array_equal(a[:, -5:], b[:, -5:])
+    assert np.all(np.abs(a - b) <= 1e-12 * np.abs(a).max(axis=0))
 
 
 def test_points_are_the_reaches_of_the_wires(line):

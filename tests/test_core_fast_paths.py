@@ -323,10 +323,12 @@ def _contact_system(rng, n, heads, scale=1e-4):
 
 
 def test_small_contact_solve_equals_the_numpy_active_set():
-    """solve_contacts of 2-8 points (Python floats, LAPACK only for systems of 2 or more) against
-    its reference (numpy arrays, np.ix_): bit for bit, on random systems of 1-4 heads (held or
-    compliant), on degenerate ones (one point loses contact, all do, two points on nearly the
-    same wire position: a near-singular compliance) and a singular one (both raise)."""
+    """solve_contacts of 2-8 points (Python floats, systems of two in closed form) against its
+    reference (numpy arrays, np.ix_, LAPACK): the same points in contact and the same forces
+    to 1e-12 of the largest, on random systems of 1-4 heads (held or compliant), on degenerate
+    ones (one point loses contact, all do, two points of one head at nearly the same wire
+    position: a near-singular compliance, left to LAPACK: bit for bit) and a singular one
+    (both raise)."""
     rng = np.random.default_rng(11)
     cases = []
     for _ in range(400):
@@ -337,20 +339,47 @@ def test_small_contact_solve_equals_the_numpy_active_set():
         cases.append((y_free - rng.choice([0.0, 0.02], 2), comp, head, w_free, C, k_c))
         cases.append((y_free - 0.05, comp, head, w_free, C, k_c))
         cases.append((y_free, np.zeros(2), np.array([0, 1]), w_free, C, k_c))   # held heads
+    near_singular = []
     for eps in (1e-6, 1e-9, 1e-12):                # two points of one head on one wire
         u = rng.standard_normal(2) * 1e-2
         C = np.outer(u, u) + eps * np.eye(2)
-        cases.append((np.array([0.01]), np.array([-1e-4]), np.array([0, 0]),
-                      np.array([0.0, 1e-4]), C, np.array([1e9, 1e9])))
+        near_singular.append((np.array([0.01]), np.zeros(1), np.array([0, 0]),
+                              np.array([0.0, 1e-4]), C, np.array([1e12, 1e12])))
     kinds = set()
-    for y_free, comp, head, w_free, C, k_c in cases:
+    for y_free, comp, head, w_free, C, k_c in cases + near_singular:
         fast = solve_contacts(y_free, comp, head, w_free, C, k_c)
         ref = solve_contacts(y_free, comp, head, w_free, C, k_c, reference=True)
-        assert np.array_equal(fast, ref)
+        assert np.array_equal(fast > 0, ref > 0)
+        assert np.abs(fast - ref).max() <= 1e-12 * np.abs(ref).max()
         kinds.add((len(w_free), int((ref > 0).sum())))
     assert {(2, 0), (2, 1), (2, 2)} <= kinds and max(k[0] for k in kinds) == 8
+    for case in near_singular[1:]:                 # ill-conditioned: LAPACK's own solution
+        A = case[4] + np.eye(2) / case[5]
+        assert np.linalg.det(A) < 0.01 * (A ** 2).sum()
+        assert np.array_equal(solve_contacts(*case), solve_contacts(*case, reference=True))
     singular = (np.array([0.01]), np.zeros(1), np.array([0, 0]), np.zeros(2),
                 np.ones((2, 2)), np.array([np.inf, np.inf]))
     for ref in (False, True):
         with pytest.raises(np.linalg.LinAlgError):
             solve_contacts(*singular, reference=ref)
+
+
+def test_closed_form_2x2_solve_equals_lapack():
+    """_solve_small's Cramer rule against np.linalg.solve on random systems of Frobenius
+    condition <= 100 (the ones it solves): within 1e-13 of the largest unknown; worse ones, a
+    zero or a non-finite determinant go to LAPACK (bit for bit, or None when singular)."""
+    from fmu_catenary.line import _solve_small
+    rng = np.random.default_rng(5)
+    solved = 0
+    for _ in range(20000):
+        A = rng.standard_normal((2, 2)) * 10.0 ** rng.uniform(-8, 2)
+        r = rng.standard_normal(2) * 10.0 ** rng.uniform(-6, 2)
+        x = np.array(_solve_small(A.tolist(), r.tolist(), (0, 1)))
+        ref = np.linalg.solve(A, r)
+        if np.abs(np.linalg.det(A)) >= 0.01 * (A ** 2).sum() * (1 + 1e-9):
+            solved += 1
+            assert np.abs(x - ref).max() <= 1e-13 * np.abs(ref).max()
+        elif np.abs(np.linalg.det(A)) < 0.01 * (A ** 2).sum() * (1 - 1e-9):
+            assert np.array_equal(x, ref)
+    assert solved > 5000
+    assert _solve_small([[1.0, 2.0], [2.0, 4.0]], [1.0, 1.0], (0, 1)) is None
