@@ -221,9 +221,9 @@ class ModalCatenary(SlaveSupport):
             self.F_contact_1_wire2 = 0.0
             self.F_contact_1_next = 2.0 * f - prev
         else:
-            if self._line:
-                Fw = model.F_wire
-                F, F1, F2 = Fw.sum(axis=1).tolist(), Fw[:, 0].tolist(), Fw[:, 1].tolist()
+            if self._line:      # per pantograph its first and second wire's force, their sum
+                F1, F2 = zip(*model.F_wire.tolist())
+                F = [a + b for a, b in zip(F1, F2)]
             else:
                 F = F1 = list(self._xF[1])
                 F2 = [0.0] * len(F)
