@@ -331,26 +331,33 @@ def test_a_bad_line_file_is_one_line_and_exit_code_2(tmp_path, capsys):
 def _two_heads_run(lm, comp, steps=4000, h=5e-4, v=70.0):
     """Two heads 100 m apart (150 m and 50 m at t = 0) through the overlap, penalty contact
     solved in the step (PenaltyHeads) with heads at y_free + comp F: y_free oscillates by
-    +-15 mm at 7 Hz, so each head leaves and meets its wires. Per step: the forces per
+    +-15 mm at 7 Hz, so each head leaves and meets its wires (comp None: forces given). Per step: the forces per
     pantograph and per wire, probe's heights, rates and every arm's uplift, n_slack."""
     x0 = np.array([150.0, 50.0])
-    lm.set_static_heads(tuple(x0.tolist()), [0.02, 0.02], K_C)
-    y_free, comp = [0.0, 0.0], list(comp)
-    contact = PenaltyHeads(y_free, comp, [K_C, K_C])
+    if comp is None:
+        lm.set_static_contact(tuple(x0.tolist()), [100.0, 100.0])
+    else:
+        lm.set_static_heads(tuple(x0.tolist()), [0.02, 0.02], K_C)
+    y_free = [0.0, 0.0]
+    contact = None if comp is None else PenaltyHeads(y_free, list(comp), [K_C, K_C])
     arms = np.arange(len(lm.support_x))
     out = []
     for i in range(1, steps + 1):
         t = i * h
         x = tuple((x0 + v * t).tolist())            # a tuple, as the slave passes it
         y_free[:] = [0.02 + 0.015 * np.sin(2 * np.pi * 7.0 * t + ph) for ph in (0.0, 1.0)]
-        F = lm.step(h, x, contact=contact)
+        if comp is None:                            # forces given: split_force in the overlap
+            F = lm.step(h, x, [100.0 + 60.0 * np.sin(2 * np.pi * 7.0 * t), 100.0])
+        else:
+            F = lm.step(h, x, contact=contact)
         w, vel, up = lm.probe(x, arms)
         out.append(np.concatenate([F, lm.F_wire.ravel(), w, vel, up, [lm.n_slack],
                                    lm.frozen, lm.loaded]))
     return np.array(out)
 
 
-@pytest.mark.parametrize("comp", [(0.0, 0.0), (-2e-4, -1e-4)], ids=["heads held", "compliant heads"])
+@pytest.mark.parametrize("comp", [(0.0, 0.0), (-2e-4, -1e-4), None],
+                         ids=["heads held", "compliant heads", "forces given"])
 def test_line_contact_step_and_probe_equal_the_reference_code(line, monkeypatch, comp):
     """LineModel's contact step and probe (layouts per pairing, the small active-set solve on
     Python floats, the sections' shapes and the arms' rows kept) against the plain reference
@@ -358,13 +365,17 @@ def test_line_contact_step_and_probe_equal_the_reference_code(line, monkeypatch,
     over a run where both pantographs pass the overlap, one or both wires lose contact, and
     sections are frozen and caught up: the same wires in contact at every step, the same
     frozen sections, every series within 1e-12 of its scale (the closed-form solves of two
-    unknowns differ from LAPACK's in the last bits)."""
+    unknowns differ from LAPACK's in the last bits). With the forces given (the plain step
+    in both), probe's outputs bit for bit."""
     runs = {}
     for ref in (True, False):
         monkeypatch.setattr(LineModel, "reference", ref)
         monkeypatch.setattr(PenaltyHeads, "reference", ref)
         runs[ref] = _two_heads_run(LineModel(line, F_CUT, 2, t_left_s=0.05), comp)
     a, b = runs[True], runs[False]
+    if comp is None:                                             # the probe alone differs
+        assert np.array_equal(a, b)
+        return
     F_wire = a[:, 2:6]
     assert ((F_wire[:, 0] > 0) & (F_wire[:, 1] > 0)).any()       # both wires on one head
     assert ((F_wire[:, 0] == 0) & (F_wire[:, 2] > 0)).any()      # one head off, one on
