@@ -281,3 +281,100 @@ def test_report_png(tmp_path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(data) > 1000
     assert os.listdir(tmp_path) == ["report.png"]
+
+
+# ----------------------------------------------------------------------------- a line's report.png
+
+def line_sheet():
+    """A sheet shaped like the three-section line's (3240 m, sections 0-1200, 1020-2220,
+    2040-3240 m, supports every 60 m, 9 droppers a span, two pantographs 200 m apart at
+    300 km/h, 1 ms samples), with its header, title and three windows."""
+    v = 300 / 3.6
+    t = np.arange(0, 17_281) / FS
+    supports = np.arange(0.0, 3241.0, 60.0)
+    droppers = (supports[:-1, None] + np.linspace(4.0, 56.0, 9)).ravel()
+    pants = []
+    for name, x0, phase in (("leading", 1000.0, 0.0), ("trailing", 800.0, 1.3)):
+        x = x0 + v * t
+        F = 115.0 + 35.0 * np.sin(2 * np.pi * x / 60.0 + phase) + 20.0 * np.sin(2 * np.pi * x / 6.5)
+        figs = contact_figures(t, x, F, start_m=1020.0, end_m=2220.0)
+        figs["uplift_max_mm"] = 59.0
+        pants.append({"name": name, "x_m": x, "F_N": F, "F_filtered_N": lowpass_filter(t, F),
+                      "w_m": 0.05 + 0.03 * np.sin(2 * np.pi * x / 60.0), "figures": figs})
+    return ReportSheet(
+        pants, window_m=(1020.0, 2220.0), uplift_m=0.02 + 0.01 * np.sin(pants[0]["x_m"] / 9.5),
+        support_x=supports, dropper_x=droppers,
+        section_ends_m=[0.0, 1020.0, 1200.0, 2040.0, 2220.0, 3240.0],
+        overlaps_m=[(1020.0, 1200.0), (2040.0, 2220.0)],
+        windows=[("overlap A-B", 1020.0, 1200.0), ("section B", 1200.0, 2040.0),
+                 ("overlap B-C", 2040.0, 2220.0)],
+        parameters={"speed": "300 km/h", "catenary": "three_sections.toml",
+                    "pantograph": "leading: built-in F_static=120 from x0=1000 m; trailing: "
+                                  "built-in F_static=120 from x0=800 m",
+                    "step": "1 ms (gauss-seidel: contact solved in the catenary)",
+                    "cut-off": "modes to 60 Hz", "filter": "low-pass 20 Hz; window 1020-2220 m",
+                    "ModalCat": "0.3.0"},
+        title="three_sections_300_two_pantographs.toml: gauss-seidel")
+
+
+def test_line_report_keeps_labels_and_legends_inside_and_the_panels_apart():
+    from cosim.output.report import report_figure
+    sheet = line_sheet()
+    fig = report_figure(sheet, 110)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    W, H = fig.bbox.width, fig.bbox.height
+    sup = fig._suptitle.get_window_extent(r)
+    assert sup.x0 >= 0 and sup.x1 <= W and sup.y1 <= H
+    for ax in fig.axes:                         # titles, tick labels, axis labels, legends
+        b = ax.get_tightbbox(r)
+        assert b.x0 >= 0 and b.y0 >= 0 and b.x1 <= W and b.y1 <= sup.y0, (ax.get_title(), b.bounds)
+        legend = ax.get_legend()
+        if legend is not None:                  # above its panel, over no data
+            assert legend.get_window_extent(r).y0 >= ax.bbox.y1, ax.get_ylabel()
+    header, *panels = fig.axes
+    for j, p in enumerate(sheet.pantographs):
+        force, height, *wins, table = panels[j * 6:(j + 1) * 6]
+        assert force.get_title() == p["name"] and len(wins) == len(sheet.windows)
+        box = {id(ax): ax.get_tightbbox(r, bbox_extra_artists=[]) for ax in panels[j * 6:(j + 1) * 6]}
+        for upper, lower in ((force, height), (height, wins[0]), (wins[0], table)):
+            assert box[id(lower)].y1 <= box[id(upper)].y0, (upper.get_title(), lower.get_title())
+        assert header.get_tightbbox(r).y0 >= box[id(force)].y1
+        for left, right in zip(wins, wins[1:]):  # the windows side by side, labels clear
+            assert box[id(left)].x1 <= box[id(right)].x0, (left.get_title(), right.get_title())
+            assert right.get_ylim() == wins[0].get_ylim()
+            assert not any(t.get_visible() for t in right.get_yticklabels())
+        for ax, (wname, lo, hi) in zip(wins, sheet.windows):
+            assert ax.get_xlim() == (lo, hi) and ax.get_title().startswith(f"{wname}: ")
+            assert ax.get_title().count("\n") == 1       # the window's Fm and sigma, one line
+            x = p["x_m"][(p["x_m"] >= lo) & (p["x_m"] <= hi)]
+            F = p["F_N"][(p["x_m"] >= lo) & (p["x_m"] <= hi)]
+            ylo, yhi = ax.get_ylim()             # scaled to the forces, not to the marks
+            assert ylo < F.min() and yhi > F.max() and ylo > -0.2 * np.ptp(F) + F.min()
+            drop = [c for c in ax.collections if c.get_linestyle()[0][1] is not None
+                    and len(c.get_segments()) > len(sheet.support_x) // 4]
+            assert x.size and len(drop) == 1      # the dotted droppers inside the window
+            segs = np.array(drop[0].get_segments())
+            want = np.asarray(sheet.dropper_x)[(sheet.dropper_x >= lo) & (sheet.dropper_x <= hi)]
+            assert np.array_equal(segs[:, 0, 0], want) and np.array_equal(segs[:, :, 1], [[0, 1]] * len(want))
+    left = [ax.get_tightbbox(r) for ax in panels[:6]]
+    right = [ax.get_tightbbox(r) for ax in panels[6:]]
+    assert max(b.x1 for b in left) <= min(b.x0 for b in right)  # the two columns apart
+
+
+def test_line_report_lays_out_as_tight_layout(tmp_path, monkeypatch):
+    """A line's sheet is laid out by the tight-layout engine without keeping it on the figure
+    (savefig then skips its layout-only pre-draw): the same axes and the same pixels as
+    fig.tight_layout, the reference the single-section sheet still uses."""
+    import matplotlib.image
+    from cosim.output import report
+    sheet = line_sheet()
+    fast = report.report_figure(sheet, 110)
+    assert fast.get_layout_engine() is None
+    write_report_png(tmp_path / "fast.png", sheet)
+    monkeypatch.setattr(report, "_lay_out", lambda fig, s: fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97)))
+    ref = report.report_figure(sheet, 110)
+    assert [ax.get_position().bounds for ax in fast.axes] == [ax.get_position().bounds for ax in ref.axes]
+    write_report_png(tmp_path / "ref.png", sheet)
+    assert np.array_equal(matplotlib.image.imread(tmp_path / "fast.png"),
+                          matplotlib.image.imread(tmp_path / "ref.png"))

@@ -102,8 +102,25 @@ def report_figure(sheet: ReportSheet, dpi: int = 110):
         if sheet.windows:
             _window_panels(fig, gs[top + 2, j], p, sheet)
         _table_panel(fig.add_subplot(gs[-1, j]), p, name, sheet)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97) if sheet.title else None)
+    _lay_out(fig, sheet)
     return fig
+
+
+def _lay_out(fig, sheet: ReportSheet) -> None:
+    """Tight layout, leaving the space the suptitle needs.
+
+    ``fig.tight_layout`` leaves a placeholder layout engine on the figure, for which savefig
+    draws the whole figure once more before drawing it (laying nothing out): on a line's sheet,
+    with its window panels and two columns, that costs ~0.2 s. There the engine lays the figure
+    out once and is not kept. A single section's sheet keeps ``fig.tight_layout``: its command's
+    cost is the reference the speed sweep's study is compared with (docs/performance.md).
+    """
+    rect = (0.0, 0.0, 1.0, 0.97) if sheet.title else None
+    if sheet.windows:
+        from matplotlib.layout_engine import TightLayoutEngine
+        TightLayoutEngine(rect=rect).execute(fig)
+    else:
+        fig.tight_layout(rect=rect)
 
 
 def _header(ax, parameters: Mapping) -> None:
@@ -131,14 +148,22 @@ def _line_marks(ax, sheet: ReportSheet, legend: bool, xlim) -> None:
     for k, (a, b) in enumerate(sheet.overlaps_m):
         ax.axvspan(float(a), float(b), color="tab:orange", alpha=0.15, lw=0,
                    label=lbl("overlap") if k == 0 else None)
-    # one collection per kind (hundreds of axvline artists make the figure slow)
-    for xs, label, style in ((sheet.section_ends_m, "section end", dict(color="k", lw=1.2, ls="--")),
-                             (sheet.support_x, "support", dict(color="0.55", lw=0.9, ls="-")),
-                             (sheet.dropper_x, "dropper", dict(color="0.7", lw=0.6, ls=":"))):
+    from matplotlib.collections import LineCollection
+    # one collection per kind (hundreds of axvline artists make the figure slow); what
+    # ax.vlines(xs, 0, 1, ...) adds, without its masked arrays and data-limit update (the x
+    # limits are the caller's)
+    for xs, label, style in ((sheet.section_ends_m, "section end", ("k", 1.2, "--")),
+                             (sheet.support_x, "support", ("0.55", 0.9, "-")),
+                             (sheet.dropper_x, "dropper", ("0.7", 0.6, ":"))):
         xs = np.asarray(xs, dtype=float)
         xs = xs[(xs >= xlim[0]) & (xs <= xlim[1])]
         if xs.size:
-            ax.vlines(xs, 0, 1, transform=ax.get_xaxis_transform(), **style, label=lbl(label))
+            seg = np.zeros((xs.size, 2, 2))
+            seg[:, :, 0], seg[:, 1, 1] = xs[:, None], 1.0
+            colour, lw, ls = style
+            ax.add_collection(LineCollection(seg, colors=colour, linewidths=lw, linestyles=ls,
+                                             transform=ax.get_xaxis_transform(),
+                                             label=lbl(label)), autolim=False)
 
 
 def _force_panel(ax, p: Mapping, name: str, sheet: ReportSheet) -> None:
@@ -219,7 +244,9 @@ def _window_panels(fig, cell, p: Mapping, sheet: ReportSheet) -> None:
             ax.plot(x[inside], Ff[inside], color="navy", lw=1.0)
             ax.axhline(float(np.mean(Ff[inside])), color="k", lw=0.9)
             stats = f"\nFm {np.mean(Ff[inside]):.1f} N, σ {np.std(Ff[inside]):.1f} N"
-        ax.set_title(f"{wname}: {lo:g}-{hi:g} m{stats}", fontsize=7)
+        # y=1.0: the title's place is fixed (matplotlib's automatic placement, which finds the
+        # same place here, re-measures the y axis of the panel at every layout pass and draw)
+        ax.set_title(f"{wname}: {lo:g}-{hi:g} m{stats}", fontsize=7, y=1.0)
         ax.xaxis.set_major_locator(MaxNLocator(3, prune="both"))
         ax.tick_params(labelsize=6)
         if i:
