@@ -112,10 +112,14 @@ def dropper_step_ratio(B_drop, b1, k) -> float:
     The slack droppers at the end of a step solve a linear complementarity problem with the
     matrix I - K; below 1 it is positive definite and the answer unique (the active set of
     ``CatenaryModel._active_set`` finds it), at 1 or above it may have several or none."""
-    if not len(B_drop):
+    nd, n = B_drop.shape
+    if not nd:
         return 0.0
-    Bb = B_drop * np.sqrt(np.maximum(b1, 0.0))      # b1 > 0 (1 - sinc), the clip only for round-off
-    return float(k * np.linalg.eigvalsh(Bb @ Bb.T)[-1])
+    K = np.zeros((nd, nd))
+    for lo in range(0, n, 64):              # in slices of modes: small temporaries (no peak)
+        Bb = B_drop[:, lo:lo + 64] * np.sqrt(np.maximum(b1[lo:lo + 64], 0.0))  # b1 > 0 (1 - sinc)
+        K += Bb @ Bb.T
+    return float(k * np.linalg.eigvalsh(K)[-1])
 
 
 def design_profile(section, x):
@@ -507,6 +511,7 @@ class CatenaryModel:
         self._init_tables()
         self._coef_cache = {}
         self._ratio_cache = {}
+        self._drop_col2 = None
         self.reset()
         self._init_screen()
 
@@ -716,9 +721,15 @@ class CatenaryModel:
         named). Nothing to check without droppers. A step checks it when droppers reach their
         limit (only then is the slack state solved); the monolithic run before its first step."""
         dt = float(dt)
-        if not len(self.i_drop) or self.dropper_step_ratio(dt) < STEP_RATIO_MAX:
+        if not len(self.i_drop):
             return
-        k = self.cat.droppers.stiffness_N_per_m
+        if self._drop_col2 is None:                   # ||B_j||^2 per eigenmode j
+            self._drop_col2 = c_einsum("ij,ij->j", self.B_drop, self.B_drop)
+        k = self.cat.droppers.stiffness_N_per_m      # trace(K) >= its largest eigenvalue: the
+        if k * float(np.dot(self._coefficients(dt)[1], self._drop_col2)) < STEP_RATIO_MAX:
+            return                                   # usual case, without a matrix product
+        if self.dropper_step_ratio(dt) < STEP_RATIO_MAX:
+            return
         ratio = self.dropper_step_ratio(dt)
         lo, hi = 0.0, dt                     # the longest step below the bound (bisection, ~1 %)
         for _ in range(8):

@@ -289,6 +289,7 @@ def test_the_dropper_step_ratio_decides_whether_the_slack_state_of_a_step_is_uni
         K = k * (m.B_drop * b1) @ m.B_drop.T
         lam = np.max(np.linalg.eigvals(K).real)
         assert m.dropper_step_ratio(dt) == pytest.approx(lam, rel=1e-10)
+        assert k * np.dot(b1, (m.B_drop ** 2).sum(axis=0)) >= lam    # the trace check_step tries first
         assert (np.linalg.eigvalsh(np.eye(len(K)) - 0.5 * (K + K.T)).min() > 0) == unique
         if unique:
             m.check_step(dt)
