@@ -13,8 +13,9 @@ on the line: two identical trees read 0.90x), best of --repeat:
 - line:  scenarios/three_sections_300_two_pantographs.toml (through the FMUs, report.png
   included): the whole command, and its stepping;
 - the figures of each kind: the largest relative difference of the 8 figures between the trees;
-- study: benchmarks/bench_study.py of each tree, run once each (it interleaves nothing itself:
-  the 13-variant speed sweep as one `modalcat study` against 13 `modalcat run`): its speed-up.
+- study: benchmarks/bench_study.py of each tree (one round: the 13-variant speed sweep as one
+  `modalcat study`, then 13 `modalcat run`), --repeat rounds of each tree in the same A B, B A
+  order: the speed-up of the best study against the best 13 runs, per tree.
 
 Before the timing, one run of each kind and tree (not counted) builds the FMUs and the set-up
 cache of that tree, so both sides start warm, as a user's second run does. Peak RSS: the largest
@@ -150,9 +151,17 @@ def main() -> int:
                         for key, val in r.items():
                             b[key] = min(b.get(key, float("inf")), val) if key != "rss" \
                                 else max(b.get(key, 0.0), val)
-            if "study" in kinds:
-                for side, tree in trees.items():
-                    study[side] = study_speedup(tree)
+            if "study" in kinds:        # rounds in A B, B A order; best study and best runs
+                for rep in range(args.repeat):
+                    order = list(trees.items())
+                    if rep % 2:
+                        order.reverse()
+                    for side, tree in order:
+                        r, b = study_speedup(tree), study.setdefault(side, {})
+                        for key in ("study", "runs"):
+                            b[key] = min(b.get(key, float("inf")), r[key])
+                for b in study.values():
+                    b["speedup"] = b["runs"] / b["study"]
         load.append(os.getloadavg()[0])
     finally:
         for tmp in made:
