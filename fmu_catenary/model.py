@@ -510,8 +510,7 @@ class CatenaryModel:
         threads.pin(step_threads)
         self._init_tables()
         self._coef_cache = {}
-        self._ratio_cache = {}
-        self._drop_col2 = None
+        self._steps_ok = set()      # step sizes check_step accepted [s]
         self.reset()
         self._init_screen()
 
@@ -703,16 +702,9 @@ class CatenaryModel:
         return hit
 
     def dropper_step_ratio(self, dt) -> float:
-        """:func:`dropper_step_ratio` of these droppers in a step dt [s] (kept per dt)."""
-        dt = float(dt)
-        ratio = self._ratio_cache.get(dt)
-        if ratio is None:
-            ratio = dropper_step_ratio(self.B_drop, self._coefficients(dt)[1],
-                                       self.cat.droppers.stiffness_N_per_m)
-            if len(self._ratio_cache) > 64:
-                self._ratio_cache.clear()
-            self._ratio_cache[dt] = ratio
-        return ratio
+        """:func:`dropper_step_ratio` of these droppers in a step dt [s]."""
+        return dropper_step_ratio(self.B_drop, self._coefficients(float(dt))[1],
+                                  self.cat.droppers.stiffness_N_per_m)
 
     def check_step(self, dt) -> None:
         """CatenaryInputError if the droppers are too stiff for steps of dt [s] (their
@@ -721,16 +713,18 @@ class CatenaryModel:
         named). Nothing to check without droppers. A step checks it when droppers reach their
         limit (only then is the slack state solved); the monolithic run before its first step."""
         dt = float(dt)
-        if not len(self.i_drop):
+        if dt in self._steps_ok or not len(self.i_drop):
             return
-        if self._drop_col2 is None:                   # ||B_j||^2 per eigenmode j
-            self._drop_col2 = c_einsum("ij,ij->j", self.B_drop, self.B_drop)
         k = self.cat.droppers.stiffness_N_per_m      # trace(K) >= its largest eigenvalue: the
-        if k * float(np.dot(self._coefficients(dt)[1], self._drop_col2)) < STEP_RATIO_MAX:
-            return                                   # usual case, without a matrix product
-        if self.dropper_step_ratio(dt) < STEP_RATIO_MAX:
+        col2 = c_einsum("ij,ij->j", self.B_drop, self.B_drop)     # usual case, without a
+        ratio = k * float(np.dot(self._coefficients(dt)[1], col2))  # matrix product
+        if ratio >= STEP_RATIO_MAX:
+            ratio = self.dropper_step_ratio(dt)
+        if ratio < STEP_RATIO_MAX:
+            if len(self._steps_ok) > 64:
+                self._steps_ok.clear()
+            self._steps_ok.add(dt)
             return
-        ratio = self.dropper_step_ratio(dt)
         lo, hi = 0.0, dt                     # the longest step below the bound (bisection, ~1 %)
         for _ in range(8):
             mid = 0.5 * (lo + hi)

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fmu_catenary import Catenary, CatenaryInputError, CatenaryModel
+from fmu_catenary import CatenaryInputError
 from fmu_catenary.line import build_model, load_description
 
 from cosim.assess import evaluate as assess
@@ -208,12 +208,8 @@ def _catenary_input_error(exc, scenario):
     if not (exc.slave or "").startswith("catenary"):
         return None
     try:
-        desc = load_description(scenario.catenary_file)
-        if isinstance(desc, Catenary):
-            model = CatenaryModel(desc, scenario.simulation.f_cutoff_hz,
-                                  n_pantographs=len(scenario.pantographs))
-        else:                       # a line: only the step check (its sections were built)
-            model = build_model(desc, scenario.simulation.f_cutoff_hz, len(scenario.pantographs))
+        model = build_model(load_description(scenario.catenary_file),
+                            scenario.simulation.f_cutoff_hz, len(scenario.pantographs))
         model.check_step(scenario.simulation.macro_step_s)
     except CatenaryInputError as cause:
         return cause

@@ -365,7 +365,7 @@ def test_line_report_keeps_labels_and_legends_inside_and_the_panels_apart():
 def test_line_report_lays_out_as_tight_layout(tmp_path, monkeypatch):
     """A line's sheet is laid out by the tight-layout engine without keeping it on the figure
     (savefig then skips its layout-only pre-draw): the same axes and the same pixels as
-    fig.tight_layout, the reference the single-section sheet still uses."""
+    fig.tight_layout (the reference; every sheet is laid out this way)."""
     import matplotlib.image
     from cosim.output import report
     sheet = line_sheet()

@@ -68,12 +68,10 @@ def write_report_png(path, sheet: ReportSheet, dpi: int = 110) -> None:
     """Write ``sheet`` to ``path`` (PNG, atomically). Legends sit outside the plotting areas, so
     they hide no data. RuntimeError if matplotlib is not installed.
 
-    A line's sheet (two columns and its windows: ~3.2 Mpixel at 110 dpi) is compressed at zlib
-    level 3, not PIL's 6: the same pixels, encoded in ~0.12 s instead of ~0.21 s, the file ~10 %
-    larger. A single section's sheet keeps the default (see :func:`_lay_out` why)."""
+    Compressed at zlib level 3, not PIL's 6: the same pixels, the file 6-10 % larger, encoded
+    in about half the time (a line's sheet, ~3.2 Mpixel at 110 dpi: ~0.12 s instead of ~0.21 s)."""
     buf = io.BytesIO()
-    report_figure(sheet, dpi).savefig(buf, format="png",
-                                      pil_kwargs={"compress_level": 3} if sheet.windows else None)
+    report_figure(sheet, dpi).savefig(buf, format="png", pil_kwargs={"compress_level": 3})
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -112,21 +110,12 @@ def report_figure(sheet: ReportSheet, dpi: int = 110):
 
 
 def _lay_out(fig, sheet: ReportSheet) -> None:
-    """Tight layout, leaving the space the suptitle needs.
-
-    ``fig.tight_layout`` leaves a placeholder layout engine on the figure, for which savefig
-    draws the whole figure once more before drawing it (laying nothing out): on a line's sheet,
-    with its window panels and two columns, that costs ~0.2 s. There the engine lays the figure
-    out once and is not kept (the same axes and pixels). A single section's sheet keeps
-    ``fig.tight_layout`` on purpose: its command's cost is what the speed sweep's study is
-    measured against (docs/performance.md), and the study writes no report.png.
-    """
-    rect = (0.0, 0.0, 1.0, 0.97) if sheet.title else None
-    if sheet.windows:
-        from matplotlib.layout_engine import TightLayoutEngine
-        TightLayoutEngine(rect=rect).execute(fig)
-    else:
-        fig.tight_layout(rect=rect)
+    """Tight layout, leaving the space the suptitle needs, by the engine itself and not kept on
+    the figure: ``fig.tight_layout`` leaves a placeholder layout engine for which savefig draws
+    the whole figure once more (~0.2 s on a line's sheet, ~0.05 s on a section's; the same
+    axes and pixels)."""
+    from matplotlib.layout_engine import TightLayoutEngine
+    TightLayoutEngine(rect=(0.0, 0.0, 1.0, 0.97) if sheet.title else None).execute(fig)
 
 
 def _header(ax, parameters: Mapping) -> None:
