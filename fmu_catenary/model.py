@@ -53,10 +53,16 @@ import numpy as np
 import scipy.linalg
 
 from . import setup_cache, threads
+from .kernel import KERNEL
 from .contract import DEFAULT_F_CUTOFF_HZ
 from .description import Catenary, CatenaryInputError
 from .modes import BeamModes
 from .resources import check as check_resources
+
+
+def _solve(A, b):
+    """np.linalg.solve(A, b); for one unknown b / A, the same number without LAPACK's call."""
+    return b / A[0, 0] if len(b) == 1 else np.linalg.solve(A, b)
 
 
 def _find_c_einsum():
@@ -510,6 +516,7 @@ class CatenaryModel:
         threads.pin(step_threads)
         self._init_tables()
         self._coef_cache = {}
+        self._columns = {}          # dt -> {dropper: its column of K} (_dropper_columns)
         self._steps_ok = set()      # step sizes check_step accepted [s]
         self.reset()
         self._init_screen()
@@ -599,6 +606,10 @@ class CatenaryModel:
             rows = blk.reshape(-1, self.n + 1)  # a view: row 2 r + k = blk[r, k]
             self._last = (b, rows)
         r = 2 * (g - b * self._block_rows)
+        if self.kernel is not None and not self.reference:
+            out = np.empty(self.n + 1)
+            self.kernel.hermite(rows, r, t, out)
+            return out
         h = np.array((2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2))
         return np.dot(h, rows[r:r + 4])
 
@@ -642,6 +653,7 @@ class CatenaryModel:
         self._screen_e = np.empty(nd, dtype=np.float32)
         self._screen_thr = np.empty(nd)
         self._screen_hit = np.empty(nd, dtype=bool)
+        self._screen_flag = np.empty(nd)                 # the kernel's candidates (1.0)
         # the reference of the first proof: eta_r, its margin (< 0: none) and the norm bounds
         L = self._ref_k = max(1, self.n // 6)
         self._ref_b = (1.001 * float(np.linalg.norm(self.B_drop[:, :L], axis=1).max(initial=0.0)),
@@ -667,7 +679,7 @@ class CatenaryModel:
                     cache = (xs, ext[None, :self.n], ext[self.n:])
                 else:
                     ext = np.array([self._shape_ext(xk) for xk in xs])
-                    cache = (xs, ext[:, :self.n], ext[:, self.n])
+                    cache = (xs, ext[:, :self.n], ext[:, self.n].copy())
             elif xs is x:
                 cache = (x, *cache[1:])         # the same values: hit by identity next time
             self._at_cache = cache
@@ -737,6 +749,7 @@ class CatenaryModel:
             "(simulation.macro_step_s) or softer droppers")
 
     reference = False   # True: every step by the plain reference code (tests compare the two)
+    kernel = KERNEL     # the compiled step (fmu_catenary.kernel), or None: the numpy code below
 
     def step(self, dt, x, F=None, contact=None):
         """Advance by dt [s]; returns the end-of-step contact forces [N].
@@ -759,6 +772,8 @@ class CatenaryModel:
         P, ws = self._at(x)
         X, Y = self._X, self._Y
         Pb1 = Cpp = w_free = None
+        if self.kernel is not None:
+            return self._step_kernel(dt, P, ws, F, contact)
         if contact is None:                                   # forces given (FMU)
             F = np.asarray(F, dtype=float).reshape(len(P))
             np.dot(F, P, out=X[3])
@@ -784,7 +799,36 @@ class CatenaryModel:
         self.time += dt
         return F
 
-    def _limit_candidates(self, eta) -> np.ndarray:
+    def _step_kernel(self, dt, P, ws, F, contact):
+        """``step``'s numpy code in the compiled kernel: its products, and the reference proof
+        of ``_limit_candidates``, each one pass over the modes."""
+        Cf, b1, d1, Cf3, bd = self._coefficients(dt)
+        X, Y, k = self._X, self._Y, self.kernel
+        L = self._ref_k if self._ref_m > 0.0 else -1          # the reference proof, if one holds
+        Cpp = w_free = None
+        if contact is None:                                   # forces given (FMU)
+            F = np.asarray(F, dtype=float).reshape(len(P))
+            bound = k.given(F, P, Cf, X, Y, self._ref_eta, L, *self._ref_b)
+        else:                                                 # forces solved with the step
+            k.combine(Cf3, X, Y)                           # end forces excluded
+            n_p = len(P)
+            w_free, Cpp = np.empty(n_p), np.empty((n_p, n_p))
+            k.contact(P, Y[0], b1, ws, w_free, Cpp)
+            F = np.asarray(contact(w_free, Cpp), dtype=float)
+            bound = k.forces(F, P, bd, Y, self._ref_eta, L, *self._ref_b)
+        maybe = self._screen_none if 0.0 <= bound < self._ref_m else self._limit_candidates(Y[0], proven=True)
+        if len(maybe) and (self.B_drop[maybe] @ Y[0] < self._e_min[maybe]).any():
+            e = self.B_drop @ Y[0]                             # droppers at their limit
+            Pb1 = None if contact is None else np.multiply(P, b1)
+            return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
+        self._X, self._Y = Y, X
+        if self._any_slack:
+            self.g_slack[:] = 0.0
+            self._any_slack = False
+        self.time += dt
+        return F
+
+    def _limit_candidates(self, eta, proven=False) -> np.ndarray:
         """Indices of the droppers that may be at their compression limit in state eta (e = B
         eta < e_min); every other dropper is proven within its law, cheaply (the caller checks
         the candidates in float64). Two proofs, the first one first:
@@ -809,11 +853,22 @@ class CatenaryModel:
 
         A NaN or infinite eta passes neither (every dropper is a candidate)."""
         m_ref = self._ref_m
-        if m_ref > 0.0:
+        if m_ref > 0.0 and not proven:          # proven: the kernel tried the first proof
             np.subtract(eta, self._ref_eta, out=self._ref_d)
             dL, dH = self._ref_dL, self._ref_dH
             if math.sqrt(np.dot(dL, dL)) * self._ref_b[0] + math.sqrt(np.dot(dH, dH)) * self._ref_b[1] < m_ref:
                 return self._screen_none
+        if self.kernel is not None:                           # the same screen in C
+            m = self.kernel.screen(eta, self._screen_B, self._screen_ct, self._screen_min,
+                                   self._screen_x, self._screen_flag)
+            if not m == m:                                    # NaN: float32 could overflow
+                self._ref_m = -1.0
+                return self._screen_all
+            self._ref_m = m
+            if m >= 0.0:
+                self._ref_eta[...] = eta
+                return self._screen_none
+            return self._screen_flag.nonzero()[0]
         K = self._screen_k
         nrm = self._screen_nrm
         nrm[0] = math.sqrt(np.dot(eta[:K], eta[:K]))
@@ -874,12 +929,12 @@ class CatenaryModel:
             Cdp = k * (B @ Pb1.T)
             margin_free = m0 - Cdp @ F
 
-            def resolve(f_slack):
-                """Contact forces and dropper margins given the slack correction force."""
-                Fc = np.asarray(contact(w_free + Pb1 @ f_slack, Cpp), dtype=float)
+            def resolve(S, g):
+                """Contact forces and dropper margins given the corrective tensions g of S."""
+                Fc = np.asarray(contact(w_free - (g @ Cdp[S]) / k, Cpp), dtype=float)
                 return Fc, margin_free + Cdp @ Fc
         self.check_step(dt)     # droppers too stiff for dt: no unique slack state (CatenaryInputError)
-        S, g, F = self._active_set(m0, b1, F, resolve)
+        S, g, F = self._active_set(dt, m0, F, resolve)
         fP = F @ P - g @ B[S]
         X[0], X[1], X[2] = free[0] + b1 * fP, free[1] + d1 * fP, fP
         self.g_slack[:] = 0.0
@@ -888,27 +943,44 @@ class CatenaryModel:
         self.time += dt
         return F
 
-    def _active_set(self, m0, b1, F, resolve):
+    def _dropper_columns(self, dt, S):
+        """K[:, S] with K = k B diag(b1) B^T (n_drop, n_drop): the change of every dropper's
+        tension margin [N] per unit corrective tension [N] of the droppers S over a step dt.
+        Computed as written with ``reference``, else column by column, each kept per dt
+        (a dropper that slackens once slackens again; at most 512 columns a dt)."""
+        B, k, b1 = self.B_drop, self.cat.droppers.stiffness_N_per_m, self._coefficients(dt)[1]
+        if self.reference:
+            return k * (B @ (b1 * B[S]).T)
+        cols = self._columns.setdefault(dt, {})
+        if len(cols) + len(S) > 512 or len(self._columns) > 8:
+            self._columns.clear()
+            cols = self._columns.setdefault(dt, {})
+        for j in S.tolist():
+            if j not in cols:
+                cols[j] = k * (B @ (b1 * B[j]))
+        return np.stack([cols[j] for j in S.tolist()], axis=1)
+
+    def _active_set(self, dt, m0, F, resolve):
         """Droppers at their compression limit at the END of the step and their corrective
         tensions g >= 0 (so that their tension is exactly the limit), by active-set iteration.
-        m0: tension margins above the limit without correction [N]. ``resolve(f_slack)`` (or None)
-        re-solves the contact forces for a slack correction force. Returns (S, g, F)."""
+        m0: tension margins above the limit without correction [N]. ``resolve(S, g)`` (or None)
+        re-solves the contact forces for the corrective tensions g of S. Returns (S, g, F)."""
         S, g = np.zeros(0, dtype=int), np.zeros(0)
-        viol = np.nonzero(m0 < self._tol)[0]
-        if len(viol) == 0:
+        viol = np.nonzero(m0 < self._tol)[0].tolist()
+        if not viol:
             return S, g, F
-        B, k = self.B_drop, self.cat.droppers.stiffness_N_per_m
         for _ in range(60):
-            S = np.union1d(S[g > 0], viol).astype(int)
-            BS = B[S]
-            A = k * ((BS * b1) @ BS.T) - np.eye(len(S))
-            g = np.linalg.solve(A, m0[S])                        # margin_S(g) = -g
+            S = np.array(sorted(set(S[g > 0].tolist()).union(viol)), dtype=int)
+            KS = self._dropper_columns(dt, S)
+            A = KS[S] - np.eye(len(S))
+            g = _solve(A, m0[S])                                 # margin_S(g) = -g
             if resolve is not None:
-                F, m0 = resolve(-(g @ BS))
-                g = np.linalg.solve(A, m0[S])
-            margin = m0 - k * (B @ (b1 * (g @ BS)))
-            viol = np.setdiff1d(np.nonzero(margin < self._tol)[0], S)
-            if len(viol) == 0 and np.all(g > 0):
+                F, m0 = resolve(S, g)
+                g = _solve(A, m0[S])
+            margin = m0 - KS @ g
+            active = set(S.tolist())
+            viol = [j for j in np.nonzero(margin < self._tol)[0].tolist() if j not in active]
+            if not viol and np.all(g > 0):
                 return S, g, F
         raise RuntimeError(f"t = {self.time:.6f} s: dropper active set did not converge")
 
@@ -968,6 +1040,10 @@ class CatenaryModel:
             Q[:len(P)] = P
             self._probe_cache = ((P, arms), Q)
         X, n_p = self._X, len(P)
+        if self.kernel is not None and not self.reference:
+            r, v = np.empty(len(Q)), np.empty(n_p)
+            self.kernel.probe(Q, X[0], X[1], n_p, ws, r, v)
+            return r[:n_p], v, r[n_p:]
         r = np.dot(Q, X[0])     # matrix-vector products: with the rates as a second column
         w = r[:n_p]             # it would be a matrix product, which copies Q first (5x the work)
         w += ws

@@ -1,5 +1,6 @@
 """The fast stepping paths against their references (issue 20): the buffered catenary step (alone
-and in the monolithic run) and its dropper screen (both proofs) against
+and in the monolithic run; by the compiled kernel and by numpy) and its dropper screen (both
+proofs) against
 ``CatenaryModel._step_reference`` and the float64 elongations, the affine pantograph step against
 the Newmark formulas, table blocks read from disk against built ones, the contact solve's first
 pass against the complementarity conditions, and the EN 50318 figures against dc35a39."""
@@ -9,12 +10,24 @@ import pytest
 from cosim.inputs.scenario import load_scenario
 from cosim.run.monolithic import run_monolithic
 from fmu_catenary import CatenaryModel, catenary_from_dict, setup_cache
+from fmu_catenary.kernel import KERNEL
 from fmu_catenary.line import solve_contacts
 from fmu_pantograph import LumpedPantograph, load_pantograph
 
 from conftest import scenario_toml, short_catenary_dict, write_toml
 
 DT = 1e-3
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def kernel(request, monkeypatch):
+    """CatenaryModel's fast path by the compiled kernel (fmu_catenary.kernel; skipped where it
+    is not built: test_the_compiled_kernel_is_built_and_current says whether it must be) or
+    by numpy."""
+    if request.param == "compiled" and KERNEL is None:
+        pytest.skip("fmu_catenary_kernel is not built")
+    monkeypatch.setattr(CatenaryModel, "kernel", KERNEL if request.param == "compiled" else None)
+    return CatenaryModel.kernel
 
 
 def short(n_spans=3):
@@ -45,7 +58,7 @@ def catenary_trace(model, reference, contact, steps=1200):
 
 
 @pytest.mark.parametrize("contact", [False, True], ids=["forces given", "contact solved"])
-def test_buffered_catenary_step_equals_the_reference_step(cache, contact):
+def test_buffered_catenary_step_equals_the_reference_step(cache, kernel, contact):
     """Both paths (forces given, as the FMU; contact solved in the step, as the monolithic run),
     through steps with droppers at their limit: the same numbers to 1e-12 of each series' scale
     (they do the same operations, so in practice bit for bit)."""
@@ -69,7 +82,7 @@ def screen_case(seed):
     return m, np.random.default_rng(seed), m.B_drop, m._e_min
 
 
-def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cache):
+def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cache, kernel):
     """_limit_candidates(eta) names every dropper beyond its limit (e < e_min) and none whose
     margin exceeds twice its bound: the float32 elongations of
     the lowest K modes stay within c_j ||eta_K|| of the float64 ones and the rest within
@@ -100,7 +113,18 @@ def test_the_float32_dropper_screen_never_passes_a_dropper_beyond_its_limit(cach
     assert clear > 50 and near > 50
 
 
-def test_the_screens_bound_against_its_reference_never_passes_a_dropper_beyond_its_limit(cache):
+def kernel_proves_clear(m, eta):
+    """The compiled kernel's first proof (in its forces(), with zero forces) for eta against
+    m's reference: True if it proves every dropper within its law."""
+    Y = np.zeros((4, m.n))
+    Y[0] = eta
+    bound = m.kernel.forces(np.zeros(1), np.zeros((1, m.n)), np.zeros((2, m.n)), Y, m._ref_eta,
+                            m._ref_k, *m._ref_b)
+    assert np.array_equal(Y[0], eta) and not Y[1:].any()     # zero forces: eta unchanged
+    return 0.0 <= bound < m._ref_m
+
+
+def test_the_screens_bound_against_its_reference_never_passes_a_dropper_beyond_its_limit(cache, kernel):
     """The first proof of _limit_candidates (the change since the last screened state without
     candidates, bounded by Cauchy-Schwarz) against the float64 elongations: a reference state is
     screened, its margin m_r is below every dropper's true margin; then states eta_r + d, d
@@ -127,15 +151,17 @@ def test_the_screens_bound_against_its_reference_never_passes_a_dropper_beyond_i
             eta = eta_r + scale * to_limit * d
             m._ref_eta[...] = eta_r
             m._ref_m = m_r
+            clear = kernel is not None and kernel_proves_clear(m, eta)
             maybe = m._limit_candidates(eta)
             beyond = np.flatnonzero(B @ eta < e_min)
             assert np.all(np.isin(beyond, maybe))            # every dropper beyond is a candidate
+            assert not (clear and len(beyond))               # and the kernel's proof holds too
             beyond_total += len(beyond) > 0
             decided += m._ref_m == m_r and len(maybe) == 0   # by the bound alone
     assert decided > 50 and beyond_total > 100
 
 
-def test_monolithic_run_with_the_fast_catenary_step_equals_the_reference_run(tmp_path, cache, monkeypatch):
+def test_monolithic_run_with_the_fast_catenary_step_equals_the_reference_run(tmp_path, cache, kernel, monkeypatch):
     """run_monolithic (its loop writes the samples itself, t and x at once) with the buffered
     catenary step and with ``CatenaryModel.reference``, at a static force high enough that
     droppers reach their limit: the same series to 1e-12 of each one's scale, and t_i = i h,

@@ -128,10 +128,11 @@ _code_digest: list = []
 
 
 def code_digest() -> str:
-    """Hash of the code and built-in data a variant's result depends on: every ``*.py`` and
-    ``data/*.toml`` of ModalCat's packages (the cores, the FMUs' sources and build script,
-    the master, the criteria sets, the built-in catenary and pantograph), and the versions of
-    Python, numpy, scipy, fmpy and pythonfmu."""
+    """Hash of the code and built-in data a variant's result depends on: every ``*.py``,
+    ``*.c`` and ``data/*.toml`` of ModalCat's packages (the cores, the FMUs' sources and build
+    script, the master, the criteria sets, the built-in catenary and pantograph), the compiled
+    kernel of the catenary step in use (its file, or none), and the versions of Python, numpy,
+    scipy, fmpy and pythonfmu."""
     if not _code_digest:
         import importlib.metadata
         import importlib.util
@@ -144,11 +145,13 @@ def code_digest() -> str:
         for package in _CODE_PACKAGES:
             spec = importlib.util.find_spec(package)
             root = Path(list(spec.submodule_search_locations)[0])
-            files = [p for p in root.rglob("*") if p.suffix in (".py", ".toml") and p.is_file()
+            files = [p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".c") and p.is_file()
                      and "__pycache__" not in p.parts]
             for f in sorted(files):
                 data = f.read_bytes()
                 h.update(f"\n{package}/{f.relative_to(root).as_posix()} {len(data)}\n".encode() + data)
+        from fmu_catenary.kernel import KERNEL, STATUS       # the compiled step, if it is used
+        h.update(f"\nkernel {STATUS} {_file_digest(KERNEL.__file__) if KERNEL else '-'}".encode())
         _code_digest.append(h.hexdigest())
     return _code_digest[0]
 

@@ -1,0 +1,29 @@
+"""The compiled kernel of the catenary step: the extension module ``fmu_catenary_kernel``
+that ``pip install .`` builds from kernel.c beside this file (setup.py), or None.
+
+None (the numpy code steps, the same results to ~1e-15) when the module is missing (no C
+compiler at install), of another API, or built from another kernel.c than the one beside this
+file (a changed source not rebuilt: ``pip install .`` again): a stale build is never used.
+Where this package has no kernel.c (a copy without it), the API decides alone."""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+API = 1
+
+
+def _load():
+    try:
+        import fmu_catenary_kernel as mod
+    except ImportError:
+        return None, "not built (no C compiler at install?)"
+    if getattr(mod, "API", None) != API:
+        return None, f"API {getattr(mod, 'API', None)!r}, this code needs {API}"
+    src = Path(__file__).with_name("kernel.c")
+    if src.is_file() and hashlib.sha256(src.read_bytes()).hexdigest() != getattr(mod, "SOURCE_SHA256", ""):
+        return None, f"built from another {src.name} (reinstall: pip install .)"
+    return mod, "compiled"
+
+
+KERNEL, STATUS = _load()
