@@ -1,10 +1,10 @@
 """The compiled kernel of the catenary step: the extension module ``fmu_catenary_kernel``
 that ``pip install .`` builds from kernel.c beside this file (setup.py), or None.
 
-None (the numpy code steps, the same results to ~1e-15) when the module is missing (no C
-compiler at install), of another API, or built from another kernel.c than the one beside this
-file (a changed source not rebuilt: ``pip install .`` again): a stale build is never used.
-Where this package has no kernel.c (a copy without it), the API decides alone."""
+None (the numpy code steps: the same results, within 1e-12 in the tests) when the module is
+missing (no C compiler at install), of another API, or built from another kernel.c than the
+one beside this file (a changed source not rebuilt: ``pip install .`` again): a stale build is
+never used. Where this package has no kernel.c (the FMU's copy of it), the API decides alone."""
 from __future__ import annotations
 
 import hashlib

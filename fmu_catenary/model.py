@@ -593,8 +593,6 @@ class CatenaryModel:
         u = xw / self.grid_dx
         g = min(int(u), self._grid_n - 2)
         t = u - g
-        t2 = t * t
-        t3 = t2 * t
         b = min(g // self._block_rows, self._n_blocks - 1)
         last_b, rows = self._last
         if b != last_b:                        # else: the most recent block already
@@ -610,6 +608,8 @@ class CatenaryModel:
             out = np.empty(self.n + 1)
             self.kernel.hermite(rows, r, t, out)
             return out
+        t2 = t * t
+        t3 = t2 * t
         h = np.array((2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2))
         return np.dot(h, rows[r:r + 4])
 
