@@ -70,6 +70,23 @@ static int take(PyObject *obj, Arr *a, int writable, const char *name)
     return take_as(obj, a, writable, name, "d");
 }
 
+/* a contiguous 1-D buffer (float64, or float32 for fmt "f") */
+static int vec_as(PyObject *obj, Arr *a, int writable, const char *name, const char *fmt)
+{
+    if (take_as(obj, a, writable, name, fmt) < 0)
+        return -1;
+    if (a->view.ndim != 1) {
+        PyErr_Format(PyExc_TypeError, "%s: a 1-D array", name);
+        return -1;
+    }
+    return 0;
+}
+
+static int vec(PyObject *obj, Arr *a, int writable, const char *name)
+{
+    return vec_as(obj, a, writable, name, "d");
+}
+
 static int need(int ok, const char *what)
 {
     if (!ok)
@@ -187,8 +204,8 @@ CLONES static PyObject *contact(PyObject *self, PyObject *const *args, Py_ssize_
     PyObject *res = NULL;
     if (!need(nargs == 6, "contact(P, eta, b1, ws, w, Cpp)"))
         return NULL;
-    if (take(args[0], &a[0], 0, "P") || take(args[1], &a[1], 0, "eta") || take(args[2], &a[2], 0, "b1")
-        || take(args[3], &a[3], 0, "ws") || take(args[4], &a[4], 1, "w") || take(args[5], &a[5], 1, "Cpp"))
+    if (take(args[0], &a[0], 0, "P") || vec(args[1], &a[1], 0, "eta") || vec(args[2], &a[2], 0, "b1")
+        || vec(args[3], &a[3], 0, "ws") || vec(args[4], &a[4], 1, "w") || take(args[5], &a[5], 1, "Cpp"))
         goto done;
     Py_ssize_t np_ = a[0].rows, n = a[0].cols;
     if (!need(a[1].cols == n && a[2].cols == n && a[3].rows * a[3].cols == np_
@@ -250,8 +267,8 @@ CLONES static PyObject *forces(PyObject *self, PyObject *const *args, Py_ssize_t
     double bL = PyFloat_AsDouble(args[6]), bH = PyFloat_AsDouble(args[7]);
     if (PyErr_Occurred())
         return NULL;
-    if (take(args[0], &a[0], 0, "F") || take(args[1], &a[1], 0, "P") || take(args[2], &a[2], 0, "bd")
-        || take(args[3], &a[3], 1, "Y") || take(args[4], &a[4], 0, "ref"))
+    if (vec(args[0], &a[0], 0, "F") || take(args[1], &a[1], 0, "P") || take(args[2], &a[2], 0, "bd")
+        || take(args[3], &a[3], 1, "Y") || vec(args[4], &a[4], 0, "ref"))
         goto done;
     Py_ssize_t n = a[1].cols;
     if (!need(a[2].rows == 2 && a[2].cols == n && a[3].rows >= 3 && a[3].cols == n
@@ -284,8 +301,8 @@ CLONES static PyObject *given(PyObject *self, PyObject *const *args, Py_ssize_t 
     double bL = PyFloat_AsDouble(args[7]), bH = PyFloat_AsDouble(args[8]);
     if (PyErr_Occurred())
         return NULL;
-    if (take(args[0], &a[0], 0, "F") || take(args[1], &a[1], 0, "P") || take(args[2], &a[2], 0, "C")
-        || take(args[3], &a[3], 1, "X") || take(args[4], &a[4], 1, "Y") || take(args[5], &a[5], 0, "ref"))
+    if (vec(args[0], &a[0], 0, "F") || take(args[1], &a[1], 0, "P") || take(args[2], &a[2], 0, "C")
+        || take(args[3], &a[3], 1, "X") || take(args[4], &a[4], 1, "Y") || vec(args[5], &a[5], 0, "ref"))
         goto done;
     Py_ssize_t n = a[1].cols, xs = a[3].stride, cs = a[2].stride;
     if (!need(a[2].rows == 8 && a[2].cols == n && a[3].rows == 4 && a[3].cols == n
@@ -322,8 +339,8 @@ CLONES static PyObject *probe(PyObject *self, PyObject *const *args, Py_ssize_t 
     Py_ssize_t np_ = PyLong_AsSsize_t(args[3]);
     if (np_ == -1 && PyErr_Occurred())
         return NULL;
-    if (take(args[0], &a[0], 0, "Q") || take(args[1], &a[1], 0, "eta") || take(args[2], &a[2], 0, "deta")
-        || take(args[4], &a[3], 0, "ws") || take(args[5], &a[4], 1, "r") || take(args[6], &a[5], 1, "v"))
+    if (take(args[0], &a[0], 0, "Q") || vec(args[1], &a[1], 0, "eta") || vec(args[2], &a[2], 0, "deta")
+        || vec(args[4], &a[3], 0, "ws") || vec(args[5], &a[4], 1, "r") || vec(args[6], &a[5], 1, "v"))
         goto done;
     Py_ssize_t nq = a[0].rows, n = a[0].cols;
     if (a[0].view.ndim == 1)
@@ -392,8 +409,8 @@ CLONES static PyObject *screen(PyObject *self, PyObject *const *args, Py_ssize_t
     PyObject *res = NULL;
     if (!need(nargs == 6, "screen(eta, B32, ct, smin, x32, hit)"))
         return NULL;
-    if (take(args[0], &a[0], 0, "eta") || take_as(args[1], &a[1], 0, "B32", "f") || take(args[2], &a[2], 0, "ct")
-        || take(args[3], &a[3], 0, "smin") || take_as(args[4], &a[4], 1, "x32", "f") || take(args[5], &a[5], 1, "hit"))
+    if (vec(args[0], &a[0], 0, "eta") || take_as(args[1], &a[1], 0, "B32", "f") || take(args[2], &a[2], 0, "ct")
+        || vec(args[3], &a[3], 0, "smin") || vec_as(args[4], &a[4], 1, "x32", "f") || vec(args[5], &a[5], 1, "hit"))
         goto done;
     Py_ssize_t n = a[0].cols, nd = a[1].rows, K = a[4].cols;
     if (a[1].view.ndim == 1)
@@ -443,7 +460,7 @@ CLONES static PyObject *hermite(PyObject *self, PyObject *const *args, Py_ssize_
     double t = PyFloat_AsDouble(args[2]);
     if (PyErr_Occurred())
         return NULL;
-    if (take(args[0], &a[0], 0, "rows") || take(args[3], &a[1], 1, "out"))
+    if (take(args[0], &a[0], 0, "rows") || vec(args[3], &a[1], 1, "out"))
         goto done;
     Py_ssize_t n = a[0].cols;
     if (!need(r >= 0 && r + 4 <= a[0].rows && a[1].cols == n && a[1].rows == 1, "hermite: shapes"))

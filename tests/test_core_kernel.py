@@ -129,6 +129,8 @@ def test_the_kernel_refuses_wrong_arrays_with_an_exception_not_a_crash():
            lambda: k.combine(C3, [1.0, 2.0], Y),
            lambda: k.hermite(np.zeros((3, n)), 0, 0.5, np.empty(n)),    # 4 rows needed
            lambda: k.hermite(np.zeros((9, n)), -1, 0.5, np.empty(n)),
+           lambda: k.hermite(np.zeros((9, n)), 0, 0.5, np.empty((1, n))),  # a vector is 1-D
+           lambda: k.probe(np.zeros((3, n)), X[0], X[1], 1, np.zeros(1), np.empty(6)[::2], np.empty(1)),
            lambda: k.probe(np.zeros((3, n)), X[0], X[1], 4, np.zeros(4), np.empty(3), np.empty(4)),
            lambda: k.forces(np.zeros(2), np.zeros((1, n)), np.zeros((2, n)), Y, X[0], 3, 1.0, 1.0),
            lambda: k.screen(X[0], np.zeros((5, 10), dtype=np.float32), np.zeros((2, 5)), np.zeros(5),
