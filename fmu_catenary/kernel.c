@@ -233,7 +233,7 @@ done:
 static int load(const Arr *F, const Arr *P, double *out)
 {
     Py_ssize_t np_ = P->rows, n = P->cols, fs = F->rows > 1 ? F->stride : 1;
-    if (!need(F->rows * F->cols == np_, "forces: shapes"))
+    if (!need(np_ >= 1 && F->rows * F->cols == np_, "forces: shapes"))
         return -1;
     const double *p0 = P->data;
     double f0 = F->data[0];

@@ -133,6 +133,9 @@ def test_the_kernel_refuses_wrong_arrays_with_an_exception_not_a_crash():
            lambda: k.probe(np.zeros((3, n)), X[0], X[1], 1, np.zeros(1), np.empty(6)[::2], np.empty(1)),
            lambda: k.probe(np.zeros((3, n)), X[0], X[1], 4, np.zeros(4), np.empty(3), np.empty(4)),
            lambda: k.forces(np.zeros(2), np.zeros((1, n)), np.zeros((2, n)), Y, X[0], 3, 1.0, 1.0),
+           lambda: k.forces(np.zeros(0), np.zeros((0, n)), np.zeros((2, n)), Y, X[0], 3, 1.0, 1.0),
+           lambda: k.given(np.zeros(1), np.zeros((1, n)), np.zeros((2, 4, n)), X, Y, X[0], n + 1, 1.0, 1.0),
+           lambda: k.given(np.zeros(1), np.zeros((1, n)), np.zeros((2, 4, n)), X, Y, X[0], "3", 1.0, 1.0),
            lambda: k.screen(X[0], np.zeros((5, 10), dtype=np.float32), np.zeros((2, 5)), np.zeros(5),
                             np.empty(10), np.empty(5))]                 # x32 not float32
     for call in bad:
