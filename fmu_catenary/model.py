@@ -788,9 +788,17 @@ class CatenaryModel:
             F = np.asarray(contact(w_free, Cpp), dtype=float)
             fP = np.dot(F, P, out=Y[2])
             new += np.multiply(bd, fP, out=self._bd_f)
-        maybe = self._limit_candidates(new[0])
-        if len(maybe) and (self.B_drop[maybe] @ new[0] < self._e_min[maybe]).any():
-            e = self.B_drop @ new[0]                          # droppers at their limit
+        return self._end_step(dt, self._limit_candidates(new[0]), F, P, Pb1, Cpp, w_free, contact)
+
+    def _end_step(self, dt, maybe, F, P, Pb1, Cpp, w_free, contact):
+        """The end of a buffered step whose end state, without slack droppers, is in self._Y:
+        the slack step if one of the candidate droppers ``maybe`` is beyond its limit, else Y
+        becomes the state. Returns the contact forces."""
+        X, Y = self._X, self._Y
+        if len(maybe) and (self.B_drop[maybe] @ Y[0] < self._e_min[maybe]).any():
+            e = self.B_drop @ Y[0]                            # droppers at their limit
+            if Pb1 is None and contact is not None:
+                Pb1 = np.multiply(P, self._coefficients(dt)[1])
             return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
         self._X, self._Y = Y, X
         if self._any_slack:
@@ -810,23 +818,14 @@ class CatenaryModel:
             F = np.asarray(F, dtype=float).reshape(len(P))
             bound = k.given(F, P, Cf, X, Y, self._ref_eta, L, *self._ref_b)
         else:                                                 # forces solved with the step
-            k.combine(Cf3, X, Y)                           # end forces excluded
+            k.combine(Cf3, X, Y)                              # end forces excluded
             n_p = len(P)
             w_free, Cpp = np.empty(n_p), np.empty((n_p, n_p))
             k.contact(P, Y[0], b1, ws, w_free, Cpp)
             F = np.asarray(contact(w_free, Cpp), dtype=float)
             bound = k.forces(F, P, bd, Y, self._ref_eta, L, *self._ref_b)
         maybe = self._screen_none if 0.0 <= bound < self._ref_m else self._limit_candidates(Y[0], proven=True)
-        if len(maybe) and (self.B_drop[maybe] @ Y[0] < self._e_min[maybe]).any():
-            e = self.B_drop @ Y[0]                             # droppers at their limit
-            Pb1 = None if contact is None else np.multiply(P, b1)
-            return self._slack_step(dt, e, F, P, Pb1, Cpp, w_free, contact)
-        self._X, self._Y = Y, X
-        if self._any_slack:
-            self.g_slack[:] = 0.0
-            self._any_slack = False
-        self.time += dt
-        return F
+        return self._end_step(dt, maybe, F, P, None, Cpp, w_free, contact)
 
     def _limit_candidates(self, eta, proven=False) -> np.ndarray:
         """Indices of the droppers that may be at their compression limit in state eta (e = B
