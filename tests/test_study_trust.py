@@ -291,12 +291,13 @@ print(" ".join(changed))
 
 def test_the_code_digest_covers_built_in_data_criteria_and_every_package(tmp_path):
     """D4: the built-in catenary and pantograph data, a criteria set, the pantograph and
-    catenary cores, the FMI plumbing, the FMU build script and the master are all in the key."""
+    catenary cores (the compiled kernel's source too), the FMI plumbing, the FMU build script
+    and the master are all in the key."""
     import shutil
     for pkg in ("cosim", "fmu_catenary", "fmu_pantograph", "fmi_slave"):
         shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__"))
     files = ["fmu_catenary/data/en50318_2002.toml", "cosim/assess/data/tsi_ene_ac.toml",
-             "fmu_pantograph/model.py", "fmu_catenary/model.py", "fmi_slave/fmi_support.py",
+             "fmu_pantograph/model.py", "fmu_catenary/model.py", "fmu_catenary/kernel.c", "fmi_slave/fmi_support.py",
              "cosim/fmus/build.py", "cosim/assess/figures.py"]
     files += [str(p.relative_to(ROOT)) for p in (ROOT / "fmu_pantograph" / "data").glob("*.toml")]
     run = subprocess.run([sys.executable, "-c", _DIGESTS, str(tmp_path), *files],
