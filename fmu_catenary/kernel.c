@@ -290,7 +290,8 @@ done:
 
 /* given(F, P, C, X, Y, ref, L, bL, bH) -> bound: the step with the end-of-step forces given:
  * X[3] = sum_k F[k] P[k], Y[0:2] = sum_{j<4} C[:, j] X[j], Y[2] = X[3], then the reference proof
- * of Y[0] as in forces().  C (2, 4, n), X (4, n), Y (>= 3, n) */
+ * of Y[0] as in forces().  C (2, 4, n), X (4, n), Y (>= 3, n).  X[3] is scratch (the next
+ * step's start force is Y[2]): with one contact point it is not written */
 CLONES static PyObject *given(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     Arr a[6] = {{{0}}};
@@ -309,18 +310,24 @@ CLONES static PyObject *given(PyObject *self, PyObject *const *args, Py_ssize_t 
               && a[4].rows >= 3 && a[4].cols == n && a[5].cols == n && L <= n, "given: shapes"))
         goto done;
     double *X = a[3].data, *Y0 = a[4].data, *Y1 = Y0 + a[4].stride, *Y2 = Y1 + a[4].stride;
-    if (load(&a[0], &a[1], X + 3 * xs) < 0)
-        goto done;
-    const double *C = a[2].data;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double y0 = C[i] * X[i], y1 = C[4 * cs + i] * X[i];
-        for (int j = 1; j < 4; j++) {
-            y0 += C[j * cs + i] * X[j * xs + i];
-            y1 += C[(4 + j) * cs + i] * X[j * xs + i];
+    const double *C = a[2].data, *X0 = X, *X1 = X + xs, *X2 = X + 2 * xs;
+    if (a[1].rows == 1 && a[0].cols == 1) {          /* one point: its load formed on the way */
+        const double f = a[0].data[0], *p = a[1].data;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double fp = f * p[i];
+            Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i] + C[3 * cs + i] * fp;
+            Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * fp;
+            Y2[i] = fp;
         }
-        Y0[i] = y0;
-        Y1[i] = y1;
-        Y2[i] = X[3 * xs + i];
+    } else {
+        double *X3 = X + 3 * xs;
+        if (load(&a[0], &a[1], X3) < 0)
+            goto done;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i] + C[3 * cs + i] * X3[i];
+            Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * X3[i];
+            Y2[i] = X3[i];
+        }
     }
     res = PyFloat_FromDouble(L < 0 ? -1.0 : ref_bound(Y0, a[5].data, n, L, bL, bH));
 done:

@@ -70,10 +70,10 @@ def test_each_kernel_function_equals_the_numpy_formula():
         close(bound, 2.0 * np.linalg.norm(d[:L]) + 3.0 * np.linalg.norm(d[L:]))
         assert k.forces(F, P, bd, Y.copy(), ref, -1, 2.0, 3.0) == -1.0    # no proof asked
         X2, Y2 = X.copy(), np.zeros((4, n))
-        bound = k.given(F, P, C4, X2, Y2, ref, L, 1.0, 1.0)
-        close(X2[3], F @ P)
+        k.given(F, P, C4, X2, Y2, ref, L, 1.0, 1.0)
+        X2[3] = F @ P                                      # X[3]: scratch for the end force
         close(Y2[:2], np.einsum("ijn,jn->in", C4, X2))
-        close(Y2[2], X2[3])
+        close(Y2[2], F @ P)
         Q = np.vstack([P, rng.standard_normal((7, n))])
         r, v = np.empty(len(Q)), np.empty(n_p)
         k.probe(Q, X[0], X[1], n_p, ws, r, v)
