@@ -11,6 +11,7 @@ tests/test_foreign_masters.py (master ``c-host``). Skipped without a C compiler.
 """
 from __future__ import annotations
 
+import hashlib
 import subprocess
 import sys
 import zipfile
@@ -163,6 +164,22 @@ def test_fmus_declare_only_this_platform(case):
     assert "resources/modalcat-python-probe.py" in names
 
 
+def test_the_catenary_fmu_carries_the_current_compiled_kernel(case):
+    """resources/ holds the compiled kernel of the catenary step that this Python steps with
+    (so a host whose Python lacks ModalCat gets it too) and resources/fmu_catenary/ the
+    kernel.c it was built from, which fmu_catenary/kernel.py checks it against in the FMU."""
+    from fmu_catenary.kernel import KERNEL
+    if KERNEL is None:
+        pytest.skip("fmu_catenary_kernel is not built")
+    with zipfile.ZipFile(case["fmu"]) as z:
+        so = [n for n in z.namelist() if n.startswith("resources/fmu_catenary_kernel")]
+        assert so == ["resources/" + Path(KERNEL.__file__).name]
+        assert z.read(so[0]) == Path(KERNEL.__file__).read_bytes()
+        src = z.read("resources/fmu_catenary/kernel.c")
+    assert src == (Path(build.__file__).parents[2] / "fmu_catenary" / "kernel.c").read_bytes()
+    assert hashlib.sha256(src).hexdigest() == KERNEL.SOURCE_SHA256
+
+
 def test_build_without_a_c_compiler(tmp_path, monkeypatch, capsys):
     """No C compiler: one line says so, and the FMU is today's (pythonfmu's binary as
     <Model>.so, no loader, no record); the cache key differs from a build with the loader."""
@@ -183,7 +200,8 @@ def test_build_without_a_c_compiler(tmp_path, monkeypatch, capsys):
 
 
 def test_cache_key_covers_loader_and_recorded_python(tmp_path, monkeypatch):
-    """source_hash changes with the loader's source and with the recorded Python."""
+    """source_hash changes with the loader's source, with the recorded Python and with the
+    compiled kernel the catenary FMU carries."""
     base = build.source_hash()
     monkeypatch.setattr(build, "python_record", lambda: "home=/another/python\n")
     assert build.source_hash() != base
@@ -191,4 +209,11 @@ def test_cache_key_covers_loader_and_recorded_python(tmp_path, monkeypatch):
     loader = tmp_path / "loader.c"
     loader.write_text(build.LOADER_C.read_text() + "\n/* changed */\n")
     monkeypatch.setattr(build, "LOADER_C", loader)
+    assert build.source_hash() != base
+    monkeypatch.undo()
+    kernel = tmp_path / "fmu_catenary_kernel.so"             # another compiled kernel, or none
+    kernel.write_bytes(b"another build")
+    monkeypatch.setattr(build, "kernel_binary", lambda: kernel)
+    assert build.source_hash() != base
+    monkeypatch.setattr(build, "kernel_binary", lambda: None)
     assert build.source_hash() != base

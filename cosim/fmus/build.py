@@ -1,8 +1,9 @@
 """Build ModalCatenary.fmu and LumpedPantograph.fmu with pythonfmu's builder, offline.
 
 Each FMU carries the whole core package it wraps (``fmu_catenary`` / ``fmu_pantograph``: the
-``*.py`` files, its slave module ``modalcatenary_slave`` / ``lumpedpantograph_slave`` among them,
-and ``data/*.toml``, never ``__pycache__``), a three-line entry module of the slave module's name
+``*.py`` and ``*.c`` files, its slave module ``modalcatenary_slave`` / ``lumpedpantograph_slave``
+among them, and ``data/*.toml``, never ``__pycache__``; ModalCatenary.fmu also the compiled
+kernel of the catenary step, ``resources/fmu_catenary_kernel*.so``, when it is current), a three-line entry module of the slave module's name
 at the top of ``resources/`` that pythonfmu loads (see ``fmi_support.entry``), plus the
 ``pythonfmu`` package the builder embeds.  The host therefore needs only a Python with numpy and scipy.  All FMUs loaded by
 one process share one interpreter and one ``sys.modules``, so every shipped module name is unique
@@ -36,10 +37,12 @@ from __future__ import annotations
 import atexit
 import functools
 import hashlib
+import importlib
 import importlib.machinery
 import importlib.metadata
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -133,7 +136,7 @@ def _compile_loader(cc: str, out: Path) -> Path:
 def _finish(fmu: Path, name: str, loader: Path | None) -> None:
     """Rewrite the FMU pythonfmu wrote: only this platform's binaries; with a loader, the loader
     as <name>.so, pythonfmu's binary beside it as <name>_pythonfmu.so, and the Python record and
-    the probe in resources/."""
+    the probe in resources/; the catenary's compiled kernel in resources/ (kernel_binary)."""
     keep = f"binaries/{platform_folder()}/"
     tmp = fmu.with_name(fmu.name + ".tmp")
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
@@ -150,6 +153,9 @@ def _finish(fmu: Path, name: str, loader: Path | None) -> None:
         if loader is not None:
             dst.writestr(RECORD_IN_FMU, python_record())
             dst.write(PROBE, PROBE_IN_FMU)
+        kernel = kernel_binary() if FMUS[name][0] == "fmu_catenary" else None
+        if kernel is not None:
+            dst.write(kernel, KERNEL_IN_FMU + kernel.name)
     os.replace(tmp, fmu)
 
 
@@ -172,8 +178,29 @@ def _shipped_files(package: str) -> list[Path]:
     """Files of a core package that go into its FMU (relative paths, sorted)."""
     root = _package_dir(package)
     files = [p for p in root.rglob("*.py") if "__pycache__" not in p.parts]
-    files += list((root / "data").glob("*.toml"))
+    files += list((root / "data").glob("*.toml")) + list(root.glob("*.c"))
     return sorted(p.relative_to(root) for p in files if p.is_file())
+
+
+KERNEL_IN_FMU = "resources/"   # + the file name of the catenary's compiled kernel
+
+
+def kernel_binary() -> Path | None:
+    """The compiled kernel of the catenary step (the extension module fmu_catenary_kernel that
+    `pip install .` built) that ModalCatenary.fmu carries in resources/, so that a host whose
+    Python lacks ModalCat steps with it too: only if it was built from the kernel.c the FMU
+    carries and is of this code's API (fmu_catenary/kernel.py checks the same in the FMU); else
+    None (the FMU steps with numpy, to the same results)."""
+    src = _package_dir("fmu_catenary") / "kernel.c"
+    try:
+        mod = importlib.import_module("fmu_catenary_kernel")
+    except ImportError:
+        return None
+    api = re.search(r"^API = (\d+)$", src.with_name("kernel.py").read_text(), re.M)
+    if (not src.is_file() or api is None or getattr(mod, "API", None) != int(api.group(1))
+            or getattr(mod, "SOURCE_SHA256", None) != hashlib.sha256(src.read_bytes()).hexdigest()):
+        return None
+    return Path(mod.__file__)
 
 
 def _pythonfmu_version() -> str:
@@ -182,7 +209,8 @@ def _pythonfmu_version() -> str:
 
 def source_hash() -> str:
     """Hex digest over everything that determines the FMUs: the shipped files of both packages,
-    the FMI support module they carry, this build script and the pythonfmu version."""
+    the FMI support module they carry, the catenary's compiled kernel (kernel_binary), this
+    build script and the pythonfmu version."""
     h = hashlib.sha256()
     h.update(f"pythonfmu {_pythonfmu_version()}\n".encode())
     h.update(Path(__file__).read_bytes())
@@ -193,6 +221,8 @@ def source_hash() -> str:
         h.update(LOADER_C.read_bytes())
         h.update(PROBE.read_bytes())
         h.update(python_record().encode())
+    kernel = kernel_binary()
+    h.update(b"\nkernel -\n" if kernel is None else b"\nkernel\n" + kernel.read_bytes())
     for name, (package, _slave) in sorted(FMUS.items()):
         root = _package_dir(package)
         for rel in _shipped_files(package):
