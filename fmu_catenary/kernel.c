@@ -3,21 +3,22 @@
  * of several numpy calls.  The same formulas as the numpy code, which stays as the reference
  * (the tests compare the two to 1e-12 relative); only the order of the sums differs.
  *
- * Every array argument is a float64 buffer whose last axis is contiguous (rows may have any
- * stride); the Python side (fmu_catenary/kernel.py) passes only arrays it made, of the shapes
- * named here, so the checks below only guard against a caller's bug (TypeError/ValueError,
- * never a crash).  No numpy headers: the buffer protocol only.
+ * Every array argument is a float64 buffer (float32: the screen's B32 and x32) whose last axis
+ * is contiguous (rows may have any stride; vectors are 1-D); the Python side
+ * (fmu_catenary/model.py) passes only arrays it made, of the shapes named here, so the checks
+ * below only guard against a caller's bug (TypeError/ValueError, never a crash).  No numpy
+ * headers: the buffer protocol only.  Built by setup.py; loaded by fmu_catenary/kernel.py.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 #include <string.h>
 
-#define KERNEL_API 1    /* fmu_catenary/kernel.py refuses a module of another API */
+#define KERNEL_API 1    /* = fmu_catenary/kernel.py's API: it refuses a module of another */
 
 typedef struct {
     Py_buffer view;
-    Py_ssize_t rows, cols, stride;   /* stride of a row, in doubles */
+    Py_ssize_t rows, cols, stride;   /* stride of a row, in elements */
     double *data;
 } Arr;
 
