@@ -35,6 +35,7 @@ _INTRUDER = """
 import asyncio, json, sys
 from distributed import Security
 from distributed.comm import connect
+from cosim.study.cluster import temporary_security
 
 async def attempt(address, security):
     args = security.get_connection_args("client") if security else {}
@@ -49,7 +50,8 @@ def tries(address):
     host_port = address.split("://", 1)[1]
     out = {}
     for name, addr, sec in (("plain", "tcp://" + host_port, None),
-                            ("foreign-tls", "tls://" + host_port, Security.temporary())):
+                            ("foreign-tls", "tls://" + host_port, Security.temporary()),
+                            ("foreign-tls-ec", "tls://" + host_port, temporary_security())):
         try:
             asyncio.run(asyncio.wait_for(attempt(addr, sec), 10))
             out[name] = "admitted"
@@ -63,7 +65,8 @@ print(json.dumps({a: tries(a) for a in sys.argv[1:]}))
 
 def test_the_local_cluster_admits_only_its_own_processes():
     """D2: the scheduler, the workers and the nannies of a study's local cluster refuse another
-    local process, with a plain tcp:// connection and with TLS under a certificate of its own;
+    local process, with a plain tcp:// connection and with TLS under a certificate of its own
+    (RSA as Dask makes them, or EC P-256 as ModalCat's);
     every socket the cluster listens on is bound to 127.0.0.1 (no dashboard on 0.0.0.0)."""
     import psutil
     client, cluster = runner._client(None, n_workers=1)
@@ -86,6 +89,40 @@ def test_the_local_cluster_admits_only_its_own_processes():
     for address, outcome in tried.items():
         assert all(v.startswith("refused") for v in outcome.values()), (address, outcome)
     assert listening and all(a.ip == "127.0.0.1" for a in listening), listening
+
+
+def test_the_local_clusters_certificate_is_a_self_signed_ec_p256_one_and_tls_is_required():
+    """D2: the local cluster's Security (cosim.study.cluster.local_security) requires
+    encryption; every role (client, scheduler, worker) has the same certificate, which is also
+    the only CA: self-signed (issuer = subject = CN dask-internal, its signature verified with
+    its own key), DNS SAN dask-internal, valid now for 365 days, its key EC P-256 (the key in
+    the PEM is the certificate's), signed with ECDSA-SHA-256."""
+    import datetime
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+    from cosim.study import cluster
+    sec = cluster.local_security()
+    assert sec.require_encryption is True
+    pems = {sec.tls_ca_file, sec.tls_client_cert, sec.tls_scheduler_cert, sec.tls_worker_cert}
+    keys = {sec.tls_client_key, sec.tls_scheduler_key, sec.tls_worker_key}
+    assert len(pems) == 1 and len(keys) == 1
+    cert = x509.load_pem_x509_certificate(pems.pop().encode())
+    key = serialization.load_pem_private_key(keys.pop().encode(), password=None)
+    pub = cert.public_key()
+    assert isinstance(pub, ec.EllipticCurvePublicKey) and isinstance(pub.curve, ec.SECP256R1)
+    assert isinstance(key, ec.EllipticCurvePrivateKey)
+    assert key.public_key().public_numbers() == pub.public_numbers()
+    cn = [a.value for a in cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)]
+    assert cert.issuer == cert.subject and cn == ["dask-internal"]
+    san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert san.get_values_for_type(x509.DNSName) == ["dask-internal"]
+    assert isinstance(cert.signature_hash_algorithm, hashes.SHA256)
+    pub.verify(cert.signature, cert.tbs_certificate_bytes, ec.ECDSA(hashes.SHA256()))
+    now = datetime.datetime.now(datetime.timezone.utc)
+    assert cert.not_valid_before_utc <= now < cert.not_valid_after_utc
+    assert cert.not_valid_after_utc - cert.not_valid_before_utc == datetime.timedelta(days=365)
 
 
 # ------------------------------------------------------------------ D3: --scheduler

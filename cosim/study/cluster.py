@@ -1,7 +1,7 @@
 """The Dask side of a study, with safe defaults (docs/trust.md):
 
 - the local cluster accepts only its own processes: TLS with a throw-away certificate
-  (``distributed.Security.temporary()``, made while the study is read) on 127.0.0.1, its HTTP
+  (:func:`temporary_security`: EC P-256, made while the study is read) on 127.0.0.1, its HTTP
   servers (no dashboard) on 127.0.0.1 only;
 - ``--scheduler`` takes ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` (with the TLS files of
   :func:`scheduler_security`); a scheduler you connect to can run code in this process (Dask
@@ -92,18 +92,50 @@ def scheduler_security(address: str, ca_file=None, cert=None, key=None):
 
 
 def prepare_security() -> None:
-    """Start making the local cluster's throw-away certificate in the background (~0.5 s of
-    key generation), so that it is ready when the cluster starts."""
+    """Start making the local cluster's throw-away certificate in the background (mostly the
+    import of ``distributed``, ~0.3 s), so that it is ready when the cluster starts."""
     if not _local_security and not _security_thread:
         t = threading.Thread(target=_make_security, daemon=True, name="modalcat-tls")
         _security_thread.append(t)
         t.start()
 
 
-def _make_security() -> None:
+CERT_NAME = "dask-internal"      # CN and DNS SAN of the local cluster's certificate
+CERT_DAYS = 365                  # its validity [days] (it lives as long as the study)
+
+
+def temporary_security():
+    """A ``distributed.Security`` for every role of a local cluster, like
+    ``Security.temporary()`` (a self-signed certificate, CN and DNS SAN ``dask-internal``,
+    valid 365 days, key and certificate PEM in memory only, TLS required) but with an EC P-256
+    key signed with SHA-256 instead of RSA-2048: ~1 ms to make, not ~0.05-0.3 s, and cheaper
+    handshakes.  ImportError without the ``cryptography`` package."""
+    import datetime
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
     from distributed import Security
+    key = ec.generate_private_key(ec.SECP256R1())
+    key_pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                serialization.NoEncryption()).decode()
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, CERT_NAME)])
+    now = datetime.datetime.now(datetime.timezone.utc)
+    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name)
+            .add_extension(x509.SubjectAlternativeName([x509.DNSName(CERT_NAME)]), critical=False)
+            .public_key(key.public_key()).serial_number(x509.random_serial_number())
+            .not_valid_before(now).not_valid_after(now + datetime.timedelta(days=CERT_DAYS))
+            .sign(key, hashes.SHA256()))
+    cert_pem = cert.public_bytes(serialization.Encoding.PEM).decode()
+    return Security(require_encryption=True, tls_ca_file=cert_pem,
+                    tls_client_key=key_pem, tls_client_cert=cert_pem,
+                    tls_scheduler_key=key_pem, tls_scheduler_cert=cert_pem,
+                    tls_worker_key=key_pem, tls_worker_cert=cert_pem)
+
+
+def _make_security() -> None:
     try:
-        _local_security.append(Security.temporary())
+        _local_security.append(temporary_security())
     except ImportError as exc:            # no `cryptography`: reported by local_security()
         _local_security.append(exc)
 
