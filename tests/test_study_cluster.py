@@ -23,6 +23,23 @@ def test_the_fork_server_starts_before_numpy_and_dask_are_imported():
     assert out == ["[]", "True"]
 
 
+def test_the_workers_are_forked_with_the_garbage_collector_as_usual_and_the_preload_frozen():
+    """The fork server imports without the garbage collector's full collections
+    (worker_preload) and restores its thresholds once everything is imported
+    (worker_preloaded): a process forked from it collects with Python's thresholds (else a
+    worker would hardly ever free old cyclic garbage), and the objects of the preload are in
+    the permanent generation (so its collections skip them); the study's own process keeps
+    its collector as it was."""
+    code = ("import gc, multiprocessing as mp; from cosim.study.cluster import start_fork_server; "
+            "assert start_fork_server(); pool = mp.get_context('forkserver').Pool(1); "
+            "print(pool.apply(gc.isenabled), pool.apply(gc.get_threshold) == gc.get_threshold(), "
+            "pool.apply(gc.get_freeze_count), gc.isenabled(), gc.get_freeze_count()); "
+            "pool.close(); pool.join()")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV,
+                         timeout=120, check=True).stdout.split()
+    assert out[:2] == ["True", "True"] and int(out[2]) > 50_000 and out[3:] == ["True", "0"], out
+
+
 def test_a_local_study_leaves_no_worker_directory_in_tmpdir(tmp_path):
     """Each local worker writes its catenary and scenario files under $TMPDIR/modalcat-worker-*;
     a forked worker ends with os._exit (no atexit), so the plugin it starts with removes them at

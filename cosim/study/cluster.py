@@ -36,8 +36,10 @@ _ADDRESS = re.compile(r"(?:(tcp|tls)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za
 _local_security: list = []          # [Security] made in the background by prepare_security()
 _security_thread: list = []
 # what a variant imports, imported once by the fork server the local workers are forked from
+# (between worker_preload and worker_preloaded: without the collector's full collections)
 WORKER_IMPORTS = ("cosim.study.worker_preload", "distributed", "threadpoolctl", "scipy.signal", "fmpy.fmi2",
-                  "cosim.study.runner", "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic")
+                  "cosim.study.runner", "cosim.run.checks", "cosim.run.cosimulation", "cosim.run.monolithic",
+                  "cosim.study.worker_preloaded")
 
 
 def timeout_s() -> float:
