@@ -40,6 +40,19 @@ def test_the_workers_are_forked_with_the_garbage_collector_as_usual_and_the_prel
     assert out[:2] == ["True", "True"] and int(out[2]) > 50_000 and out[3:] == ["True", "0"], out
 
 
+def test_a_study_called_from_python_leaves_the_callers_garbage_collector_alone(tmp_path):
+    """`modalcat study` freezes its objects for the collector when the process ends (its exit
+    skips the collection over them); cosim.cli.main called from Python code (here: bad input,
+    exit 2) leaves the host's collector as it was."""
+    import gc
+    from cosim.cli import main
+    f = _setup(tmp_path, 'monolithic = true\n[[vary]]\nkey = "simulation.speed_kmh"\n'
+               'values = [220.0]\n')
+    frozen = gc.get_freeze_count()
+    assert main(["study", str(f), "--out", str(tmp_path / "out"), "--workers", "0"]) == 2
+    assert gc.isenabled() and gc.get_freeze_count() == frozen
+
+
 def test_a_local_study_leaves_no_worker_directory_in_tmpdir(tmp_path):
     """Each local worker writes its catenary and scenario files under $TMPDIR/modalcat-worker-*;
     a forked worker ends with os._exit (no atexit), so the plugin it starts with removes them at
