@@ -87,3 +87,16 @@ def test_study_png_keeps_labels_and_legends_inside_and_the_panels_apart(kind):
         assert lower.y1 <= upper.y0, (upper.bounds, lower.bounds)
     if kind == "monte_carlo":                   # the failed criteria, wrapped onto more lines
         assert fig.axes[0].get_title().count("\n") >= 1
+
+
+def test_study_png_has_the_pixels_of_the_figure_saved_at_the_default_compression(tmp_path):
+    """study.png is written at zlib level 3 (as report.png), not PIL's 6: the same pixels as
+    the figure saved with matplotlib's defaults (the reference)."""
+    import matplotlib.image
+    import numpy as np
+    from cosim.output.study_plot import write_study_png
+    study, doc = _case("speed_sweep")
+    write_study_png(tmp_path / "study.png", study, doc)
+    study_figure(study, doc).savefig(tmp_path / "ref.png", format="png")
+    got, ref = (matplotlib.image.imread(tmp_path / n) for n in ("study.png", "ref.png"))
+    assert got.shape == ref.shape == (780, 1000, 4) and np.array_equal(got, ref)

@@ -200,7 +200,9 @@ def study_figure(study, doc, dpi: int = 100) -> Figure:
 
 
 def write_study_png(path, study, doc, dpi: int = 100) -> None:
-    """Write study.png for ``doc`` (the study.json document)."""
+    """Write study.png for ``doc`` (the study.json document); zlib level 3, as report.png
+    (cosim.output.report.write_report_png): the same pixels as PIL's level 6, ~0.01 s sooner
+    (of ~0.18 s), the file ~3 % larger."""
     buf = io.BytesIO()
-    study_figure(study, doc, dpi).savefig(buf, format="png")
+    study_figure(study, doc, dpi).savefig(buf, format="png", pil_kwargs={"compress_level": 3})
     _atomic_write_bytes(path, buf.getvalue())
