@@ -440,10 +440,10 @@ def main(argv=None) -> int:
         print(f"modalcat: interrupted by {signal.Signals(signum).name} after the work was "
               "complete", file=sys.stderr)
         rc = 128 + signum
-    if owns_process and args.func is _study:
-        # the process ends now, its files written and closed, its cluster stopped (the atexit
-        # handlers still run): Python's exit would run the cyclic garbage collector over
-        # every object of Dask, numpy, scipy and matplotlib (~0.2 s); frozen, it skips them
+    if owns_process:
+        # the process ends now, its files written and closed, a study's cluster stopped (the
+        # atexit handlers still run): Python's exit would run the cyclic garbage collector over
+        # every object of numpy, scipy, matplotlib and Dask (~0.2 s); frozen, it skips them
         gc.freeze()
     return rc
 

@@ -41,7 +41,7 @@ def test_the_workers_are_forked_with_the_garbage_collector_as_usual_and_the_prel
 
 
 def test_a_study_called_from_python_leaves_the_callers_garbage_collector_alone(tmp_path):
-    """`modalcat study` freezes its objects for the collector when the process ends (its exit
+    """A `modalcat` command freezes its objects for the collector when the process ends (its exit
     skips the collection over them); cosim.cli.main called from Python code (here: bad input,
     exit 2) leaves the host's collector as it was."""
     import gc
