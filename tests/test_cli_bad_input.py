@@ -495,3 +495,38 @@ def test_droppers_too_stiff_for_the_macro_step_are_one_line(case, path):
     assert not (case / "out").exists() and leftovers(case) == []
     r = modalcat("run", write(case, text(5e-4)), "--out", case / "out", "--no-plot", *path, case=case)
     assert r.returncode == 0, r.stderr
+
+
+def test_an_interrupt_landing_in_a_finaliser_is_remembered_not_printed(monkeypatch):
+    """A SIGINT that lands in a finaliser (a generator's close, a __del__: Python prints
+    "Exception ignored in ..." for what it cannot propagate, seen when the signal came while
+    fmpy parsed a modelDescription) is remembered for the exit status and not printed;
+    any other exception of a finaliser still goes to the hook that was there before."""
+    import gc
+    import sys
+
+    from cosim.process import signals
+
+    class Finaliser:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    seen = []
+    previous = signals.handle_signals()
+    monkeypatch.setattr(signals._unraisable, "previous", lambda u: seen.append(u.exc_value))
+    try:
+        assert sys.unraisablehook is signals._unraisable
+        signals._Signals.received = signal.SIGINT        # as on_signal records it
+        Finaliser(signals.Interrupted(signal.SIGINT))
+        gc.collect()
+        assert seen == [] and signals.received_signal() == signal.SIGINT
+        Finaliser(ValueError("a real error"))
+        gc.collect()
+        assert [str(e) for e in seen] == ["a real error"]
+    finally:
+        signals.handle_signals(armed=False)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

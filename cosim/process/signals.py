@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 
 
 class Interrupted(KeyboardInterrupt):
@@ -33,7 +34,23 @@ def handle_signals(armed: bool = True) -> dict:
             if _Signals.armed:
                 raise Interrupted(signum)
 
+    if sys.unraisablehook is not _unraisable:
+        _unraisable.previous = sys.unraisablehook
+        sys.unraisablehook = _unraisable
     return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _unraisable(unraisable) -> None:
+    """sys.unraisablehook: an Interrupted raised where Python cannot propagate it (the signal
+    landed in a finaliser, e.g. a generator's close: "Exception ignored in ...") is remembered
+    already (received_signal) and ends the run where it is checked, so it is not printed;
+    anything else goes to the hook that was there before."""
+    if isinstance(unraisable.exc_value, Interrupted):
+        return
+    _unraisable.previous(unraisable)
+
+
+_unraisable.previous = sys.unraisablehook
 
 
 def received_signal() -> int | None:
