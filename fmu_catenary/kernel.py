@@ -13,17 +13,23 @@ from pathlib import Path
 API = 1
 
 
+def stale(mod, src: Path) -> str | None:
+    """None if the kernel module ``mod`` is of this API and built from the file ``src`` (not
+    checked where there is no such file), else why it is not."""
+    if getattr(mod, "API", None) != API:
+        return f"API {getattr(mod, 'API', None)!r}, this code needs {API}"
+    if src.is_file() and hashlib.sha256(src.read_bytes()).hexdigest() != getattr(mod, "SOURCE_SHA256", ""):
+        return f"built from another {src.name} (reinstall: pip install .)"
+    return None
+
+
 def _load():
     try:
         import fmu_catenary_kernel as mod
     except ImportError:
         return None, "not built (no C compiler at install?)"
-    if getattr(mod, "API", None) != API:
-        return None, f"API {getattr(mod, 'API', None)!r}, this code needs {API}"
-    src = Path(__file__).with_name("kernel.c")
-    if src.is_file() and hashlib.sha256(src.read_bytes()).hexdigest() != getattr(mod, "SOURCE_SHA256", ""):
-        return None, f"built from another {src.name} (reinstall: pip install .)"
-    return mod, "compiled"
+    why = stale(mod, Path(__file__).with_name("kernel.c"))
+    return (None, why) if why else (mod, "compiled")
 
 
 KERNEL, STATUS = _load()

@@ -53,9 +53,9 @@ import numpy as np
 import scipy.linalg
 
 from . import setup_cache, threads
-from .kernel import KERNEL
 from .contract import DEFAULT_F_CUTOFF_HZ
 from .description import Catenary, CatenaryInputError
+from .kernel import KERNEL
 from .modes import BeamModes
 from .resources import check as check_resources
 
@@ -768,12 +768,13 @@ class CatenaryModel:
             raise ValueError(f"dt = {dt!r} s: must be finite and > 0")
         if self.reference:
             return self._step_reference(dt, x, F, contact)
-        Cf, b1, d1, Cf3, bd = self._coefficients(dt)
+        coef = self._coefficients(dt)
         P, ws = self._at(x)
+        if self.kernel is not None:
+            return self._step_kernel(dt, coef, P, ws, F, contact)
+        Cf, b1, d1, Cf3, bd = coef
         X, Y = self._X, self._Y
         Pb1 = Cpp = w_free = None
-        if self.kernel is not None:
-            return self._step_kernel(dt, P, ws, F, contact)
         if contact is None:                                   # forces given (FMU)
             F = np.asarray(F, dtype=float).reshape(len(P))
             np.dot(F, P, out=X[3])
@@ -807,10 +808,10 @@ class CatenaryModel:
         self.time += dt
         return F
 
-    def _step_kernel(self, dt, P, ws, F, contact):
+    def _step_kernel(self, dt, coef, P, ws, F, contact):
         """``step``'s numpy code in the compiled kernel: its products, and the reference proof
-        of ``_limit_candidates``, each one pass over the modes."""
-        Cf, b1, d1, Cf3, bd = self._coefficients(dt)
+        of ``_limit_candidates``, each one pass over the modes (coef: ``_coefficients(dt)``)."""
+        Cf, b1, d1, Cf3, bd = coef
         X, Y, k = self._X, self._Y, self.kernel
         L = self._ref_k if self._ref_m > 0.0 else -1          # the reference proof, if one holds
         Cpp = w_free = None
@@ -860,7 +861,7 @@ class CatenaryModel:
         if self.kernel is not None:                           # the same screen in C
             m = self.kernel.screen(eta, self._screen_B, self._screen_ct, self._screen_min,
                                    self._screen_x, self._screen_flag)
-            if not m == m:                                    # NaN: float32 could overflow
+            if math.isnan(m):                                 # float32 could overflow
                 self._ref_m = -1.0
                 return self._screen_all
             self._ref_m = m

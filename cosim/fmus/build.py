@@ -42,7 +42,6 @@ import importlib.machinery
 import importlib.metadata
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -189,18 +188,16 @@ def kernel_binary() -> Path | None:
     """The compiled kernel of the catenary step (the extension module fmu_catenary_kernel that
     `pip install .` built) that ModalCatenary.fmu carries in resources/, so that a host whose
     Python lacks ModalCat steps with it too: only if it was built from the kernel.c the FMU
-    carries and is of this code's API (fmu_catenary/kernel.py checks the same in the FMU); else
+    carries and is of this code's API (``fmu_catenary.kernel.stale``, which the FMU's copy
+    checks too); else
     None (the FMU steps with numpy, to the same results)."""
+    from fmu_catenary.kernel import stale
     src = _package_dir("fmu_catenary") / "kernel.c"
     try:
         mod = importlib.import_module("fmu_catenary_kernel")
     except ImportError:
         return None
-    api = re.search(r"^API = (\d+)$", src.with_name("kernel.py").read_text(), re.M)
-    if (not src.is_file() or api is None or getattr(mod, "API", None) != int(api.group(1))
-            or getattr(mod, "SOURCE_SHA256", None) != hashlib.sha256(src.read_bytes()).hexdigest()):
-        return None
-    return Path(mod.__file__)
+    return None if not src.is_file() or stale(mod, src) else Path(mod.__file__)
 
 
 def _pythonfmu_version() -> str:
