@@ -103,3 +103,53 @@ def test_the_submission_order_plans_the_speed_sweep_to_end_within_one_percent_of
         assert _planned_end([costs[v.id] for v in order], slots) <= _planned_end(longest_first, slots)
     one = submission_order(study.variants, 1)                   # one worker: the longest first
     assert [costs[v.id] for v in one] == longest_first
+
+
+def test_the_local_cluster_takes_the_tasks_before_its_workers_start_and_gives_each_its_share():
+    """cosim.study.cluster.local_cluster calls ``submit`` with a connected client while the
+    scheduler has no worker yet (the tasks wait there; each worker takes one as it
+    registers), then returns with its workers started: each single-threaded, with the memory
+    limit LocalCluster(n_workers=2) gives (half of the memory) and the names 0 and 1."""
+    code = r'''
+import json, logging
+from distributed.worker_memory import parse_memory_limit
+from cosim.study import runner
+seen = {}
+def submit(client):
+    seen["workers"] = len(client.scheduler_info()["workers"])
+    seen["future"] = client.submit(sum, [6, 36], key="forty-two")
+client, cluster = runner._client(None, 2, submit=submit)
+try:
+    info = client.scheduler_info()["workers"].values()
+    print(json.dumps({"before": seen["workers"], "result": seen["future"].result(timeout=60),
+                      "nthreads": sorted(w["nthreads"] for w in info),
+                      "names": sorted(str(w["name"]) for w in info),
+                      "limits": sorted(w["memory_limit"] for w in info),
+                      "auto": parse_memory_limit("auto", 1, 2, logger=logging.getLogger())}))
+finally:
+    runner._close(client, cluster, 20)
+'''
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV,
+                         timeout=180)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.splitlines()[-1])
+    assert out["before"] == 0 and out["result"] == 42
+    assert out["nthreads"] == [1, 1] and out["names"] == ["0", "1"]
+    assert out["limits"] == [out["auto"]] * 2
+
+
+def test_a_local_worker_that_cannot_start_ends_the_study_start_at_once():
+    """A worker process that fails to start (here: the forked child cannot find the main
+    script it must re-import, ``<stdin>``) makes the start of the local cluster raise, after
+    the tasks were handed over, instead of leaving the study waiting for a worker; nothing
+    of the cluster is left running."""
+    code = ("import cosim.study.runner as r\n"
+            "try:\n"
+            "    r._client(None, 1, submit=lambda c: c.submit(sum, [1, 2]))\n"
+            "    print('STARTED')\n"
+            "except RuntimeError as exc:\n"
+            "    print('RAISED', exc)\n")
+    run = subprocess.run([sys.executable, "-"], input=code, capture_output=True, text=True,
+                         env=ENV, timeout=120)
+    assert run.returncode == 0 and run.stdout.split("\n")[-2] == "RAISED Nanny failed to start.", \
+        (run.stdout, run.stderr[-2000:])

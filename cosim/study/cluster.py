@@ -246,7 +246,7 @@ def connect_client(address: str, security, timeout: float):
         raise bad(f"cannot connect: {' '.join(str(exc).split())[:300]}") from None
 
 
-def local_cluster(n_workers: int, config: dict, plugin):
+def local_cluster(n_workers: int, config: dict, plugin, submit=None):
     """(client, cluster): a LocalCluster of ``n_workers`` single-threaded worker processes on
     127.0.0.1 over TLS with :func:`local_security`, no dashboard; HTTP servers on loopback.
     The worker processes write to the study's terminal, so they log only CRITICAL records: a
@@ -254,17 +254,35 @@ def local_cluster(n_workers: int, config: dict, plugin):
     traceback (seen in 1 of about 10 interrupted-then-resumed studies); a failed variant is
     reported through its result, not a worker's log.  Each worker starts with ``plugin`` (a
     WorkerPlugin of a module of its own: it is pickled by name), not registered later: a round
-    trip less before the first variant."""
+    trip less before the first variant.  ``submit(client)``, if given, is called once the
+    scheduler runs and the client is connected, before the workers start: what it submits is
+    queued on the scheduler, and each worker takes its first task as it registers (~0.06 s
+    sooner than once all are up and the client connected after).  Returns once the workers
+    have started; a worker that fails to start raises, the cluster closed, as
+    ``LocalCluster(n_workers=...)`` does."""
     import dask
     from distributed import Client, LocalCluster
     sec = local_security()
-    with dask.config.set(config):
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+    with dask.config.set(config):                 # also read when the worker processes start
+        cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
                                host="127.0.0.1", protocol="tls", security=sec,
                                dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
                                scheduler_kwargs={"dashboard": False},
-                               silence_logs=logging.CRITICAL, plugins=(plugin,))
-        client = Client(cluster, security=sec)
+                               silence_logs=logging.CRITICAL, plugins=(plugin,),
+                               memory_limit=1 / n_workers)   # of the memory: what n_workers=
+        client = None                                         # would give each worker
+        try:
+            client = Client(cluster, security=sec)
+            if submit is not None:
+                submit(client)
+            for _ in range(n_workers):            # as cluster.scale(n_workers), but started
+                cluster.worker_spec.update(cluster.new_worker_spec())   # here, where a failure
+            cluster.sync(cluster._correct_state)  # raises, as in LocalCluster(n_workers=...)
+        except BaseException:
+            if client is not None:
+                client.close()
+            cluster.close()
+            raise
     return client, cluster
 
 

@@ -317,16 +317,19 @@ def _worker_cleanup_plugin():
     return Cleanup()
 
 
-def _client(scheduler: str | None, n_workers: int | None = None, security=None):
+def _client(scheduler: str | None, n_workers: int | None = None, security=None, submit=None):
     """(dask client, cluster or None): the given scheduler (cosim.study.cluster.connect_client:
     bounded in time), or a LocalCluster over TLS with one single-threaded worker process per
-    core, forked from the fork server (start_fork_server)."""
+    core, forked from the fork server (start_fork_server).  ``submit(client)``, if given, is
+    called by the local cluster once its client is connected, before its workers start (they
+    take the tasks as they register: cosim.study.cluster.local_cluster)."""
     if scheduler:
         return cluster_mod.connect_client(scheduler, security, cluster_mod.timeout_s()), None
     config = dict(LOCAL_CLUSTER_CONFIG)
     if start_fork_server():
         config["distributed.worker.multiprocessing-method"] = "forkserver"
-    return cluster_mod.local_cluster(n_workers or os.cpu_count() or 1, config, _worker_cleanup_plugin())
+    return cluster_mod.local_cluster(n_workers or os.cpu_count() or 1, config,
+                                     _worker_cleanup_plugin(), submit)
 
 
 def _close(client, cluster, timeout: float) -> None:
@@ -397,20 +400,25 @@ def _run_locked(study, scheduler, security, n_workers, client, progress, plot) -
         if todo:
             timeout = cluster_mod.timeout_s()
             own, mine = client is None, (None, None)
+            watch = timeout / 2 if scheduler else None     # an external scheduler is probed
+            finished = queue.SimpleQueue()
+            order = submission_order(todo, (n_workers or os.cpu_count() or 1)
+                                     if own and not scheduler else 0)
+            futures = []
+
+            def submit(c):
+                futures.extend(c.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
+                                        priority=len(order) - k) for k, v in enumerate(order))
+                for fut in futures:
+                    fut.add_done_callback(finished.put)
             try:
                 if own:
                     if plot and not scheduler:     # while the local cluster waits ~1 s for
                         importing = _import_plotting()     # the imports of its fork server
-                    client, cluster = _client(scheduler, n_workers, security)
+                    client, cluster = _client(scheduler, n_workers, security, submit)
                     mine = (client, cluster)
-                watch = timeout / 2 if scheduler else None     # an external scheduler is probed
-                finished = queue.SimpleQueue()
-                order = submission_order(todo, (n_workers or os.cpu_count() or 1)
-                                         if own and not scheduler else 0)
-                futures = [client.submit(run_variant, v.spec(), key=f"modalcat-{v.id}", pure=False,
-                                         priority=len(order) - k) for k, v in enumerate(order)]
-                for fut in futures:
-                    fut.add_done_callback(finished.put)
+                if not futures:                    # not handed to a local cluster's start
+                    submit(client)
                 for n in range(1, len(futures) + 1):
                     while True:
                         try:
