@@ -269,19 +269,27 @@ def local_cluster(n_workers: int, config: dict, plugin, submit=None):
                                dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
                                scheduler_kwargs={"dashboard": False},
                                silence_logs=logging.CRITICAL, plugins=(plugin,),
-                               memory_limit=1 / n_workers)   # of the memory: what n_workers=
-        client = None                                         # would give each worker
+                               memory_limit=1 / n_workers)   # as n_workers=N gives each
+        client = None
         try:
             client = Client(cluster, security=sec)
             if submit is not None:
                 submit(client)
-            for _ in range(n_workers):            # as cluster.scale(n_workers), but started
-                cluster.worker_spec.update(cluster.new_worker_spec())   # here, where a failure
-            cluster.sync(cluster._correct_state)  # raises, as in LocalCluster(n_workers=...)
-        except BaseException:
-            if client is not None:
-                client.close()
-            cluster.close()
+            # the workers: as cluster.scale(n_workers), but started here, where a failure
+            # raises (as in LocalCluster(n_workers=...)), not in a callback that only logs it
+            for _ in range(n_workers):
+                cluster.worker_spec.update(cluster.new_worker_spec())
+            cluster.sync(cluster._correct_state)
+        except BaseException as exc:
+            # a failure closes the cluster, as LocalCluster(n_workers=...) does; an interrupt
+            # (Ctrl-C, SIGTERM) closes the client, so that its tasks end now, not at the exit
+            bound = min(timeout_s(), 5.0)
+            try:
+                if client is not None:
+                    client.close(timeout=bound)
+            finally:
+                if isinstance(exc, Exception):
+                    cluster.close(timeout=bound)
             raise
     return client, cluster
 
