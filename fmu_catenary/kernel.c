@@ -14,7 +14,7 @@
 #include <math.h>
 #include <string.h>
 
-#define KERNEL_API 1    /* = fmu_catenary/kernel.py's API: it refuses a module of another */
+#define KERNEL_API 2    /* = fmu_catenary/kernel.py's API: it refuses a module of another */
 
 typedef struct {
     Py_buffer view;
@@ -369,6 +369,67 @@ done:
     return res;
 }
 
+/* given1(rows, r, t, f, C, X, Y, ref, L, bL, bH, m, A, ext, out) -> bound: the co-simulation
+ * step of one contact point in one call: ext = the Hermite row of rows at (r, t) as hermite()
+ * (ext[:n] the shapes P at x, ext[n] the static height there), then given() with F = [f] and
+ * P = ext[:n]; when that bound proves every dropper within its law (L >= 0 and 0 <= bound < m)
+ * also probe() of the new state: out = [P . Y[0] + ext[n], P . Y[1], max_j A[j] . Y[0] (0.0
+ * without rows)], the contact height, its rate and the largest uplift at the arms; else out is
+ * not written.  rows (>= r + 4, n + 1), C (2, 4, n), X (4, n), Y (>= 3, n), ref (n), A (na, n)
+ * (na >= 0), ext (n + 1), out (3) */
+CLONES static PyObject *given1(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Arr a[8] = {{{0}}};
+    PyObject *res = NULL;
+    if (!need(nargs == 15, "given1(rows, r, t, f, C, X, Y, ref, L, bL, bH, m, A, ext, out)"))
+        return NULL;
+    Py_ssize_t r = PyLong_AsSsize_t(args[1]), L = PyLong_AsSsize_t(args[8]);
+    double t = PyFloat_AsDouble(args[2]), f = PyFloat_AsDouble(args[3]);
+    double bL = PyFloat_AsDouble(args[9]), bH = PyFloat_AsDouble(args[10]), m = PyFloat_AsDouble(args[11]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (take(args[0], &a[0], 0, "rows") || take(args[4], &a[1], 0, "C") || take(args[5], &a[2], 1, "X")
+        || take(args[6], &a[3], 1, "Y") || vec(args[7], &a[4], 0, "ref") || take(args[12], &a[5], 0, "A")
+        || vec(args[13], &a[6], 1, "ext") || vec(args[14], &a[7], 1, "out"))
+        goto done;
+    Py_ssize_t n = a[2].cols, s = a[0].stride, cs = a[1].stride, xs = a[2].stride;
+    Py_ssize_t na = a[5].view.ndim == 1 ? 1 : a[5].rows;
+    if (!need(r >= 0 && r + 4 <= a[0].rows && a[0].cols == n + 1 && a[1].rows == 8 && a[1].cols == n
+              && a[2].rows == 4 && a[3].rows >= 3 && a[3].cols == n && a[4].cols == n && L <= n
+              && (na == 0 || a[5].cols == n) && a[6].cols == n + 1 && a[7].cols == 3, "given1: shapes"))
+        goto done;
+    double t2 = t * t, t3 = t2 * t;
+    double h0 = 2 * t3 - 3 * t2 + 1, h1 = t3 - 2 * t2 + t, h2 = -2 * t3 + 3 * t2, h3 = t3 - t2;
+    const double *q = a[0].data + r * s;
+    double *p = a[6].data;
+    for (Py_ssize_t j = 0; j <= n; j++)
+        p[j] = h0 * q[j] + h1 * q[s + j] + h2 * q[2 * s + j] + h3 * q[3 * s + j];
+    const double *C = a[1].data, *X0 = a[2].data, *X1 = X0 + xs, *X2 = X1 + xs;
+    double *Y0 = a[3].data, *Y1 = Y0 + a[3].stride, *Y2 = Y1 + a[3].stride;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double fp = f * p[i];
+        Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i] + C[3 * cs + i] * fp;
+        Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * fp;
+        Y2[i] = fp;
+    }
+    double bound = L < 0 ? -1.0 : ref_bound(Y0, a[4].data, n, L, bL, bH);
+    if (L >= 0 && 0.0 <= bound && bound < m) {
+        double up = 0.0;
+        for (Py_ssize_t j = 0; j < na; j++) {
+            double u = dot(a[5].data + j * a[5].stride, Y0, n);
+            if (j == 0 || u > up)
+                up = u;
+        }
+        a[7].data[0] = dot(p, Y0, n) + p[n];
+        a[7].data[1] = dot(p, Y1, n);
+        a[7].data[2] = up;
+    }
+    res = PyFloat_FromDouble(bound);
+done:
+    release(a, 8);
+    return res;
+}
+
 static inline float hsum8(v8f a, v8f b)
 {
     v8f s = a + b;
@@ -492,6 +553,7 @@ static PyMethodDef methods[] = {
     {"forces", (PyCFunction)(void (*)(void))forces, METH_FASTCALL, "end-of-step forces into Y; reference bound"},
     {"given", (PyCFunction)(void (*)(void))given, METH_FASTCALL, "the step with forces given; reference bound"},
     {"probe", (PyCFunction)(void (*)(void))probe, METH_FASTCALL, "contact heights, rates and uplifts"},
+    {"given1", (PyCFunction)(void (*)(void))given1, METH_FASTCALL, "one contact point: shapes, step, probe"},
     {"screen", (PyCFunction)(void (*)(void))screen, METH_FASTCALL, "the float32 dropper screen"},
     {"hermite", (PyCFunction)(void (*)(void))hermite, METH_FASTCALL, "cubic Hermite row of the tables"},
     {NULL, NULL, 0, NULL}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-API = 1
+API = 2
 
 
 def stale(mod, src: Path) -> str | None:

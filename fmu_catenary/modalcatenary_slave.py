@@ -53,6 +53,8 @@ class ModalCatenary(SlaveSupport):
         self._arms = None
         self._model = None
         self._line = False          # the model is a LineModel (several tension sections)
+        self._one = False           # one contact point, forces given (FAST_PATHS): step_probe
+        self._probed = None         # (w_1, v_1, uplift_max) of the step just taken, or None
         self._built_with = None
         self._time = 0.0
         # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
@@ -81,8 +83,9 @@ class ModalCatenary(SlaveSupport):
         set during initialisation: a master's exchange there (one pass in libcosim and ecospy)
         has not converged, the law is its fixed point. The inputs not used take those values."""
         self._build()
-        self._arms, self._y_hist = None, None
+        self._arms, self._y_hist, self._probed = None, None, None
         n = self.n_pantographs
+        self._one = n == 1 and not self._line and not self.contact_on_catenary and self.FAST_PATHS
         for k in range(1, n + 1):
             if not self._was_set(f"x_{k}"):
                 setattr(self, f"x_{k}", float(getattr(self, f"x0_{k}")))
@@ -205,11 +208,21 @@ class ModalCatenary(SlaveSupport):
         count: self._out_names); one contact point on one section (FAST_PATHS) by plain
         attribute stores, the same values without the lists."""
         model = self._model
-        if self._arms is None:
-            x = model.support_x
-            self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
-        w, v, uplift = model.probe(self._xF[0], self._arms)
+        arms = self._uplift_arms()
         restart = self._F_prev is None or self._mode == INITIALIZATION
+        probed, self._probed = self._probed, None
+        if probed is not None:       # by the step (_advance): one contact point, forces given
+            f = self._xF[1][0]
+            prev = f if restart else self._F_prev[0]
+            self._F_prev = [f]
+            self.w_1, self.v_1, self.uplift_max = probed
+            self.F_contact_1 = self.F_contact_1_wire1 = f
+            self.F_contact_1_wire2 = 0.0
+            self.F_contact_1_next = 2.0 * f - prev
+            self.n_slack = slack = model.n_slack
+            self.n_slack_real = float(slack)
+            return
+        w, v, uplift = model.probe(self._xF[0], arms)
         if len(w) == 1 and not self._line and self.FAST_PATHS:
             f = self._xF[1][0]
             prev = f if restart else self._F_prev[0]
@@ -234,6 +247,13 @@ class ModalCatenary(SlaveSupport):
         self.n_slack = slack = model.n_slack
         self.n_slack_real = float(slack)
 
+    def _uplift_arms(self) -> np.ndarray:
+        """Indices of the registration arms in [uplift_start_m, uplift_end_m] (kept)."""
+        if self._arms is None:
+            x = self._model.support_x
+            self._arms = np.nonzero((x >= self.uplift_start_m) & (x <= self.uplift_end_m))[0]
+        return self._arms
+
     def _advance(self, dt: float) -> None:
         if self.contact_on_catenary:
             n, hist = len(self._y), self._y_hist
@@ -246,6 +266,9 @@ class ModalCatenary(SlaveSupport):
             self._y_hist = (list(self._y), dt)
             self._model.step(dt, self._xF[0], contact=PenaltyHeads(
                 heads, [0.0] * n, [float(self.contact_stiffness)] * n))
+        elif self._one:              # one contact point, forces given: probed with the step
+            (x,), (f,) = self._xF
+            self._probed = self._model.step_probe(dt, x, f, self._uplift_arms())
         else:
             self._model.step(dt, *self._xF)
 

@@ -471,6 +471,8 @@ class _Setup:
         self.shape_coef[:, n] = self.q_static_c
 
 
+_NO_SHAPES = (None, None, None)     # CatenaryModel._at's cache, empty
+
 class CatenaryModel:
     """The catenary of ``cat`` with modes up to ``f_cutoff_hz``, serving ``n_pantographs`` (1-4).
 
@@ -586,6 +588,20 @@ class CatenaryModel:
     def _shape_ext(self, x) -> np.ndarray:
         """(n + 1,): contact-wire height per eigen-coordinate at x, then the static height
         (cubic Hermite on the table rows around x)."""
+        rows, r, t = self._rows_at(x)
+        if self.kernel is not None and not self.reference:
+            out = np.empty(self.n + 1)
+            self.kernel.hermite(rows, r, t, out)
+            return out
+        t2 = t * t
+        t3 = t2 * t
+        h = np.array((2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2))
+        return np.dot(h, rows[r:r + 4])
+
+    def _rows_at(self, x):
+        """(rows, r, t): the table rows around x [m] (rows[r:r + 4]: value and slope*dx at the
+        grid points g and g + 1, a view of the shape-table block) and x's place t in [0, 1]
+        between them; ValueError outside the contact wire."""
         xw = float(x) + self.offset
         if not (0.0 <= xw <= self.contact.l):              # also NaN and inf
             raise ValueError(f"x = {float(x)!r} m: outside the contact wire "
@@ -603,15 +619,7 @@ class CatenaryModel:
                 self._blocks.move_to_end(b)
             rows = blk.reshape(-1, self.n + 1)  # a view: row 2 r + k = blk[r, k]
             self._last = (b, rows)
-        r = 2 * (g - b * self._block_rows)
-        if self.kernel is not None and not self.reference:
-            out = np.empty(self.n + 1)
-            self.kernel.hermite(rows, r, t, out)
-            return out
-        t2 = t * t
-        t3 = t2 * t
-        h = np.array((2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2))
-        return np.dot(h, rows[r:r + 4])
+        return rows, 2 * (g - b * self._block_rows), t
 
     def shape_at(self, x) -> np.ndarray:
         """Contact-wire height per eigenmode coordinate at section position x: (n,)."""
@@ -634,8 +642,10 @@ class CatenaryModel:
         self._tol = -1e-9 * (1.0 + np.abs(self.T0))
         k = self.cat.droppers.stiffness_N_per_m
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
-        self._at_cache = (None, None, None)
+        self._at_cache = _NO_SHAPES
         self._probe_cache = (None, None)
+        self._given1_arms = (None, None)          # (arms, their B_arm rows) of step_probe
+        self._given1_out = np.empty(3)
         self._any_slack = False
 
     def _init_screen(self):
@@ -827,6 +837,40 @@ class CatenaryModel:
             bound = k.forces(F, P, bd, Y, self._ref_eta, L, *self._ref_b)
         maybe = self._screen_none if 0.0 <= bound < self._ref_m else self._limit_candidates(Y[0], proven=True)
         return self._end_step(dt, maybe, F, P, None, Cpp, w_free, contact)
+
+    def step_probe(self, dt, x, f, arms):
+        """``step(dt, (x,), (f,))`` then ``probe((x,), arms)``: one contact point at x [m], its
+        end-of-step force f [N] given (a co-simulation step); returns (w [m], v [m/s], the
+        largest uplift at the arms [m], 0.0 without arms). With the kernel, one call does the
+        shapes at x, the step and the probe when the step's first proof shows that no dropper
+        reaches its limit (most steps); otherwise, and without the kernel, the two calls."""
+        dt = float(dt)
+        k = self.kernel
+        if k is None or self.reference or not (math.isfinite(dt) and dt > 0):
+            xs = (x,)
+            self.step(dt, xs, (f,))
+            w, v, up = self.probe(xs, arms)
+            return float(w[0]), float(v[0]), float(up.max()) if len(up) else 0.0
+        Cf = self._coefficients(dt)[0]
+        rows, r, t = self._rows_at(x)
+        key, A = self._given1_arms
+        if key is not arms:
+            A = np.ascontiguousarray(self.B_arm[np.asarray(arms, dtype=int)])
+            self._given1_arms = (arms, A)
+        n, X, Y, out = self.n, self._X, self._Y, self._given1_out
+        ext = np.empty(n + 1)
+        m = self._ref_m
+        bound = k.given1(rows, r, t, f, Cf, X, Y, self._ref_eta, self._ref_k if m > 0.0 else -1,
+                         *self._ref_b, m, A, ext, out)
+        if 0.0 <= bound < m:                                # proven: out holds the probe
+            self._at_cache = _NO_SHAPES                     # (ext: not kept, the next x differs)
+            self._end_step(dt, self._screen_none, None, None, None, None, None, None)
+            return out[0], out[1], out[2]
+        xs, P, F = (float(x),), ext[None, :n], np.array([float(f)])
+        self._at_cache = (xs, P, ext[n:])
+        self._end_step(dt, self._limit_candidates(Y[0], proven=True), F, P, None, None, None, None)
+        w, v, up = self.probe(xs, arms)
+        return float(w[0]), float(v[0]), float(up.max()) if len(up) else 0.0
 
     def _limit_candidates(self, eta, proven=False) -> np.ndarray:
         """Indices of the droppers that may be at their compression limit in state eta (e = B

@@ -70,6 +70,42 @@ def test_buffered_catenary_step_equals_the_reference_step(cache, kernel, contact
     assert np.all(np.abs(fast - ref) <= 1e-12 * scale)
 
 
+
+def test_step_and_probe_in_one_call_equal_the_reference_step_then_probe(cache, kernel):
+    """CatenaryModel.step_probe (the co-simulation slave's step of one contact point: with the
+    kernel, the shapes at x, the step and the probe in one call whenever the first proof holds)
+    against the reference step followed by probe, through steps with droppers at their limit:
+    the contact height, its rate, the largest uplift at the arms and the state to 1e-12 of each
+    series' scale. No arms: the uplift is 0."""
+    cat = short()
+    fast, ref = CatenaryModel(cat), CatenaryModel(cat)
+    ref.reference = True
+    arms = np.arange(1, len(fast.support_x) - 1)
+    for m in (fast, ref):
+        m.set_static_contact([5.0], [120.0])
+    rows, proven = [], 0
+    for k in range(1200):
+        x = 5.0 + 70.0 * (k + 1) * DT
+        f = 120.0 + 280.0 * max(0.0, np.sin(0.01 * k)) ** 4
+        before = fast._ref_m
+        got = fast.step_probe(DT, x, f, arms)
+        proven += before > 0.0 and fast._at_cache[0] is None    # the one-call path was taken
+        ref.step(DT, (x,), [f])
+        w, v, up = ref.probe((x,), arms)
+        rows.append((got, (float(w[0]), float(v[0]), float(up.max())), fast.eta, ref.eta,
+                     fast.n_slack, ref.n_slack))
+    got, want = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    assert np.all(np.abs(got - want) <= 1e-12 * np.abs(want).max(axis=0))
+    eta, eta_ref = np.array([r[2] for r in rows]), np.array([r[3] for r in rows])
+    assert np.all(np.abs(eta - eta_ref) <= 1e-12 * np.abs(eta_ref).max(axis=0))
+    slack = [r[4] for r in rows]
+    assert slack == [r[5] for r in rows] and max(slack) > 0      # slack steps were taken
+    assert (proven > 600) is (kernel is not None)                # most steps in one call
+    w, v, up = fast.step_probe(DT, 90.0, 100.0, arms[:0])
+    assert up == 0.0 and np.isfinite(w) and np.isfinite(v)
+    with pytest.raises(ValueError, match="outside the contact wire"):
+        fast.step_probe(DT, 1e4, 100.0, arms)
+
 def moving_load_state(rng, n, top):
     """A random modal state of amplitude up to ``top``, decaying as 1/omega^2 along the modes
     (as under a moving load)."""
