@@ -369,28 +369,27 @@ done:
     return res;
 }
 
-/* given1(rows, r, t, f, C, X, Y, ref, L, bL, bH, m, A, ext, out) -> bound: the co-simulation
+/* given1(rows, r, t, f, C, X, Y, ref, L, bL, bH, A, ext, out) -> bound: the co-simulation
  * step of one contact point in one call: ext = the Hermite row of rows at (r, t) as hermite()
  * (ext[:n] the shapes P at x, ext[n] the static height there), then given() with F = [f] and
- * P = ext[:n]; when that bound proves every dropper within its law (L >= 0 and 0 <= bound < m)
- * also probe() of the new state: out = [P . Y[0] + ext[n], P . Y[1], max_j A[j] . Y[0] (0.0
- * without rows)], the contact height, its rate and the largest uplift at the arms; else out is
- * not written.  rows (>= r + 4, n + 1), C (2, 4, n), X (4, n), Y (>= 3, n), ref (n), A (na, n)
- * (na >= 0), ext (n + 1), out (3) */
+ * P = ext[:n], then probe() of the new state: out = [P . Y[0] + ext[n], P . Y[1], max_j A[j] .
+ * Y[0] (0.0 without rows)], the contact height, its rate and the largest uplift at the arms
+ * (valid unless a slack step follows).  rows (>= r + 4, n + 1), C (2, 4, n), X (4, n), Y (>= 3,
+ * n), ref (n), A (na, n) (na >= 0), ext (n + 1), out (3) */
 CLONES static PyObject *given1(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     Arr a[8] = {{{0}}};
     PyObject *res = NULL;
-    if (!need(nargs == 15, "given1(rows, r, t, f, C, X, Y, ref, L, bL, bH, m, A, ext, out)"))
+    if (!need(nargs == 14, "given1(rows, r, t, f, C, X, Y, ref, L, bL, bH, A, ext, out)"))
         return NULL;
     Py_ssize_t r = PyLong_AsSsize_t(args[1]), L = PyLong_AsSsize_t(args[8]);
     double t = PyFloat_AsDouble(args[2]), f = PyFloat_AsDouble(args[3]);
-    double bL = PyFloat_AsDouble(args[9]), bH = PyFloat_AsDouble(args[10]), m = PyFloat_AsDouble(args[11]);
+    double bL = PyFloat_AsDouble(args[9]), bH = PyFloat_AsDouble(args[10]);
     if (PyErr_Occurred())
         return NULL;
     if (take(args[0], &a[0], 0, "rows") || take(args[4], &a[1], 0, "C") || take(args[5], &a[2], 1, "X")
-        || take(args[6], &a[3], 1, "Y") || vec(args[7], &a[4], 0, "ref") || take(args[12], &a[5], 0, "A")
-        || vec(args[13], &a[6], 1, "ext") || vec(args[14], &a[7], 1, "out"))
+        || take(args[6], &a[3], 1, "Y") || vec(args[7], &a[4], 0, "ref") || take(args[11], &a[5], 0, "A")
+        || vec(args[12], &a[6], 1, "ext") || vec(args[13], &a[7], 1, "out"))
         goto done;
     Py_ssize_t n = a[2].cols, s = a[0].stride, cs = a[1].stride, xs = a[2].stride;
     Py_ssize_t na = a[5].view.ndim == 1 ? 1 : a[5].rows;
@@ -412,19 +411,16 @@ CLONES static PyObject *given1(PyObject *self, PyObject *const *args, Py_ssize_t
         Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * fp;
         Y2[i] = fp;
     }
-    double bound = L < 0 ? -1.0 : ref_bound(Y0, a[4].data, n, L, bL, bH);
-    if (L >= 0 && 0.0 <= bound && bound < m) {
-        double up = 0.0;
-        for (Py_ssize_t j = 0; j < na; j++) {
-            double u = dot(a[5].data + j * a[5].stride, Y0, n);
-            if (j == 0 || u > up)
-                up = u;
-        }
-        a[7].data[0] = dot(p, Y0, n) + p[n];
-        a[7].data[1] = dot(p, Y1, n);
-        a[7].data[2] = up;
+    double up = 0.0;
+    for (Py_ssize_t j = 0; j < na; j++) {
+        double u = dot(a[5].data + j * a[5].stride, Y0, n);
+        if (j == 0 || u > up)
+            up = u;
     }
-    res = PyFloat_FromDouble(bound);
+    a[7].data[0] = dot(p, Y0, n) + p[n];
+    a[7].data[1] = dot(p, Y1, n);
+    a[7].data[2] = up;
+    res = PyFloat_FromDouble(L < 0 ? -1.0 : ref_bound(Y0, a[4].data, n, L, bL, bH));
 done:
     release(a, 8);
     return res;

@@ -842,15 +842,16 @@ class CatenaryModel:
         """``step(dt, (x,), (f,))`` then ``probe((x,), arms)``: one contact point at x [m], its
         end-of-step force f [N] given (a co-simulation step); returns (w [m], v [m/s], the
         largest uplift at the arms [m], 0.0 without arms). With the kernel, one call does the
-        shapes at x, the step and the probe when the step's first proof shows that no dropper
-        reaches its limit (most steps); otherwise, and without the kernel, the two calls."""
+        shapes at x, the step and the probe of the new state, which stands unless a dropper
+        reaches its limit (the screen then has candidates; a slack step may follow, and the
+        probe is taken again); without the kernel, the two calls."""
         dt = float(dt)
         k = self.kernel
         if k is None or self.reference or not (math.isfinite(dt) and dt > 0):
             xs = (x,)
             self.step(dt, xs, (f,))
             w, v, up = self.probe(xs, arms)
-            return float(w[0]), float(v[0]), float(up.max()) if len(up) else 0.0
+            return float(w[0]), float(v[0]), max(up.tolist(), default=0.0)
         Cf = self._coefficients(dt)[0]
         rows, r, t = self._rows_at(x)
         key, A = self._given1_arms
@@ -861,16 +862,16 @@ class CatenaryModel:
         ext = np.empty(n + 1)
         m = self._ref_m
         bound = k.given1(rows, r, t, f, Cf, X, Y, self._ref_eta, self._ref_k if m > 0.0 else -1,
-                         *self._ref_b, m, A, ext, out)
-        if 0.0 <= bound < m:                                # proven: out holds the probe
-            self._at_cache = _NO_SHAPES                     # (ext: not kept, the next x differs)
-            self._end_step(dt, self._screen_none, None, None, None, None, None, None)
-            return out[0], out[1], out[2]
+                         *self._ref_b, A, ext, out)
+        if 0.0 <= bound < m or not len(maybe := self._limit_candidates(Y[0], proven=True)):
+            self._at_cache = _NO_SHAPES                     # every dropper within its law: the
+            self._end_step(dt, self._screen_none, None, None, None, None, None, None)  # probe
+            return out[0], out[1], out[2]                                             # stands
         xs, P, F = (float(x),), ext[None, :n], np.array([float(f)])
         self._at_cache = (xs, P, ext[n:])
-        self._end_step(dt, self._limit_candidates(Y[0], proven=True), F, P, None, None, None, None)
+        self._end_step(dt, maybe, F, P, None, None, None, None)
         w, v, up = self.probe(xs, arms)
-        return float(w[0]), float(v[0]), float(up.max()) if len(up) else 0.0
+        return float(w[0]), float(v[0]), max(up.tolist(), default=0.0)
 
     def _limit_candidates(self, eta, proven=False) -> np.ndarray:
         """Indices of the droppers that may be at their compression limit in state eta (e = B

@@ -90,7 +90,7 @@ def test_each_kernel_function_equals_the_numpy_formula():
             A = rng.standard_normal((5, n))
             ext, out3 = np.empty(n + 1), np.full(3, np.nan)
             X3, Y3 = X.copy(), np.zeros((4, n))
-            bound = k.given1(rows, 3, t, float(F[0]), C4, X3, Y3, ref, L, 2.0, 3.0, 1e300, A, ext, out3)
+            bound = k.given1(rows, 3, t, float(F[0]), C4, X3, Y3, ref, L, 2.0, 3.0, A, ext, out3)
             close(ext, h @ rows[3:7])
             p1 = ext[:n]
             X3[3] = F[0] * p1
@@ -99,15 +99,10 @@ def test_each_kernel_function_equals_the_numpy_formula():
             d = Y3[0] - ref
             close(bound, 2.0 * np.linalg.norm(d[:L]) + 3.0 * np.linalg.norm(d[L:]))
             close(out3, [p1 @ Y3[0] + ext[n], p1 @ Y3[1], (A @ Y3[0]).max()])
-            for L1, m1, A1 in ((-1, 1e300, A), (L, 0.5 * bound, A), (L, 1e300, A[:0])):
-                out1 = np.full(3, np.nan)
-                k.given1(rows, 3, t, float(F[0]), C4, X.copy(), np.zeros((4, n)), ref, L1, 2.0, 3.0,
-                         m1, A1, ext, out1)
-                if A1 is A:                     # no proof asked, or it fails: out not written
-                    assert np.isnan(out1).all()
-                else:                           # no arms: the largest uplift is 0
-                    close(out1, [out3[0], out3[1], 0.0])
-
+            out1 = np.empty(3)                  # no proof asked, no arms: the largest uplift 0
+            assert k.given1(rows, 3, t, float(F[0]), C4, X.copy(), np.zeros((4, n)), ref, -1, 2.0,
+                            3.0, A[:0], ext, out1) == -1.0
+            close(out1, [out3[0], out3[1], 0.0])
 
 @needs_kernel
 def test_the_kernel_screen_margin_is_the_float32_elongation_minus_its_threshold():
@@ -161,15 +156,15 @@ def test_the_kernel_refuses_wrong_arrays_with_an_exception_not_a_crash():
            lambda: k.screen(X[0], np.zeros((5, 10), dtype=np.float32), np.zeros((2, 5)), np.zeros(5),
                             np.empty(10), np.empty(5)),                 # x32 not float32
            lambda: k.given1(np.zeros((9, n)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, X[0], 3,   # rows: n + 1
-                            1.0, 1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
            lambda: k.given1(np.zeros((9, n + 1)), 6, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, X[0], 3,
-                            1.0, 1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
            lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, X[0], 3,
-                            1.0, 1.0, 1.0, np.zeros((2, n - 1)), np.empty(n + 1), np.empty(3)),
+                            1.0, 1.0, np.zeros((2, n - 1)), np.empty(n + 1), np.empty(3)),
            lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, X[0], 3,
-                            1.0, 1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(2)),
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(2)),
            lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, ro, X[0], 3,
-                            1.0, 1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3))]
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3))]
     for call in bad:
         with pytest.raises((TypeError, ValueError, BufferError)):
             call()
