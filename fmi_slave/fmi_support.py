@@ -89,8 +89,14 @@ def hook_exit(model_identifier: str) -> None:
     suffixes = (f"/{model_identifier}.so", f"/{model_identifier}_pythonfmu.so")
     try:
         with open("/proc/self/maps") as fh:
-            paths = {line.split(None, 5)[-1].strip() for line in fh
-                     if line.rstrip().endswith(suffixes)}
+            maps = fh.read()          # a line: address perms offset dev inode path
+        paths = set()
+        for suffix in suffixes:       # only the lines holding a suffix are split (str.find)
+            at = maps.find(suffix + "\n")
+            while at >= 0:
+                line = maps[maps.rfind("\n", 0, at) + 1:at + len(suffix)]
+                paths.add(line.split(None, 5)[-1].strip())
+                at = maps.find(suffix + "\n", at + 1)
         libc = ctypes.CDLL(None)
     except OSError:
         return

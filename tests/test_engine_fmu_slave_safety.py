@@ -116,7 +116,9 @@ def test_a_replaced_fmu_with_the_same_size_and_time_is_unpacked_afresh(fmus, tmp
     """D16 (guid): an FMU file replaced by another one of the same size and modification time
     (the key of the unpacked copies of a process): the guid of the modelDescription read does
     not match the cached unpacked copy, so it is unpacked afresh; the instance runs the new
-    FMU's files (dc35a39 used the stale copy)."""
+    FMU's files (dc35a39 used the stale copy). Its modelDescription is read afresh too (the
+    checked descriptions a process keeps are keyed by every member's CRC-32 as well), and a
+    third instance of the unchanged file takes the kept one."""
     from cosim.engine.fmu_slave import _unpacked_guid
     path = tmp_path / "p.fmu"
     rezip(fmus[LP], path)
@@ -135,6 +137,10 @@ def test_a_replaced_fmu_with_the_same_size_and_time_is_unpacked_afresh(fmus, tmp
     try:
         assert second.guid == new_guid and second.unzip_dir != old_dir
         assert _unpacked_guid(second.unzip_dir) == new_guid
+        third = FmuSlave(path, "C")       # the same file again: its checked modelDescription
+        assert third.model_description is second.model_description     # is not read again,
+        assert third.variables == second.variables and third.variables is not second.variables
+        third.close()
     finally:
         second.close()
 

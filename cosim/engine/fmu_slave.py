@@ -220,14 +220,22 @@ def check_archive(path: str) -> str | None:
     alone (nothing is decompressed): not a zip, more than FMU_MAX_MEMBERS members, a member
     name that is absolute or climbs with ``..``, more than fmu_max_bytes() unpacked, or a
     modelDescription.xml above MODEL_DESCRIPTION_MAX_BYTES."""
-    import zipfile
+    infos = _members(path)
+    return infos if isinstance(infos, str) else _archive_problem(infos)
 
-    from cosim.process.files import unsafe_member
+
+def _members(path: str):
+    """The zip directory of the FMU file (its ZipInfo list), or why it is not a zip."""
     try:
         with zipfile.ZipFile(path) as zf:
-            infos = zf.infolist()
+            return zf.infolist()
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
         return f"not a valid FMU (not a zip archive): {exc}"
+
+
+def _archive_problem(infos) -> str | None:
+    """check_archive's verdict on a zip directory."""
+    from cosim.process.files import unsafe_member
     if len(infos) > FMU_MAX_MEMBERS:
         return f"{len(infos)} members, more than the limit of {FMU_MAX_MEMBERS}"
     limit, total = fmu_max_bytes(), 0
@@ -450,6 +458,66 @@ def pythonfmu_resources_problem(fmu: zipfile.ZipFile) -> str | None:
     return None
 
 
+#: the checked modelDescriptions of the FMU files read so far, by (real path, size, mtime, the
+#: name, CRC-32 and size of every member): another instance of the same file reads its zip
+#: directory, not its XML again
+_DESCRIPTIONS: collections.OrderedDict = collections.OrderedDict()
+DESCRIPTIONS_KEPT = 16
+
+
+def _description(path: str, label: str):
+    """(modelDescription, {name: Variable}) of the FMU file ``path``, checked (FmuError naming
+    ``label`` otherwise): a safe zip (check_archive), a valid FMI 2.0 co-simulation model
+    description with a guid, a pythonfmu FMU with its resources. Kept for the file as it is:
+    a file replaced, touched or with any member changed is read again."""
+    from fmpy import read_model_description
+
+    st = os.stat(path)
+    infos = _members(path)
+    why = infos if isinstance(infos, str) else None
+    key = None if why else (os.path.realpath(path), st.st_size, st.st_mtime_ns,
+                            tuple((i.filename, i.CRC, i.file_size) for i in infos))
+    with _lock:
+        hit = _DESCRIPTIONS.get(key)
+        if hit is not None:
+            _DESCRIPTIONS.move_to_end(key)
+            return hit
+    why = why or _archive_problem(infos)      # before fmpy reads any member
+    if why is not None:
+        raise FmuError(f"{label} ({path}): {why}", slave=label)
+    try:
+        md = read_model_description(path, validate=True)
+    except Exception as exc:  # fmpy raises plain Exceptions / lxml / zipfile errors
+        raise FmuError(f"{label} ({path}): not a valid FMU: {exc}", slave=label) from None
+    if md.fmiVersion != "2.0":
+        raise FmuError(f"{label} ({path}): FMI version {md.fmiVersion}, "
+                       "only FMI 2.0 is supported", slave=label)
+    if md.coSimulation is None:
+        kind = "a Model Exchange FMU" if md.modelExchange is not None else "no <CoSimulation>"
+        raise FmuError(f"{label} ({path}): not a co-simulation FMU ({kind}): ModalCat "
+                       "co-simulates, it needs an FMI 2.0 co-simulation FMU", slave=label)
+    if not (md.guid or "").strip():
+        raise FmuError(f"{label} ({path}): the modelDescription has no guid", slave=label)
+    if str(md.generationTool or "").startswith("PythonFMU"):
+        with zipfile.ZipFile(path) as z:
+            problem = pythonfmu_resources_problem(z)
+        if problem is not None:
+            raise FmuError(f"{label} ({path}): {problem}", slave=label)
+    variables: dict[str, Variable] = {}
+    for v in md.modelVariables:
+        vtype = "Integer" if v.type == "Enumeration" else v.type
+        variables[v.name] = Variable(
+            name=v.name, vr=int(v.valueReference), type=vtype,
+            causality=v.causality or "local", variability=v.variability or "continuous",
+            initial=v.initial, start=v.start, description=v.description,
+            unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None))
+    with _lock:
+        _DESCRIPTIONS[key] = (md, variables)
+        while len(_DESCRIPTIONS) > DESCRIPTIONS_KEPT:
+            _DESCRIPTIONS.popitem(last=False)
+    return md, variables
+
+
 class FmuSlave:
     """One instance of an FMI 2.0 co-simulation FMU (see the module docstring).
 
@@ -461,8 +529,6 @@ class FmuSlave:
 
     def __init__(self, path: str | os.PathLike, name: str | None = None, *,
                  logging_on: bool = True):
-        from fmpy import read_model_description
-
         self.path = str(path)
         self._fmu = None
         self._component = None
@@ -475,28 +541,7 @@ class FmuSlave:
         label = name or Path(self.path).stem
         if not os.path.isfile(self.path):
             raise FmuError(f"{label} ({self.path}): FMU file not found", slave=label)
-        why = check_archive(self.path)         # before fmpy reads any member
-        if why is not None:
-            raise FmuError(f"{label} ({self.path}): {why}", slave=label)
-        try:
-            md = read_model_description(self.path, validate=True)
-        except Exception as exc:  # fmpy raises plain Exceptions / lxml / zipfile errors
-            raise FmuError(f"{label} ({self.path}): not a valid FMU: {exc}", slave=label) from None
-        if md.fmiVersion != "2.0":
-            raise FmuError(f"{label} ({self.path}): FMI version {md.fmiVersion}, "
-                           "only FMI 2.0 is supported", slave=label)
-        if md.coSimulation is None:
-            kind = "a Model Exchange FMU" if md.modelExchange is not None else "no <CoSimulation>"
-            raise FmuError(f"{label} ({self.path}): not a co-simulation FMU ({kind}): ModalCat "
-                           "co-simulates, it needs an FMI 2.0 co-simulation FMU", slave=label)
-        if not (md.guid or "").strip():
-            raise FmuError(f"{label} ({self.path}): the modelDescription has no guid",
-                           slave=label)
-        if str(md.generationTool or "").startswith("PythonFMU"):
-            with zipfile.ZipFile(self.path) as z:
-                problem = pythonfmu_resources_problem(z)
-            if problem is not None:
-                raise FmuError(f"{label} ({self.path}): {problem}", slave=label)
+        md, variables = _description(self.path, label)
         self.model_description = md
         self.model_identifier = md.coSimulation.modelIdentifier
         self.name = name or self.model_identifier
@@ -504,15 +549,7 @@ class FmuSlave:
         self.generation_tool = md.generationTool
         self.guid = md.guid
         self.can_instantiate_once = bool(md.coSimulation.canBeInstantiatedOnlyOncePerProcess)
-        variables: dict[str, Variable] = {}
-        for v in md.modelVariables:
-            vtype = "Integer" if v.type == "Enumeration" else v.type
-            variables[v.name] = Variable(
-                name=v.name, vr=int(v.valueReference), type=vtype,
-                causality=v.causality or "local", variability=v.variability or "continuous",
-                initial=v.initial, start=v.start, description=v.description,
-                unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None))
-        self.variables = variables
+        self.variables = dict(variables)
         self._instantiate(logging_on)
 
     # ----------------------------------------------------------------------- lifecycle
