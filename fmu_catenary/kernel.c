@@ -12,6 +12,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdarg.h>
 #include <string.h>
 
 #define KERNEL_API 2    /* = fmu_catenary/kernel.py's API: it refuses a module of another */
@@ -169,6 +170,72 @@ CLONES static double dist2(const double *a, const double *b, Py_ssize_t lo, Py_s
     return hsum4(s0, s1, s2, s3) + t;
 }
 
+/* The elementwise loops below are functions of their own, hot, with restrict pointers: inside
+ * the callers GCC 12 took them for cold loops (after the argument checks) and did not vectorize
+ * them, one element a cycle.  The callers pass disjoint buffers (disjoint()). */
+#define LOOP CLONES __attribute__((hot, noinline)) static
+
+/* y0, y1 = C[0:4] . (x0, x1, x2, f x3), C[4:8] . (...) and y2 = f x3 for i < n: the exact step
+ * of the oscillators with the end-of-step modal force f x3 (C: 8 rows of stride cs) */
+LOOP void step4(const double *restrict C, Py_ssize_t cs, const double *restrict x0,
+                  const double *restrict x1, const double *restrict x2, const double *restrict x3,
+                  double f, double *restrict y0, double *restrict y1, double *restrict y2,
+                  Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double fp = f * x3[i];
+        y0[i] = C[i] * x0[i] + C[cs + i] * x1[i] + C[2 * cs + i] * x2[i] + C[3 * cs + i] * fp;
+        y1[i] = C[4 * cs + i] * x0[i] + C[5 * cs + i] * x1[i] + C[6 * cs + i] * x2[i] + C[7 * cs + i] * fp;
+        y2[i] = fp;
+    }
+}
+
+/* y0, y1 = C[0:3] . (x0, x1, x2), C[3:6] . (...) for i < n (C: 6 rows of stride cs) */
+LOOP void combine3(const double *restrict C, Py_ssize_t cs, const double *restrict x0,
+                     const double *restrict x1, const double *restrict x2, double *restrict y0,
+                     double *restrict y1, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        y0[i] = C[i] * x0[i] + C[cs + i] * x1[i] + C[2 * cs + i] * x2[i];
+        y1[i] = C[3 * cs + i] * x0[i] + C[4 * cs + i] * x1[i] + C[5 * cs + i] * x2[i];
+    }
+}
+
+/* out = h0 q[0] + h1 q[s] + h2 q[2 s] + h3 q[3 s] for i < n: a cubic Hermite row */
+LOOP void hermite_row(const double *restrict q, Py_ssize_t s, double t, double *restrict out,
+                        Py_ssize_t n)
+{
+    double t2 = t * t, t3 = t2 * t;
+    double h0 = 2 * t3 - 3 * t2 + 1, h1 = t3 - 2 * t2 + t, h2 = -2 * t3 + 3 * t2, h3 = t3 - t2;
+    for (Py_ssize_t j = 0; j < n; j++)
+        out[j] = h0 * q[j] + h1 * q[s + j] + h2 * q[2 * s + j] + h3 * q[3 * s + j];
+}
+
+/* the bytes an array spans */
+static void span(const Arr *a, const char **lo, const char **hi)
+{
+    Py_ssize_t size = a->view.itemsize;
+    *lo = (const char *)a->data;
+    *hi = *lo + (a->rows > 0 ? ((a->rows - 1) * a->stride + a->cols) * size : 0);
+}
+
+/* true if the written array w shares no byte with any of the k arrays after it */
+static int disjoint(const Arr *w, int k, ...)
+{
+    const char *wl, *wh;
+    span(w, &wl, &wh);
+    va_list ap;
+    va_start(ap, k);
+    int ok = 1;
+    for (int i = 0; i < k && ok; i++) {
+        const char *l, *h;
+        span(va_arg(ap, const Arr *), &l, &h);
+        ok = wh <= l || h <= wl;
+    }
+    va_end(ap);
+    return ok;
+}
+
 /* combine(C, X, Y): Y[i] = sum_{j<3} C[i, j] X[j] for i = 0, 1: the exact step of every
  * eigen-oscillator without the end-of-step forces; C (2, 3, n), X (>= 3, n), Y (>= 2, n) */
 CLONES static PyObject *combine(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -181,15 +248,11 @@ CLONES static PyObject *combine(PyObject *self, PyObject *const *args, Py_ssize_
         goto done;
     Py_ssize_t n = a[1].cols;
     if (!need(a[0].rows == 6 && a[0].cols == n && a[1].rows >= 3 && a[2].rows >= 2 && a[2].cols == n,
-              "combine: shapes"))
+              "combine: shapes") || !need(disjoint(&a[2], 2, &a[0], &a[1]), "combine: Y overlaps C or X"))
         goto done;
     Py_ssize_t cs = a[0].stride, xs = a[1].stride;
-    const double *C = a[0].data, *X0 = a[1].data, *X1 = X0 + xs, *X2 = X1 + xs;
-    double *Y0 = a[2].data, *Y1 = a[2].data + a[2].stride;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i];
-        Y1[i] = C[3 * cs + i] * X0[i] + C[4 * cs + i] * X1[i] + C[5 * cs + i] * X2[i];
-    }
+    combine3(a[0].data, cs, a[1].data, a[1].data + xs, a[1].data + 2 * xs, a[2].data,
+             a[2].data + a[2].stride, n);
     res = Py_NewRef(Py_None);
 done:
     release(a, 3);
@@ -308,27 +371,19 @@ CLONES static PyObject *given(PyObject *self, PyObject *const *args, Py_ssize_t 
         goto done;
     Py_ssize_t n = a[1].cols, xs = a[3].stride, cs = a[2].stride;
     if (!need(a[2].rows == 8 && a[2].cols == n && a[3].rows == 4 && a[3].cols == n
-              && a[4].rows >= 3 && a[4].cols == n && a[5].cols == n && L <= n, "given: shapes"))
+              && a[4].rows >= 3 && a[4].cols == n && a[5].cols == n && L <= n, "given: shapes")
+        || !need(disjoint(&a[4], 4, &a[1], &a[2], &a[3], &a[5]) && disjoint(&a[3], 3, &a[0], &a[1], &a[2]),
+                 "given: Y or X overlaps another array"))
         goto done;
     double *X = a[3].data, *Y0 = a[4].data, *Y1 = Y0 + a[4].stride, *Y2 = Y1 + a[4].stride;
     const double *C = a[2].data, *X0 = X, *X1 = X + xs, *X2 = X + 2 * xs;
-    if (a[1].rows == 1 && a[0].cols == 1) {          /* one point: its load formed on the way */
-        const double f = a[0].data[0], *p = a[1].data;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            double fp = f * p[i];
-            Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i] + C[3 * cs + i] * fp;
-            Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * fp;
-            Y2[i] = fp;
-        }
-    } else {
+    if (a[1].rows == 1 && a[0].cols == 1)            /* one point: its load formed on the way */
+        step4(C, cs, X0, X1, X2, a[1].data, a[0].data[0], Y0, Y1, Y2, n);
+    else {
         double *X3 = X + 3 * xs;
         if (load(&a[0], &a[1], X3) < 0)
             goto done;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i] + C[3 * cs + i] * X3[i];
-            Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * X3[i];
-            Y2[i] = X3[i];
-        }
+        step4(C, cs, X0, X1, X2, X3, 1.0, Y0, Y1, Y2, n);
     }
     res = PyFloat_FromDouble(L < 0 ? -1.0 : ref_bound(Y0, a[5].data, n, L, bL, bH));
 done:
@@ -395,22 +450,14 @@ CLONES static PyObject *given1(PyObject *self, PyObject *const *args, Py_ssize_t
     Py_ssize_t na = a[5].view.ndim == 1 ? 1 : a[5].rows;
     if (!need(r >= 0 && r + 4 <= a[0].rows && a[0].cols == n + 1 && a[1].rows == 8 && a[1].cols == n
               && a[2].rows == 4 && a[3].rows >= 3 && a[3].cols == n && a[4].cols == n && L <= n
-              && (na == 0 || a[5].cols == n) && a[6].cols == n + 1 && a[7].cols == 3, "given1: shapes"))
+              && (na == 0 || a[5].cols == n) && a[6].cols == n + 1 && a[7].cols == 3, "given1: shapes")
+        || !need(disjoint(&a[3], 6, &a[0], &a[1], &a[2], &a[4], &a[5], &a[6])
+                 && disjoint(&a[6], 5, &a[0], &a[1], &a[2], &a[4], &a[5]), "given1: Y or ext overlaps another array"))
         goto done;
-    double t2 = t * t, t3 = t2 * t;
-    double h0 = 2 * t3 - 3 * t2 + 1, h1 = t3 - 2 * t2 + t, h2 = -2 * t3 + 3 * t2, h3 = t3 - t2;
-    const double *q = a[0].data + r * s;
     double *p = a[6].data;
-    for (Py_ssize_t j = 0; j <= n; j++)
-        p[j] = h0 * q[j] + h1 * q[s + j] + h2 * q[2 * s + j] + h3 * q[3 * s + j];
-    const double *C = a[1].data, *X0 = a[2].data, *X1 = X0 + xs, *X2 = X1 + xs;
+    hermite_row(a[0].data + r * s, s, t, p, n + 1);
     double *Y0 = a[3].data, *Y1 = Y0 + a[3].stride, *Y2 = Y1 + a[3].stride;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double fp = f * p[i];
-        Y0[i] = C[i] * X0[i] + C[cs + i] * X1[i] + C[2 * cs + i] * X2[i] + C[3 * cs + i] * fp;
-        Y1[i] = C[4 * cs + i] * X0[i] + C[5 * cs + i] * X1[i] + C[6 * cs + i] * X2[i] + C[7 * cs + i] * fp;
-        Y2[i] = fp;
-    }
+    step4(a[1].data, cs, a[2].data, a[2].data + xs, a[2].data + 2 * xs, p, f, Y0, Y1, Y2, n);
     double up = 0.0;
     for (Py_ssize_t j = 0; j < na; j++) {
         double u = dot(a[5].data + j * a[5].stride, Y0, n);
@@ -530,13 +577,9 @@ CLONES static PyObject *hermite(PyObject *self, PyObject *const *args, Py_ssize_
     Py_ssize_t n = a[0].cols;
     if (!need(r >= 0 && r + 4 <= a[0].rows && a[1].cols == n && a[1].rows == 1, "hermite: shapes"))
         goto done;
-    double t2 = t * t, t3 = t2 * t;
-    double h0 = 2 * t3 - 3 * t2 + 1, h1 = t3 - 2 * t2 + t, h2 = -2 * t3 + 3 * t2, h3 = t3 - t2;
-    const double *p = a[0].data + r * a[0].stride;
-    Py_ssize_t s = a[0].stride;
-    double *out = a[1].data;
-    for (Py_ssize_t j = 0; j < n; j++)
-        out[j] = h0 * p[j] + h1 * p[s + j] + h2 * p[2 * s + j] + h3 * p[3 * s + j];
+    if (!need(disjoint(&a[1], 1, &a[0]), "hermite: out overlaps rows"))
+        goto done;
+    hermite_row(a[0].data + r * a[0].stride, a[0].stride, t, a[1].data, n);
     res = Py_NewRef(Py_None);
 done:
     release(a, 2);

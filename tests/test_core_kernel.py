@@ -131,8 +131,8 @@ def test_the_kernel_screen_margin_is_the_float32_elongation_minus_its_threshold(
 
 @needs_kernel
 def test_the_kernel_refuses_wrong_arrays_with_an_exception_not_a_crash():
-    """Wrong dtype, shape, layout, a read-only output, too few arguments: TypeError,
-    ValueError or BufferError, and the process goes on."""
+    """Wrong dtype, shape, layout, a read-only output, too few arguments, an output sharing
+    memory with an input: TypeError, ValueError or BufferError, and the process goes on."""
     k, n = KERNEL, 64
     X, Y, C3 = np.zeros((4, n)), np.zeros((4, n)), np.zeros((2, 3, n))
     ro = np.zeros((4, n))
@@ -164,7 +164,15 @@ def test_the_kernel_refuses_wrong_arrays_with_an_exception_not_a_crash():
            lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, X[0], 3,
                             1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(2)),
            lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, ro, X[0], 3,
-                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3))]
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
+           # outputs overlapping inputs (the loops assume disjoint buffers): refused
+           lambda: k.combine(C3, X, X[1:]),
+           lambda: k.given(np.zeros(1), np.zeros((1, n)), np.zeros((2, 4, n)), X, X, Y[0], 3, 1.0, 1.0),
+           lambda: k.given(np.zeros(2), X[2:4], np.zeros((2, 4, n)), X, Y, np.zeros(n), 3, 1.0,
+                           1.0),                                       # P holds X[3], the scratch
+           lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, Y[1], 3,
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
+           lambda: k.hermite(ro9 := np.zeros((9, n)), 0, 0.5, ro9[5])]
     for call in bad:
         with pytest.raises((TypeError, ValueError, BufferError)):
             call()
