@@ -353,8 +353,11 @@ class SlaveSupport(Fmi2Slave):
     # --- stepping -----------------------------------------------------------------------------
     def do_step(self, current_time, step_size):
         """Check, then ``_advance(dt)`` the core and copy its ``_outputs()``; a failure is logged
-        and answered with False (fmi2Discard), the state unchanged."""
+        and answered with False (fmi2Discard), the state unchanged. A subclass's ``_step_fast``
+        may take the usual step at once."""
         try:
+            if self._step_fast(current_time, step_size):
+                return True
             msg = self._check_time(current_time, step_size) or self._check_inputs()
             if msg is None:
                 t, dt = float(current_time), float(step_size)
@@ -371,12 +374,23 @@ class SlaveSupport(Fmi2Slave):
         """None, or why the current inputs cannot be taken by a step (subclasses check theirs)."""
         return None
 
+    def _step_fast(self, t, dt) -> bool:
+        """The usual step taken at once (True), or False: do_step's checked path takes it. A
+        subclass's version checks what that path checks (``_usual_time`` and its inputs) and
+        gives the same results; raising is do_step's failure, as in ``_advance``."""
+        return False
+
+    def _usual_time(self, t, dt) -> bool:
+        """The usual case of a do_step(t, dt) in one test (NaN fails it too): a step size within
+        the limits from the FMU's time, before the stopTime, once initialised."""
+        now = self._time
+        return (STEP_MIN_S <= dt <= STEP_MAX_S and abs(t - now) <= 1e-9 * max(1.0, abs(now))
+                and t + dt <= self._t_stop and self._mode == INITIALIZED and self._ready())
+
     def _check_time(self, t, dt) -> str | None:
         """None, or why a do_step(t, dt) cannot be taken."""
-        now = self._time
-        if (STEP_MIN_S <= dt <= STEP_MAX_S and abs(t - now) <= 1e-9 * max(1.0, abs(now))
-                and t + dt <= self._t_stop and self._mode == INITIALIZED and self._ready()):
-            return None                     # the usual case, in one test (NaN fails it too)
+        if self._usual_time(t, dt):
+            return None
         if self._mode != INITIALIZED or not self._ready():
             return f"do_step called with the instance {self._mode}: only after " \
                    f"fmi2ExitInitializationMode succeeded and before fmi2Terminate"

@@ -53,8 +53,7 @@ class ModalCatenary(SlaveSupport):
         self._arms = None
         self._model = None
         self._line = False          # the model is a LineModel (several tension sections)
-        self._one = False           # one contact point, forces given (FAST_PATHS): step_probe
-        self._probed = None         # (w_1, v_1, uplift_max) of the step just taken, or None
+        self._one = False           # one contact point, forces given (FAST_PATHS): _step_fast
         self._built_with = None
         self._time = 0.0
         # outputs read in initialization mode see the static start (SlaveSupport._output_getter)
@@ -83,7 +82,7 @@ class ModalCatenary(SlaveSupport):
         set during initialisation: a master's exchange there (one pass in libcosim and ecospy)
         has not converged, the law is its fixed point. The inputs not used take those values."""
         self._build()
-        self._arms, self._y_hist, self._probed = None, None, None
+        self._arms, self._y_hist = None, None
         n = self.n_pantographs
         self._one = n == 1 and not self._line and not self.contact_on_catenary and self.FAST_PATHS
         for k in range(1, n + 1):
@@ -208,44 +207,52 @@ class ModalCatenary(SlaveSupport):
         count: self._out_names); one contact point on one section (FAST_PATHS) by plain
         attribute stores, the same values without the lists."""
         model = self._model
-        arms = self._uplift_arms()
-        restart = self._F_prev is None or self._mode == INITIALIZATION
-        probed, self._probed = self._probed, None
-        if probed is not None:       # by the step (_advance): one contact point, forces given
-            f = self._xF[1][0]
-            prev = f if restart else self._F_prev[0]
-            self._F_prev = [f]
-            self.w_1, self.v_1, self.uplift_max = probed
-            self.F_contact_1 = self.F_contact_1_wire1 = f
-            self.F_contact_1_wire2 = 0.0
-            self.F_contact_1_next = 2.0 * f - prev
-            self.n_slack = slack = model.n_slack
-            self.n_slack_real = float(slack)
-            return
-        w, v, uplift = model.probe(self._xF[0], arms)
+        w, v, uplift = model.probe(self._xF[0], self._uplift_arms())
         if len(w) == 1 and not self._line and self.FAST_PATHS:
-            f = self._xF[1][0]
-            prev = f if restart else self._F_prev[0]
-            self._F_prev = [f]
-            (self.w_1,), (self.v_1,) = w.tolist(), v.tolist()
-            self.F_contact_1 = self.F_contact_1_wire1 = f
-            self.F_contact_1_wire2 = 0.0
-            self.F_contact_1_next = 2.0 * f - prev
+            uplift = uplift.tolist()
+            self._outputs_one(self._xF[1][0], w.item(), v.item(), max(uplift) if uplift else 0.0)
+            return
+        if self._line:          # per pantograph its first and second wire's force, their sum
+            F1, F2 = zip(*model.F_wire.tolist())
+            F = [a + b for a, b in zip(F1, F2)]
         else:
-            if self._line:      # per pantograph its first and second wire's force, their sum
-                F1, F2 = zip(*model.F_wire.tolist())
-                F = [a + b for a, b in zip(F1, F2)]
-            else:
-                F = F1 = list(self._xF[1])
-                F2 = [0.0] * len(F)
-            prev = F if restart else self._F_prev
-            self._F_prev = F
-            vars(self).update(zip(self._out_names[len(F)], [
-                *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)]]))
+            F = F1 = list(self._xF[1])
+            F2 = [0.0] * len(F)
+        prev = F if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev
+        self._F_prev = F
+        vars(self).update(zip(self._out_names[len(F)], [
+            *w.tolist(), *v.tolist(), *F, *F1, *F2, *[2.0 * f - p for f, p in zip(F, prev)]]))
         uplift = uplift.tolist()
         self.uplift_max = max(uplift) if uplift else 0.0
         self.n_slack = slack = model.n_slack
         self.n_slack_real = float(slack)
+
+    def _outputs_one(self, f: float, w: float, v: float, uplift_max: float) -> None:
+        """_outputs of one contact point on one section (FAST_PATHS): its force f [N], the wire
+        height w [m] and rate v [m/s] there and the largest uplift [m], by plain stores."""
+        prev = f if self._F_prev is None or self._mode == INITIALIZATION else self._F_prev[0]
+        self._F_prev = [f]
+        self.w_1, self.v_1, self.uplift_max = w, v, uplift_max
+        self.F_contact_1 = self.F_contact_1_wire1 = f
+        self.F_contact_1_wire2 = 0.0
+        self.F_contact_1_next = 2.0 * f - prev
+        self.n_slack = slack = self._model.n_slack
+        self.n_slack_real = float(slack)
+
+    def _step_fast(self, t, dt) -> bool:
+        """The usual step of one contact point with its force given (FAST_PATHS): the inputs
+        tested as _check_inputs does, the step and the probe of its outputs in one call
+        (CatenaryModel.step_probe), the outputs stored at once; the same numbers as the
+        checked path (tests/test_fmi_slave_fast_paths.py)."""
+        x, f = self.x_1, self.F_1
+        if not (self._one and math.isfinite(x) and -F_MAX_N <= f <= F_MAX_N and self._usual_time(t, dt)):
+            return False
+        t, dt = float(t), float(dt)
+        self._xF = ((x,), (f,))
+        w, v, uplift_max = self._model.step_probe(dt, x, f, self._uplift_arms())
+        self._time = t + dt
+        self._outputs_one(f, w, v, uplift_max)
+        return True
 
     def _uplift_arms(self) -> np.ndarray:
         """Indices of the registration arms in [uplift_start_m, uplift_end_m] (kept)."""
@@ -266,9 +273,6 @@ class ModalCatenary(SlaveSupport):
             self._y_hist = (list(self._y), dt)
             self._model.step(dt, self._xF[0], contact=PenaltyHeads(
                 heads, [0.0] * n, [float(self.contact_stiffness)] * n))
-        elif self._one:              # one contact point, forces given: probed with the step
-            (x,), (f,) = self._xF
-            self._probed = self._model.step_probe(dt, x, f, self._uplift_arms())
         else:
             self._model.step(dt, *self._xF)
 

@@ -115,14 +115,34 @@ class LumpedPantograph(SlaveSupport):
         if self._seat_pending:
             self._core.set_static(w_wire=float(self.w_wire), k_contact=self._kc)
             self._seat_pending = False
-        self._F_before = self._core.F_contact
         if self._internal:
-            w, hist = float(self.w_wire), self._w_hist
-            rate = (w - hist[0]) / hist[1] if self._extrapolate and hist is not None else 0.0
-            self._core.step_internal(dt, w, self._kc, rate)
-            self._w_hist = (w, dt)
+            self._step_internal(dt)
         else:
+            self._F_before = self._core.F_contact
             self._core.step(dt, self.F_contact_in)
+
+    def _step_internal(self, dt: float) -> None:
+        """A step of dt [s] with the penalty contact inside, against w_wire (extrapolated over
+        the step from the last two if extrapolate_wire)."""
+        core = self._core
+        self._F_before = core.F_contact
+        w, hist = float(self.w_wire), self._w_hist
+        rate = (w - hist[0]) / hist[1] if self._extrapolate and hist is not None else 0.0
+        core.step_internal(dt, w, self._kc, rate)
+        self._w_hist = (w, dt)
+
+    def _step_fast(self, t, dt) -> bool:
+        """The usual step with the contact inside, seated (FAST_PATHS): the inputs tested as
+        _check_inputs does, then _advance's and _outputs' work; the same numbers as the checked
+        path (tests/test_fmi_slave_fast_paths.py)."""
+        if not (self._usual_time(t, dt) and self._internal and not self._seat_pending
+                and self.FAST_PATHS and abs(self.w_wire) <= W_MAX_M and abs(self.F_contact_in) <= F_MAX_N):
+            return False
+        t, dt = float(t), float(dt)
+        self._step_internal(dt)
+        self._time = t + dt
+        self._outputs()
+        return True
 
     def _ready(self) -> bool:
         return self._core is not None

@@ -11,6 +11,7 @@ instance behind each FMU instance is at hand, and its class decides its path.
 """
 from __future__ import annotations
 
+import collections
 import gc
 
 import numpy as np
@@ -19,7 +20,8 @@ import pytest
 from cosim.engine.fmu_slave import FmuSlave
 from cosim.fmus.build import cached_fmus
 from fmi_slave.fmi_support import SlaveSupport
-import fmu_catenary.modalcatenary_slave  # noqa: F401  (the FMUs loaded here then run this module)
+from fmu_catenary.modalcatenary_slave import ModalCatenary  # the FMUs loaded here run these
+from fmu_pantograph.lumpedpantograph_slave import LumpedPantograph
 
 from conftest import scenario_toml, short_catenary_dict, write_toml
 
@@ -122,10 +124,10 @@ def test_fast_real_access_reads_what_the_getters_read_in_any_call_order(tmp_path
 
 def test_cosimulated_series_are_the_same_on_the_fast_and_the_plain_paths(tmp_path, monkeypatch):
     """A one-pantograph co-simulation (Gauss-Seidel and Jacobi) through the FMUs on the plain
-    paths (every slave through its getters and setters, the master through set_reals, do_step
-    and get_reals) gives the same time series as on the fast paths (the slaves' fast Real
-    access; in Gauss-Seidel the master's FmuSlave.stepper), bit for bit; each run took the
-    paths it was given."""
+    paths (every slave through its getters and setters and its checked do_step, the master
+    through set_reals, do_step and get_reals) gives the same time series as on the fast paths
+    (the slaves' fast Real access and their _step_fast; in Gauss-Seidel the master's
+    FmuSlave.stepper), bit for bit; each run took the paths it was given."""
     from cosim.engine.master import Master
     from cosim.inputs.scenario import load_scenario
     from cosim.run.cosimulation import run_scenario_cosim
@@ -134,6 +136,13 @@ def test_cosimulated_series_are_the_same_on_the_fast_and_the_plain_paths(tmp_pat
     fmus = cached_fmus()
     learned, steppers = [], []   # per _learn call: a fast entry kept?; steppers made
     plain_learn, plain_stepper = SlaveSupport._learn, FmuSlave.stepper
+    fast_steps = collections.Counter()     # steps taken by each slave class's _step_fast
+    for cls in (ModalCatenary, LumpedPantograph):
+        def counted(self, t, dt, __step=cls._step_fast, __name=cls.__name__):
+            taken = __step(self, t, dt)
+            fast_steps[__name] += taken
+            return taken
+        monkeypatch.setattr(cls, "_step_fast", counted)
 
     def learn(self, is_get, vrs):
         plain_learn(self, is_get, vrs)
@@ -153,8 +162,10 @@ def test_cosimulated_series_are_the_same_on_the_fast_and_the_plain_paths(tmp_pat
             monkeypatch.setattr(Master, "STEPPERS", fast)
             learned.clear()
             steppers.clear()
+            fast_steps.clear()
             runs[fast] = run_scenario_cosim(load_scenario(tmp_path / "s.toml"), fmus)
             assert any(learned) is fast
+            assert dict(+fast_steps) == ({"ModalCatenary": 600, "LumpedPantograph": 600} if fast else {})
             assert len(steppers) == (2 if fast and master == "gauss-seidel" else 0)
         a, b = runs[True], runs[False]
         assert len(a.t) == 601
