@@ -141,13 +141,14 @@ def main() -> int:
                 k.given1(rows, r, t, 100.0, Cf, X, Y, ref, L, 1.0, 1.0, A, ext, out)
             best = min(best, (time.perf_counter() - t0) / 2000)
         t_kernel = best
-    best, tp = float("inf"), pan._time
-    for _ in range(args.repeat):
+    best, tp, n = float("inf"), pan._time, STEPS // max(1, args.repeat)
+    for _ in range(args.repeat):                      # within the planned steps (stopTime)
         t0 = time.perf_counter()
-        for _ in range(2000):
-            pan.do_step(tp, h)
+        for _ in range(n):
+            ok = pan.do_step(tp, h)
             tp += h
-        best = min(best, (time.perf_counter() - t0) / 2000)
+        best = min(best, (time.perf_counter() - t0) / n)
+        assert ok, "a direct do_step of the pantograph failed"
     t_pan = best
     system.close()
 
