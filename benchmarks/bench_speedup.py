@@ -168,8 +168,10 @@ def main() -> int:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(tmp / "tree")], capture_output=True)
             shutil.rmtree(tmp, ignore_errors=True)
-    print(f"baseline {base} against {ROOT}; best of {args.repeat}, interleaved, fresh processes")
-    print(f"| run | {BASE_COMMIT} | this tree | speed-up | peak RSS {BASE_COMMIT} → this tree |")
+    rev = subprocess.run(["git", "-C", str(base), "rev-parse", "--short", "HEAD"],
+                         capture_output=True, text=True).stdout.strip() or base.name
+    print(f"baseline {base} ({rev}) against {ROOT}; best of {args.repeat}, interleaved, fresh processes")
+    print(f"| run | {rev} | this tree | speed-up | peak RSS {rev} → this tree |")
     print("|---|---|---|---|---|")
     for k in (k for k in kinds if k in KINDS):
         b, n = best[("base", k)], best[("new", k)]
