@@ -452,7 +452,9 @@ CLONES static PyObject *given1(PyObject *self, PyObject *const *args, Py_ssize_t
               && a[2].rows == 4 && a[3].rows >= 3 && a[3].cols == n && a[4].cols == n && L <= n
               && (na == 0 || a[5].cols == n) && a[6].cols == n + 1 && a[7].cols == 3, "given1: shapes")
         || !need(disjoint(&a[3], 6, &a[0], &a[1], &a[2], &a[4], &a[5], &a[6])
-                 && disjoint(&a[6], 5, &a[0], &a[1], &a[2], &a[4], &a[5]), "given1: Y or ext overlaps another array"))
+                 && disjoint(&a[6], 5, &a[0], &a[1], &a[2], &a[4], &a[5])
+                 && disjoint(&a[7], 7, &a[0], &a[1], &a[2], &a[3], &a[4], &a[5], &a[6]),
+                 "given1: Y, ext or out overlaps another array"))
         goto done;
     double *p = a[6].data;
     hermite_row(a[0].data + r * s, s, t, p, n + 1);

@@ -172,6 +172,8 @@ def test_the_kernel_refuses_wrong_arrays_with_an_exception_not_a_crash():
                            1.0),                                       # P holds X[3], the scratch
            lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, Y[1], 3,
                             1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), np.empty(3)),
+           lambda: k.given1(np.zeros((9, n + 1)), 0, 0.5, 1.0, np.zeros((2, 4, n)), X, Y, np.zeros(n), 3,
+                            1.0, 1.0, np.zeros((2, n)), np.empty(n + 1), Y[0, :3]),    # out in Y
            lambda: k.hermite(ro9 := np.zeros((9, n)), 0, 0.5, ro9[5])]
     for call in bad:
         with pytest.raises((TypeError, ValueError, BufferError)):
