@@ -10,7 +10,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 import tracemalloc
 from concurrent.futures import ThreadPoolExecutor
@@ -152,7 +151,7 @@ def test_core_refuses_before_allocating(monkeypatch):
 def test_catenary_fmu_refuses_a_huge_cutoff(tmp_path):
     """The catenary FMU with f_cutoff_hz = 1e4 (through fmpy, in a subprocess): an error status
     with the estimate in the log, no crash of the host."""
-    code = f"""
+    code = """
 import sys
 from cosim.fmus.build import cached_fmus
 from cosim.engine.fmu_slave import FmuSlave, FmuError

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu_catenary import CatenaryInputError, CatenaryModel, catenary_from_dict
+from fmu_catenary import CatenaryInputError, CatenaryModel
 from fmu_catenary.line import LineModel, PenaltyHeads, line_from_dict, solve_contacts, split_force
 from fmu_pantograph import LumpedPantograph, load_pantograph
 

@@ -196,7 +196,7 @@ def test_fmi_state_machine(fmus, short_cat):
     cat = out["cat"]
     assert all(v is not None for v in cat["r"].values()), cat["r"]
     for name in ("n_pantographs", "f_cutoff_hz", "catenary_file"):
-        assert any(m.startswith(f"set_") and f"{name} is a fixed parameter" in m
+        assert any(m.startswith("set_") and f"{name} is a fixed parameter" in m
                    for m in cat["errors"]), (name, cat["errors"])
     for call in ("fmi2SetupExperiment", "fmi2EnterInitializationMode",
                  "fmi2ExitInitializationMode"):

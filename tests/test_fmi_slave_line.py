@@ -19,11 +19,9 @@ from cosim.fmus.build import cached_fmus
 from cosim.engine.fmu_slave import FmuSlave
 from cosim.engine.master import Master
 from cosim.engine.observers import Recorder
-from cosim.run.cosimulation import run_scenario_cosim
-from cosim.assess.evaluate import evaluate
 from fmu_catenary.line import LineModel, PenaltyHeads, line_from_dict
 
-from conftest import en_scenario, write_toml
+from conftest import write_toml
 from test_core_catenary_line import F_CUT, K_C, line_dict
 
 
