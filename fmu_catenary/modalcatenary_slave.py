@@ -207,11 +207,10 @@ class ModalCatenary(SlaveSupport):
         count: self._out_names); one contact point on one section (FAST_PATHS) by plain
         attribute stores, the same values without the lists."""
         model = self._model
-        w, v, uplift = model.probe(self._xF[0], self._uplift_arms())
-        if len(w) == 1 and not self._line and self.FAST_PATHS:
-            uplift = uplift.tolist()
-            self._outputs_one(self._xF[1][0], w.item(), v.item(), max(uplift) if uplift else 0.0)
+        if len(self._xF[0]) == 1 and not self._line and self.FAST_PATHS:
+            self._outputs_one(self._xF[1][0], *model.probe_one(self._xF[0], self._uplift_arms()))
             return
+        w, v, uplift = model.probe(self._xF[0], self._uplift_arms())
         if self._line:          # per pantograph its first and second wire's force, their sum
             F1, F2 = zip(*model.F_wire.tolist())
             F = [a + b for a, b in zip(F1, F2)]
@@ -240,15 +239,14 @@ class ModalCatenary(SlaveSupport):
         self.n_slack_real = float(slack)
 
     def _step_fast(self, t, dt) -> bool:
-        """The usual step of one contact point with its force given (FAST_PATHS): the inputs
-        tested as _check_inputs does, the step and the probe of its outputs in one call
-        (CatenaryModel.step_probe), the outputs stored at once; the same numbers as the
+        """The usual step of one contact point with its force given (FAST_PATHS): the checked
+        path's tests (_usual_time, _check_inputs), the step and the probe of its outputs in one
+        call (CatenaryModel.step_probe), the outputs stored at once; the same numbers as the
         checked path (tests/test_fmi_slave_fast_paths.py)."""
-        x, f = self.x_1, self.F_1
-        if not (self._one and math.isfinite(x) and -F_MAX_N <= f <= F_MAX_N and self._usual_time(t, dt)):
+        if not (self._one and self._usual_time(t, dt) and self._check_inputs() is None):
             return False
         t, dt = float(t), float(dt)
-        self._xF = ((x,), (f,))
+        (x,), (f,) = self._xF
         w, v, uplift_max = self._model.step_probe(dt, x, f, self._uplift_arms())
         self._time = t + dt
         self._outputs_one(f, w, v, uplift_max)

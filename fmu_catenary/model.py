@@ -644,7 +644,7 @@ class CatenaryModel:
         self._e_min = (self._tol - self._limit) / k          # elongation below which a dropper is at its limit
         self._at_cache = _NO_SHAPES
         self._probe_cache = (None, None)
-        self._given1_arms = (None, None)          # (arms, their B_arm rows) of step_probe
+        self._arm_cache = (None, None)            # (arms, their B_arm rows): _arm_rows
         self._given1_out = np.empty(3)
         self._any_slack = False
 
@@ -850,19 +850,14 @@ class CatenaryModel:
         if k is None or self.reference or not (math.isfinite(dt) and dt > 0):
             xs = (x,)
             self.step(dt, xs, (f,))
-            w, v, up = self.probe(xs, arms)
-            return float(w[0]), float(v[0]), max(up.tolist(), default=0.0)
+            return self.probe_one(xs, arms)
         Cf = self._coefficients(dt)[0]
         rows, r, t = self._rows_at(x)
-        key, A = self._given1_arms
-        if key is not arms:
-            A = np.ascontiguousarray(self.B_arm[np.asarray(arms, dtype=int)])
-            self._given1_arms = (arms, A)
         n, X, Y, out = self.n, self._X, self._Y, self._given1_out
         ext = np.empty(n + 1)
         m = self._ref_m
         bound = k.given1(rows, r, t, f, Cf, X, Y, self._ref_eta, self._ref_k if m > 0.0 else -1,
-                         *self._ref_b, A, ext, out)
+                         *self._ref_b, self._arm_rows(arms), ext, out)
         if 0.0 <= bound < m or not len(maybe := self._limit_candidates(Y[0], proven=True)):
             self._at_cache = _NO_SHAPES                     # every dropper within its law: the
             self._end_step(dt, self._screen_none, None, None, None, None, None, None)  # probe
@@ -870,8 +865,7 @@ class CatenaryModel:
         xs, P, F = (float(x),), ext[None, :n], np.array([float(f)])
         self._at_cache = (xs, P, ext[n:])
         self._end_step(dt, maybe, F, P, None, None, None, None)
-        w, v, up = self.probe(xs, arms)
-        return float(w[0]), float(v[0]), max(up.tolist(), default=0.0)
+        return self.probe_one(xs, arms)
 
     def _limit_candidates(self, eta, proven=False) -> np.ndarray:
         """Indices of the droppers that may be at their compression limit in state eta (e = B
@@ -1081,7 +1075,7 @@ class CatenaryModel:
         if key is None or key[0] is not P or key[1] is not arms:
             if key is None or key[1] is not arms or len(Q) != len(P) + len(arms):
                 Q = np.empty((len(P) + len(arms), self.n))
-                Q[len(P):] = self.B_arm[np.asarray(arms, dtype=int)]
+                Q[len(P):] = self._arm_rows(arms)
             Q[:len(P)] = P
             self._probe_cache = ((P, arms), Q)
         X, n_p = self._X, len(P)
@@ -1093,6 +1087,20 @@ class CatenaryModel:
         w = r[:n_p]             # it would be a matrix product, which copies Q first (5x the work)
         w += ws
         return w, np.dot(P, X[1]), r[n_p:]
+
+    def probe_one(self, x, arms):
+        """``probe`` of one contact point: (w [m], v [m/s], the largest uplift at the arms [m],
+        0.0 without arms), as floats."""
+        w, v, up = self.probe(x, arms)
+        return float(w[0]), float(v[0]), max(up.tolist(), default=0.0)
+
+    def _arm_rows(self, arms) -> np.ndarray:
+        """The rows of B_arm of the index array ``arms`` (kept for that array object)."""
+        key, A = self._arm_cache
+        if key is not arms:
+            A = np.ascontiguousarray(self.B_arm[np.asarray(arms, dtype=int)])
+            self._arm_cache = (arms, A)
+        return A
 
     @property
     def n_slack(self) -> int:

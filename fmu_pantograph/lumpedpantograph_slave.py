@@ -132,11 +132,11 @@ class LumpedPantograph(SlaveSupport):
         self._w_hist = (w, dt)
 
     def _step_fast(self, t, dt) -> bool:
-        """The usual step with the contact inside, seated (FAST_PATHS): the inputs tested as
-        _check_inputs does, then _advance's and _outputs' work; the same numbers as the checked
-        path (tests/test_fmi_slave_fast_paths.py)."""
-        if not (self._usual_time(t, dt) and self._internal and not self._seat_pending
-                and self.FAST_PATHS and abs(self.w_wire) <= W_MAX_M and abs(self.F_contact_in) <= F_MAX_N):
+        """The usual step with the contact inside, seated (FAST_PATHS): the checked path's
+        tests (_usual_time, _check_inputs), then _advance's and _outputs' work; the same numbers
+        as the checked path (tests/test_fmi_slave_fast_paths.py)."""
+        if not (self.FAST_PATHS and self._usual_time(t, dt) and self._internal
+                and not self._seat_pending and self._check_inputs() is None):
             return False
         t, dt = float(t), float(dt)
         self._step_internal(dt)

@@ -3,8 +3,9 @@
 Each FMU carries the whole core package it wraps (``fmu_catenary`` / ``fmu_pantograph``: the
 ``*.py`` and ``*.c`` files, its slave module ``modalcatenary_slave`` / ``lumpedpantograph_slave``
 among them, and ``data/*.toml``, never ``__pycache__``; ModalCatenary.fmu also the compiled
-kernel of the catenary step, ``resources/fmu_catenary_kernel*.so``, when it is current), a three-line entry module of the slave module's name
-at the top of ``resources/`` that pythonfmu loads (see ``fmi_support.entry``), plus the
+kernel of the catenary step, ``resources/fmu_catenary_kernel*.so``, when it is current), a
+three-line entry module of the slave module's name at the top of ``resources/`` that pythonfmu
+loads (see ``fmi_support.entry``), plus the
 ``pythonfmu`` package the builder embeds.  The host therefore needs only a Python with numpy and scipy.  All FMUs loaded by
 one process share one interpreter and one ``sys.modules``, so every shipped module name is unique
 across the two FMUs (the embedded ``pythonfmu`` is the same file in both).
@@ -189,8 +190,7 @@ def kernel_binary() -> Path | None:
     `pip install .` built) that ModalCatenary.fmu carries in resources/, so that a host whose
     Python lacks ModalCat steps with it too: only if it was built from the kernel.c the FMU
     carries and is of this code's API (``fmu_catenary.kernel.stale``, which the FMU's copy
-    checks too); else
-    None (the FMU steps with numpy, to the same results)."""
+    checks too); else None (the FMU steps with numpy, to the same results)."""
     from fmu_catenary.kernel import stale
     src = _package_dir("fmu_catenary") / "kernel.c"
     try:
